@@ -1,0 +1,50 @@
+"""`gss run`: the main job — one seeded standing episode on the moving platform."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from tqdm import tqdm
+
+from gss.episode import EpisodeSpec, run_standing_episode
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="run one seeded standing episode and write its result")
+    p.add_argument("--preset", default="table9-row1", help="platform preset (gss platform --list)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--duration", type=float, default=5.0, help="simulated seconds")
+    p.add_argument("--impact", choices=["platform", "push"], default=None)
+    p.add_argument("--no-noise", action="store_true", help="switch sensor noise off")
+    p.add_argument(
+        "--out", type=Path, default=None, help="output folder (default recordings/run-…)"
+    )
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    spec = EpisodeSpec(args.preset, args.seed, args.duration, args.impact, not args.no_noise)
+    spec.validate()
+    out = args.out or Path("recordings") / time.strftime("run-%Y%m%d-%H%M%S")
+    with tqdm(total=round(spec.duration / 0.005), unit="tick", desc="episode", leave=False) as bar:
+        result = run_standing_episode(spec, on_tick=lambda k, n: bar.update(1))
+    path = result.save(out)
+    s = result.summary()
+    verdict = (
+        "stood" if s["success"] else f"FELL at {s['failure_time']:.3f} s ({s['failure_reason']})"
+    )
+    print(f"episode  preset={s['preset']} seed={s['seed']} impact={s['impact'] or 'none'}")
+    print(f"result   {verdict}")
+    print(
+        f"sim      {s['simulated_s']:.2f} s in {s['wall_s']:.2f} s wall "
+        f"({s['simulated_s'] / max(s['wall_s'], 1e-9):.1f}x real time)"
+    )
+    print(f"platform max tilt {s['max_platform_tilt_deg']:.1f} deg, impacts {s['impacts']}")
+    print(
+        f"support  min ZMP margin {1000 * s['min_support_margin_m']:.1f} mm, "
+        f"max flip {s['max_flip_deg']:.2f} deg"
+    )
+    print(f"wrote    {path}")
+    return 0

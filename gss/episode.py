@@ -1,0 +1,149 @@
+"""One seeded episode of the robot on the moving platform, in one process.
+
+Until the co-simulation nodes exist this is the toolkit's main job: the robot holds its nominal
+standing posture (no balance control) while the platform moves, and every tick is recorded.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from platform_sim.impacts import ImpactConfig
+from platform_sim.motion import generate_motion
+from platform_sim.presets import get_preset
+from robot_io.pybullet_plant import PlantConfig, PybulletPlant
+
+
+@dataclass
+class EpisodeSpec:
+    """What to run; every field has a default so a bare `EpisodeSpec()` is a valid episode."""
+
+    preset: str = "table9-row1"
+    seed: int = 0
+    duration: float = 5.0
+    impact: str | None = None  # None, "platform" or "push"
+    sensor_noise: bool = True
+    stop_on_failure: bool = True
+
+    def validate(self) -> None:
+        get_preset(self.preset)
+        if not (np.isfinite(self.duration) and self.duration > 0):
+            raise ValueError(f"duration must be a positive number of seconds, got {self.duration}")
+        if self.impact not in (None, "platform", "push"):
+            raise ValueError(f"impact must be 'platform' or 'push', got {self.impact!r}")
+
+
+def episode_rngs(seed: int) -> dict[str, np.random.Generator]:
+    """One independent generator per consumer, all derived from the episode seed."""
+    names = ("platform", "sensors", "plan", "controller")
+    children = np.random.SeedSequence(int(seed)).spawn(len(names))
+    return {n: np.random.default_rng(s) for n, s in zip(names, children, strict=True)}
+
+
+@dataclass
+class EpisodeResult:
+    spec: EpisodeSpec
+    success: bool
+    failure_time: float
+    failure_reason: str
+    ticks: int
+    wall_time: float
+    signals: dict[str, np.ndarray] = field(repr=False)
+
+    def summary(self) -> dict:
+        s = self.signals
+        return {
+            **asdict(self.spec),
+            "success": self.success,
+            "failure_time": None if np.isnan(self.failure_time) else self.failure_time,
+            "failure_reason": self.failure_reason,
+            "ticks": self.ticks,
+            "simulated_s": self.ticks * 0.005,
+            "wall_s": round(self.wall_time, 3),
+            "max_platform_tilt_deg": float(np.degrees(np.abs(s["platform_pose"][:, 3:5]).max())),
+            "max_flip_deg": float(np.degrees(np.abs(s["flip"]).max())),
+            "min_support_margin_m": float(np.nanmin(s["support_margin"])),
+            "impacts": int(np.count_nonzero(np.diff(s["impact"].astype(int)) == 1)),
+        }
+
+    def save(self, out_dir: Path) -> Path:
+        """Write `<out>/episode_<seed>.npz` (every tick) and a JSON summary beside it."""
+        out_dir.mkdir(parents=True, exist_ok=True)
+        path = out_dir / f"episode_{self.spec.seed:06d}.npz"
+        np.savez_compressed(path, **self.signals)
+        path.with_suffix(".json").write_text(json.dumps(self.summary(), indent=2))
+        return path
+
+
+def run_standing_episode(
+    spec: EpisodeSpec,
+    plant: PybulletPlant | None = None,
+    on_tick: Callable[[int, int], None] | None = None,
+) -> EpisodeResult:
+    """Run the fixed-posture episode; `on_tick(k, n)` reports progress."""
+    spec.validate()
+    own_plant = plant is None
+    plant = plant or PybulletPlant(PlantConfig(sensor_noise=spec.sensor_noise))
+    dt = plant.config.control_dt
+    rngs = episode_rngs(spec.seed)
+    impacts = ImpactConfig(kind=spec.impact) if spec.impact else None
+    traj = generate_motion(spec.preset, rngs["platform"], spec.duration, dt, impacts)
+    n = len(traj.t) - 1
+    rec = {
+        "t": np.zeros(n + 1),
+        "joint_pos": np.zeros((n + 1, 12)),
+        "gyro": np.zeros((n + 1, 3)),
+        "accel": np.zeros((n + 1, 3)),
+        "ft": np.zeros((n + 1, 2, 6)),
+        "com": np.zeros((n + 1, 3)),
+        "zmp": np.zeros((n + 1, 3)),
+        "flip": np.zeros((n + 1, 2)),
+        "support_margin": np.zeros(n + 1),
+        "failed": np.zeros(n + 1, dtype=bool),
+    }
+    start = time.perf_counter()
+    try:
+        reading = plant.reset(rngs["sensors"], platform_pose=traj.pose[0])
+        posture = plant.nominal_posture
+        k = 0
+        while True:
+            truth = plant.truth
+            rec["t"][k] = reading.sim_time
+            rec["joint_pos"][k] = reading.joint_pos
+            rec["gyro"][k] = reading.gyro
+            rec["accel"][k] = reading.accel
+            rec["ft"][k] = reading.ft
+            rec["com"][k] = truth.com
+            rec["zmp"][k] = truth.zmp
+            rec["flip"][k] = truth.flip
+            rec["support_margin"][k] = truth.support_margin
+            rec["failed"][k] = truth.failed
+            if k == n or (truth.failed and spec.stop_on_failure):
+                break
+            reading = plant.step(
+                posture, None, traj.pose[k + 1], traj.vel[k + 1], traj.acc[k + 1], traj.push[k]
+            )
+            k += 1
+            if on_tick is not None:
+                on_tick(k, n)
+        truth = plant.truth
+    finally:
+        if own_plant:
+            plant.close()
+    wall = time.perf_counter() - start
+    signals = {key: v[: k + 1] for key, v in rec.items()}
+    signals.update(
+        platform_pose=traj.pose[: k + 1],
+        platform_vel=traj.vel[: k + 1],
+        impact=traj.impact[: k + 1],
+        push=traj.push[: k + 1],
+    )
+    return EpisodeResult(
+        spec, not truth.failed, truth.failure_time, truth.failure_reason, k, wall, signals
+    )

@@ -1,0 +1,276 @@
+"""Seeded random amplitude-limited platform motion (DESIGN.md section 4).
+
+Each moving axis independently runs rest-to-rest moves to random targets uniform in [-A, A].
+A move is cycloidal, x = x0 + D (s - sin(2 pi s) / (2 pi)), s = t / T, so velocity and
+acceleration start and end at 0 and acceleration is continuous. Its duration T is chosen so the
+peak velocity 2|D|/T and peak acceleration 2 pi |D| / T^2 are at most a random fraction of the
+limits, and moves are separated by random dwells. The limits therefore hold at every sample by
+construction (the profile is monotone between two targets inside the amplitude), and velocity and
+acceleration are the exact derivatives of the pose, which the contacts in the plant depend on.
+
+Limits apply to the pose coordinates, i.e. to Euler-angle rates for the angles. For the physics
+plant use `euler_rates_to_angular_velocity` to get the world angular velocity.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from platform_sim.impacts import ImpactConfig, ImpactSchedule, apply_impacts, draw_schedule
+from platform_sim.presets import PlatformPreset, get_preset
+
+TWO_PI = 2.0 * np.pi
+MIN_MOVE_TIME = 0.2  # s; keeps tiny moves from becoming sub-sample blips
+_BATCH = 64  # moves drawn per batch; fixed, so a longer run extends a shorter one (same seed)
+
+
+@dataclass(frozen=True)
+class PlatformState:
+    """The platform at one sample: pose [x, y, z, θ1, θ2, θ3] and its derivatives (SI)."""
+
+    k: int
+    t: float
+    pose: np.ndarray
+    vel: np.ndarray
+    acc: np.ndarray
+    impact: bool
+    push: np.ndarray
+
+    @property
+    def angular_velocity(self) -> np.ndarray:
+        """World-frame angular velocity ω, rad/s (what pybullet's resetBaseVelocity wants)."""
+        return euler_rates_to_angular_velocity(self.pose[3:], self.vel[3:])
+
+    @property
+    def angular_acceleration(self) -> np.ndarray:
+        """World-frame angular acceleration dω/dt, rad/s²."""
+        return euler_rates_to_angular_acceleration(self.pose[3:], self.vel[3:], self.acc[3:])
+
+    @property
+    def quaternion_xyzw(self) -> np.ndarray:
+        """Orientation as a (x, y, z, w) quaternion, pybullet's and scipy's order."""
+        return euler_to_quaternion(self.pose[3:])
+
+
+@dataclass
+class PlatformTrajectory:
+    """A sampled platform trajectory; arrays share the sample axis N."""
+
+    t: np.ndarray  # (N,) s
+    pose: np.ndarray  # (N, 6) m, rad
+    vel: np.ndarray  # (N, 6) m/s, rad/s (Euler-angle rates)
+    acc: np.ndarray  # (N, 6) m/s², rad/s²
+    impact: np.ndarray  # (N,) int8, 1 while an impact is active
+    push: np.ndarray  # (N, 3) torso push force, world frame, N
+    dt: float
+    impact_times: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (M,) start times, s
+
+    def __len__(self) -> int:
+        return self.t.size
+
+    def at(self, k: int) -> PlatformState:
+        """The state at sample k (IndexError outside the trajectory)."""
+        if not 0 <= k < self.t.size:
+            raise IndexError(f"sample {k} outside trajectory of {self.t.size} samples")
+        return PlatformState(
+            int(k),
+            float(self.t[k]),
+            self.pose[k].copy(),
+            self.vel[k].copy(),
+            self.acc[k].copy(),
+            bool(self.impact[k]),
+            self.push[k].copy(),
+        )
+
+    def angular_velocity(self) -> np.ndarray:
+        """World-frame angular velocity for all samples, (N, 3)."""
+        return euler_rates_to_angular_velocity(self.pose[:, 3:], self.vel[:, 3:])
+
+    def angular_acceleration(self) -> np.ndarray:
+        """World-frame angular acceleration for all samples, (N, 3)."""
+        return euler_rates_to_angular_acceleration(
+            self.pose[:, 3:], self.vel[:, 3:], self.acc[:, 3:]
+        )
+
+
+def euler_rates_to_angular_velocity(angles: np.ndarray, rates: np.ndarray) -> np.ndarray:
+    """World-frame ω from 3-2-1 Euler angles [θ1, θ2, θ3] (R = Rz(θ3) Ry(θ2) Rx(θ1)) and rates.
+
+    ω = θ3' e_z + θ2' Rz e_y + θ1' Rz Ry e_x. Works on (..., 3) arrays.
+    """
+    angles, rates = np.asarray(angles, dtype=float), np.asarray(rates, dtype=float)
+    th, ps = angles[..., 1], angles[..., 2]
+    d1, d2, d3 = rates[..., 0], rates[..., 1], rates[..., 2]
+    cth, sth, cps, sps = np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
+    return np.stack((d1 * cps * cth - d2 * sps, d1 * sps * cth + d2 * cps, d3 - d1 * sth), axis=-1)
+
+
+def euler_rates_to_angular_acceleration(
+    angles: np.ndarray, rates: np.ndarray, accelerations: np.ndarray
+) -> np.ndarray:
+    """World-frame dω/dt from 3-2-1 Euler angles, their rates and accelerations, (..., 3).
+
+    The exact time derivative of `euler_rates_to_angular_velocity`: E(q) q'' + dE/dt q'.
+    """
+    angles, rates = np.asarray(angles, dtype=float), np.asarray(rates, dtype=float)
+    accelerations = np.asarray(accelerations, dtype=float)
+    th, ps = angles[..., 1], angles[..., 2]
+    d1, d2, d3 = rates[..., 0], rates[..., 1], rates[..., 2]
+    cth, sth, cps, sps = np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
+    e_qdd = euler_rates_to_angular_velocity(angles, accelerations)
+    edot_qd = np.stack(
+        (
+            -d1 * (sps * d3 * cth + cps * sth * d2) - d2 * cps * d3,
+            d1 * (cps * d3 * cth - sps * sth * d2) - d2 * sps * d3,
+            -d1 * cth * d2,
+        ),
+        axis=-1,
+    )
+    return e_qdd + edot_qd
+
+
+def euler_to_quaternion(angles: np.ndarray) -> np.ndarray:
+    """(x, y, z, w) quaternion(s) of 3-2-1 Euler angles [θ1, θ2, θ3], shape (..., 4)."""
+    angles = np.asarray(angles, dtype=float)
+    return Rotation.from_euler("ZYX", angles[..., ::-1]).as_quat()
+
+
+def _axis_moves(
+    rng: np.random.Generator,
+    amp: float,
+    vmax: float,
+    amax: float,
+    dwell: tuple[float, float],
+    frac: tuple[float, float],
+    t_end: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Start time, duration, start position and target of each move of one axis.
+
+    A leading zero-length "move" at t = 0 holds the axis at 0 until the first real move.
+    """
+    starts, durations, origins, targets = [np.zeros(1)], [np.ones(1)], [np.zeros(1)], [np.zeros(1)]
+    t_next, x = rng.uniform(*dwell), 0.0
+    while t_next <= t_end:
+        goal = rng.uniform(-amp, amp, _BATCH)
+        fv = rng.uniform(*frac, _BATCH)
+        fa = rng.uniform(*frac, _BATCH)
+        rest = rng.uniform(*dwell, _BATCH)
+        x0 = np.concatenate(([x], goal[:-1]))
+        dist = np.abs(goal - x0)
+        T = np.maximum.reduce(
+            [
+                2.0 * dist / (fv * vmax),
+                np.sqrt(TWO_PI * dist / (fa * amax)),
+                np.full(_BATCH, MIN_MOVE_TIME),
+            ]
+        )
+        period = T + rest
+        t0 = t_next + np.concatenate(([0.0], np.cumsum(period[:-1])))
+        starts.append(t0)
+        durations.append(T)
+        origins.append(x0)
+        targets.append(goal)
+        t_next, x = t0[-1] + period[-1], goal[-1]
+    return tuple(np.concatenate(a) for a in (starts, durations, origins, targets))
+
+
+def _sample_axis(
+    t: np.ndarray, moves: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Evaluate the piecewise cycloidal profile of one axis at all sample times."""
+    t0, T, x0, goal = moves
+    seg = np.searchsorted(t0, t, side="right") - 1
+    since = t - t0[seg]
+    pos = goal[seg]  # dwelling at the target unless inside the move
+    vel = np.zeros_like(t)
+    acc = np.zeros_like(t)
+    m = np.flatnonzero(since < T[seg])
+    sm = seg[m]
+    s = since[m] / T[sm]
+    dist = goal[sm] - x0[sm]
+    arg = TWO_PI * s
+    pos[m] = x0[sm] + dist * (s - np.sin(arg) / TWO_PI)
+    vel[m] = dist / T[sm] * (1.0 - np.cos(arg))
+    acc[m] = TWO_PI * dist / T[sm] ** 2 * np.sin(arg)
+    return pos, vel, acc
+
+
+def _resolve(preset: PlatformPreset | str) -> PlatformPreset:
+    return get_preset(preset) if isinstance(preset, str) else preset
+
+
+def generate_motion(
+    preset: PlatformPreset | str,
+    rng: np.random.Generator,
+    duration: float,
+    dt: float = 0.001,
+    impacts: ImpactConfig | None = None,
+) -> PlatformTrajectory:
+    """Sample a random platform trajectory on t = 0, dt, ..., duration.
+
+    Randomness comes only from `rng`: it spawns one child for the motion (one grandchild per
+    axis) and one for the impacts, so switching impacts on does not change the motion. Spawning
+    advances `rng`, so pass a fresh generator from the seed for a reproducible trajectory.
+    """
+    preset = _resolve(preset)
+    if not (np.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be a positive number of seconds, got {duration}")
+    if not (np.isfinite(dt) and 0 < dt <= duration):
+        raise ValueError(f"dt must be in (0, duration], got {dt}")
+    n = int(np.floor(duration / dt + 1e-9)) + 1
+    t = np.arange(n) * dt
+    motion_rng, impact_rng = rng.spawn(2)
+    axis_rngs = motion_rng.spawn(6)
+
+    pose, vel, acc = np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 6))
+    for i in preset.moving_axes:
+        moves = _axis_moves(
+            axis_rngs[i],
+            preset.amplitude[i],
+            preset.max_vel[i],
+            preset.max_acc[i],
+            preset.dwell,
+            preset.speed_fraction,
+            t[-1],
+        )
+        pose[:, i], vel[:, i], acc[:, i] = _sample_axis(t, moves)
+
+    if impacts is None:
+        schedule = ImpactSchedule(np.zeros(0), np.zeros(0, int), np.zeros(0), np.zeros(0))
+        impact, push = np.zeros(n, dtype=np.int8), np.zeros((n, 3))
+    else:
+        schedule = draw_schedule(impacts, impact_rng, t[-1])
+        impact, push = apply_impacts(impacts, schedule, t, pose, vel, acc)
+    return PlatformTrajectory(t, pose, vel, acc, impact, push, dt, schedule.times)
+
+
+class PlatformMotion:
+    """A pregenerated platform trajectory served sample by sample (streaming use in a node)."""
+
+    def __init__(
+        self,
+        preset: PlatformPreset | str,
+        seed: int | np.random.SeedSequence | np.random.Generator,
+        duration: float,
+        dt: float = 0.001,
+        impacts: ImpactConfig | None = None,
+    ) -> None:
+        rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        self.preset = _resolve(preset)
+        self.impacts = impacts
+        self.dt = dt
+        self.trajectory = generate_motion(self.preset, rng, duration, dt, impacts)
+
+    def __len__(self) -> int:
+        return len(self.trajectory)
+
+    @property
+    def n_samples(self) -> int:
+        return len(self.trajectory)
+
+    def state(self, k: int) -> PlatformState:
+        """State at sample k, i.e. at time k * dt."""
+        return self.trajectory.at(k)

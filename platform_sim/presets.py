@@ -1,0 +1,157 @@
+"""Amplitude, velocity and acceleration limits of the training platform (DESIGN.md section 4).
+
+Axes are ordered like the pose X_P = [x, y, z, θ1, θ2, θ3] (metres, radians). Limits are
+symmetric (±) and apply per axis to the pose coordinate and its time derivatives; for the angles
+that is the Euler-angle rate, which is how the platform's actuators are specified in the paper.
+An axis whose amplitude is 0 does not move at all.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+AXIS_NAMES: tuple[str, ...] = ("x", "y", "z", "roll", "pitch", "yaw")
+ROLL, PITCH = 3, 4
+
+
+def _frozen_vector(value: Any, name: str) -> np.ndarray:
+    vec = np.array(value, dtype=np.float64)  # always a private copy
+    if vec.shape != (6,):
+        raise ValueError(f"{name} must have 6 entries (x, y, z, roll, pitch, yaw), got {vec.shape}")
+    if not np.all(np.isfinite(vec)) or np.any(vec < 0):
+        raise ValueError(f"{name} must be finite and >= 0, got {vec}")
+    vec.setflags(write=False)
+    return vec
+
+
+@dataclass(frozen=True, eq=False)
+class PlatformPreset:
+    """Per-axis limits of the random platform motion, SI units (m, rad, s).
+
+    `speed_fraction` is the range from which each move draws the fraction of the velocity and
+    acceleration limits it may use, so that moves differ in speed and not all hit the limits.
+    """
+
+    name: str
+    description: str
+    amplitude: np.ndarray
+    max_vel: np.ndarray
+    max_acc: np.ndarray
+    dwell: tuple[float, float] = (0.0, 1.0)
+    speed_fraction: tuple[float, float] = field(default=(0.4, 1.0))
+
+    def __post_init__(self) -> None:
+        for key in ("amplitude", "max_vel", "max_acc"):
+            object.__setattr__(self, key, _frozen_vector(getattr(self, key), key))
+        moving = self.amplitude > 0
+        if np.any(moving & ((self.max_vel <= 0) | (self.max_acc <= 0))):
+            raise ValueError(
+                f"preset {self.name!r}: a moving axis needs max_vel > 0 and max_acc > 0"
+            )
+        lo, hi = (float(v) for v in self.dwell)
+        if not (0.0 <= lo <= hi and np.isfinite(hi)):
+            raise ValueError(f"preset {self.name!r}: dwell must be 0 <= lo <= hi, got {self.dwell}")
+        object.__setattr__(self, "dwell", (lo, hi))
+        flo, fhi = (float(v) for v in self.speed_fraction)
+        if not (0.0 < flo <= fhi <= 1.0):
+            raise ValueError(
+                f"preset {self.name!r}: speed_fraction must be 0 < lo <= hi <= 1, "
+                f"got {self.speed_fraction}"
+            )
+        object.__setattr__(self, "speed_fraction", (flo, fhi))
+
+    @property
+    def moving_axes(self) -> np.ndarray:
+        """Indices of the axes with a non-zero amplitude."""
+        return np.flatnonzero(self.amplitude > 0)
+
+    @classmethod
+    def tilt(
+        cls,
+        name: str,
+        description: str,
+        amplitude_deg: float,
+        max_vel_deg: float,
+        max_acc_deg: float,
+        dwell: tuple[float, float] = (0.0, 1.0),
+        axes: tuple[int, ...] = (ROLL, PITCH),
+    ) -> PlatformPreset:
+        """A preset that tilts the given angle axes (default roll and pitch), limits in degrees."""
+        amp, vel, acc = np.zeros(6), np.zeros(6), np.zeros(6)
+        idx = list(axes)
+        if any(i not in (3, 4, 5) for i in idx):
+            raise ValueError(f"tilt axes must be angle axes 3..5, got {axes}")
+        amp[idx] = np.deg2rad(amplitude_deg)
+        vel[idx] = np.deg2rad(max_vel_deg)
+        acc[idx] = np.deg2rad(max_acc_deg)
+        return cls(name, description, amp, vel, acc, dwell)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain-Python form, for recording properties and TOML-like configs."""
+        return {
+            "name": self.name,
+            "description": self.description,
+            "amplitude": self.amplitude.tolist(),
+            "max_vel": self.max_vel.tolist(),
+            "max_acc": self.max_acc.tolist(),
+            "dwell": list(self.dwell),
+            "speed_fraction": list(self.speed_fraction),
+        }
+
+
+def _table9(row: int, amp: float, vel: float, acc: float) -> PlatformPreset:
+    return PlatformPreset.tilt(
+        f"table9-row{row}",
+        f"Table 9 row {row}: roll and pitch ±{amp:g}°, ±{vel:g}°/s, ±{acc:g}°/s² "
+        "(2-DOF experiment platform).",
+        amp,
+        vel,
+        acc,
+    )
+
+
+PRESETS: dict[str, PlatformPreset] = {
+    p.name: p
+    for p in (
+        PlatformPreset(
+            "static",
+            "Platform at rest (no motion).",
+            np.zeros(6),
+            np.zeros(6),
+            np.zeros(6),
+            (0.0, 0.0),
+        ),
+        PlatformPreset.tilt(
+            "sim-tilt",
+            "Section 5.1 simulation protocol: sagittal and lateral tilt ±25°. The paper gives no "
+            "rate limits; ±30°/s and ±60°/s² are our choice.",
+            25.0,
+            30.0,
+            60.0,
+        ),
+        PlatformPreset.tilt(
+            "platform-2dof",
+            "Section 4.2 2-DOF experiment platform: roll and pitch ±20°, ±40°/s, ±60°/s².",
+            20.0,
+            40.0,
+            60.0,
+        ),
+        _table9(1, 7, 10, 20),
+        _table9(2, 14, 15, 30),
+        _table9(3, 20, 20, 40),
+        _table9(4, 20, 25, 60),
+    )
+}
+
+
+def get_preset(name: str) -> PlatformPreset:
+    """Look a preset up by name; the error lists the valid names."""
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise ValueError(
+            f"unknown platform preset {name!r}; valid presets: {', '.join(PRESETS)}"
+        ) from None

@@ -1,0 +1,540 @@
+"""The simulated robot plant: GoRoBoT-II in pybullet standing on the moving training platform.
+
+One control tick is 5 ms of physics in 1 ms steps. The platform is a mass-0 body whose pose AND
+velocity are set every physics step (with the pose alone, contacts do not see it move). Joints are
+position servos with torque limits. The plant publishes sensor readings (what real hardware would
+give, with switchable noise) and, on its own channel, ground truth for evaluation only.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+import pybullet as pb
+from pybullet_utils.bullet_client import BulletClient
+
+from platform_sim.motion import euler_rates_to_angular_velocity, euler_to_quaternion
+from robot_io.contact import (
+    euler321_matrix,
+    flip_angles,
+    polygon_margin,
+    support_polygon,
+    zmp_from_wrenches,
+)
+from robot_io.kinematics import RobotKinematics, standing_posture
+from robot_io.robot_model import (
+    BASE_LINK,
+    JOINT_NAMES,
+    LEGS,
+    SOLE_JOINTS,
+    RobotParams,
+    load_params,
+    urdf_path,
+)
+
+log = logging.getLogger(__name__)
+
+FAILURE_NONE, FAILURE_FLIP, FAILURE_LINK_CONTACT, FAILURE_NO_CONTACT = 0, 1, 2, 3
+FAILURE_REASONS = {
+    FAILURE_NONE: "",
+    FAILURE_FLIP: "flip angle over 45 deg",
+    FAILURE_LINK_CONTACT: "non-sole link touched the platform",
+    FAILURE_NO_CONTACT: "robot left the platform",
+}
+FLIP_LIMIT = np.radians(45.0)
+AIRBORNE_LIMIT_S = 0.1
+
+
+@dataclass
+class PlantConfig:
+    """Physics and sensor settings of the simulated plant (all with defaults)."""
+
+    physics_dt: float = 0.001
+    control_dt: float = 0.005
+    solver_iterations: int = 50
+    sensor_noise: bool = True
+    friction: float = 1.0
+    platform_size: tuple[float, float, float] = (1.6, 1.6, 0.05)
+    settle_time: float = 0.3  # s of physics at reset with the platform at rest, before tick 0
+    stance: tuple[str, ...] = ("L", "R")
+
+    @property
+    def substeps(self) -> int:
+        n = round(self.control_dt / self.physics_dt)
+        if n < 1 or abs(n * self.physics_dt - self.control_dt) > 1e-12:
+            raise ValueError("control_dt must be a whole multiple of physics_dt")
+        return n
+
+
+@dataclass
+class SensorReading:
+    """What the robot's own sensors report at one tick (no ground truth in here)."""
+
+    tick: int
+    sim_time: float
+    joint_pos: np.ndarray  # (12,) encoders, rad
+    gyro: np.ndarray  # (3,) torso frame, rad/s
+    accel: np.ndarray  # (3,) torso frame specific force, m/s²
+    ft: np.ndarray  # (2, 6) per leg L, R: force, torque on the foot at the sole frame (sole axes)
+
+
+@dataclass
+class GroundTruth:
+    """Simulator state for evaluation and tests; never an input to the stabilizer."""
+
+    tick: int
+    sim_time: float
+    base_pos: np.ndarray  # torso link origin, world
+    base_quat: np.ndarray  # (x, y, z, w)
+    base_lin_vel: np.ndarray  # torso origin velocity, world
+    base_ang_vel: np.ndarray  # world
+    joint_pos: np.ndarray
+    joint_vel: np.ndarray
+    joint_torque: np.ndarray
+    com: np.ndarray
+    com_vel: np.ndarray
+    zmp: np.ndarray  # world, from contact points averaged over the tick
+    normal_force: float
+    flip: np.ndarray  # θ_S1, θ_S2
+    support_margin: float  # ZMP distance inside the support zone (< 0: outside)
+    failed: bool
+    failure_code: int
+    failure_time: float = float("nan")
+    sole_pos: np.ndarray = field(default_factory=lambda: np.zeros((2, 3)))
+    sole_rot: np.ndarray = field(default_factory=lambda: np.tile(np.eye(3), (2, 1, 1)))
+
+    @property
+    def failure_reason(self) -> str:
+        return FAILURE_REASONS[self.failure_code]
+
+
+def _quintic_weights(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Quintic Hermite weights for pose and its s-derivative at s = i/n, i = 0..n-1.
+
+    Columns multiply [p0, v0·T, a0·T², p1, v1·T, a1·T²]; matching pose, velocity and acceleration
+    at both tick boundaries keeps the platform's velocity the exact derivative of its pose.
+    """
+    s = np.arange(n) / n
+    basis = np.array(
+        [
+            [1, 0, 0, -10, 15, -6],
+            [0, 1, 0, -6, 8, -3],
+            [0, 0, 0.5, -1.5, 1.5, -0.5],
+            [0, 0, 0, 10, -15, 6],
+            [0, 0, 0, -4, 7, -3],
+            [0, 0, 0, 0.5, -1, 0.5],
+        ]
+    )  # coefficients of s^0..s^5
+    powers = s[:, None] ** np.arange(6)
+    dpowers = np.zeros_like(powers)
+    dpowers[:, 1:] = powers[:, :-1] * np.arange(1, 6)
+    return powers @ basis.T, dpowers @ basis.T
+
+
+class PybulletPlant:
+    """The robot on the platform in its own pybullet instance (DIRECT mode, no GUI)."""
+
+    def __init__(
+        self,
+        config: PlantConfig | None = None,
+        params: RobotParams | None = None,
+    ) -> None:
+        self.config = config or PlantConfig()
+        self.params = params or load_params()
+        self.kin = RobotKinematics(self.params)
+        self.nominal_posture = standing_posture(self.kin)
+        n = self.config.substeps
+        self._w_pose, self._w_dpose = _quintic_weights(n)
+        self._client = BulletClient(connection_mode=pb.DIRECT)
+        self._build_world()
+        self.tick = 0
+        self.truth: GroundTruth | None = None
+
+    # ------------------------------------------------------------------------------ world
+
+    def _build_world(self) -> None:
+        c, cfg = self._client, self.config
+        c.resetSimulation()
+        c.setGravity(0, 0, -self.params.gravity)
+        c.setPhysicsEngineParameter(
+            fixedTimeStep=cfg.physics_dt, numSolverIterations=cfg.solver_iterations, numSubSteps=0
+        )
+        sx, sy, sz = cfg.platform_size
+        col = c.createCollisionShape(
+            pb.GEOM_BOX,
+            halfExtents=[sx / 2, sy / 2, sz / 2],
+            collisionFramePosition=[0, 0, -sz / 2],
+        )
+        vis = c.createVisualShape(
+            pb.GEOM_BOX,
+            halfExtents=[sx / 2, sy / 2, sz / 2],
+            visualFramePosition=[0, 0, -sz / 2],
+            rgbaColor=[0.55, 0.5, 0.45, 1],
+        )
+        # The platform frame O_P is the centre of its top surface (the pivot of the tilt).
+        self.platform_id = c.createMultiBody(0.0, col, vis, [0, 0, 0])
+        c.changeDynamics(self.platform_id, -1, lateralFriction=cfg.friction)
+        self.robot_id = c.loadURDF(
+            str(urdf_path()),
+            flags=pb.URDF_USE_INERTIA_FROM_FILE,
+            useFixedBase=False,
+        )
+        names = {
+            c.getJointInfo(self.robot_id, j)[1].decode(): j
+            for j in range(c.getNumJoints(self.robot_id))
+        }
+        self.joint_ids = [names[n] for n in JOINT_NAMES]
+        self.sole_ids = [names[SOLE_JOINTS[leg]] for leg in LEGS]  # joint index = link index
+        self._sole_set = set(self.sole_ids)
+        self.link_ids = list(names.values())
+        for j in self.sole_ids:
+            c.enableJointForceTorqueSensor(self.robot_id, j, True)
+            c.changeDynamics(self.robot_id, j, lateralFriction=cfg.friction)
+        # Disable pybullet's default velocity motors so only our servo commands act.
+        c.setJointMotorControlArray(
+            self.robot_id, self.joint_ids, pb.VELOCITY_CONTROL, forces=[0.0] * len(JOINT_NAMES)
+        )
+        self._base_com_local = np.array(c.getDynamicsInfo(self.robot_id, -1)[3])
+        self.torso_mass = c.getDynamicsInfo(self.robot_id, -1)[0]
+
+    def close(self) -> None:
+        if self._client is not None:
+            self._client.disconnect()
+            self._client = None
+
+    def __enter__(self) -> PybulletPlant:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------------------ reset
+
+    def reset(
+        self,
+        seed: int | np.random.Generator,
+        platform_pose: np.ndarray | None = None,
+        posture: np.ndarray | None = None,
+        stance: tuple[str, ...] | None = None,
+    ) -> SensorReading:
+        """Put the robot in `posture` with its soles flat on the platform, settle, and start.
+
+        The seed (or a generator handed down from the episode seed) drives the sensor noise and
+        biases.
+        """
+        cfg, c = self.config, self._client
+        self.stance = tuple(stance or cfg.stance)
+        if not set(self.stance) <= set(LEGS) or not self.stance:
+            raise ValueError(f"stance must be a non-empty subset of {LEGS}, got {self.stance}")
+        self._rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        sens = self.params.raw["sensors"]
+        self._gyro_bias = self._rng.normal(0, sens["gyro_bias_sigma"], 3)
+        self._accel_bias = self._rng.normal(0, sens["accel_bias_sigma"], 3)
+        if not cfg.sensor_noise:
+            self._gyro_bias[:] = 0
+            self._accel_bias[:] = 0
+        pose = np.zeros(6) if platform_pose is None else np.asarray(platform_pose, float)
+        joints = self.nominal_posture if posture is None else np.asarray(posture, float)
+        self._set_platform(pose, np.zeros(6))
+        self._place_robot(pose, joints)
+        self._command_pos = joints.copy()
+        self._command_vel = np.zeros(len(JOINT_NAMES))
+        self._apply_command()
+        self._platform_prev = (pose.copy(), np.zeros(6), np.zeros(6))
+        for _ in range(round(cfg.settle_time / cfg.physics_dt)):
+            c.stepSimulation()
+        self.tick = 0
+        self.sim_time = 0.0
+        self._failure_code = FAILURE_NONE
+        self._failure_time = float("nan")
+        self._airborne_ticks = 0
+        self._push = np.zeros(3)
+        self._prev_imu_vel = self._imu_velocity()
+        self._nominal_corners = self._stance_corners_platform()
+        ft_sum, zmp_acc = self._physics_step_readings()
+        return self._finish_tick(ft_sum, zmp_acc, nsteps=1, dt_vel=cfg.physics_dt)
+
+    def _place_robot(self, platform_pose: np.ndarray, joints: np.ndarray) -> None:
+        """Torso upright relative to the platform, midpoint of the soles on the platform pivot."""
+        c, kin = self._client, self.kin
+        q0 = kin.configuration(np.zeros(3), np.array([0, 0, 0, 1.0]), joints)
+        soles = kin.sole_poses(q0)
+        mid = 0.5 * (soles["L"].translation + soles["R"].translation)
+        rot_p = euler321_matrix(platform_pose[3:])
+        origin = platform_pose[:3] + rot_p @ (-mid)
+        quat = euler_to_quaternion(platform_pose[3:])
+        c.resetBasePositionAndOrientation(
+            self.robot_id, (origin + rot_p @ self._base_com_local).tolist(), quat.tolist()
+        )
+        c.resetBaseVelocity(self.robot_id, [0, 0, 0], [0, 0, 0])
+        for j, a in zip(self.joint_ids, joints, strict=True):
+            c.resetJointState(self.robot_id, j, float(a), 0.0)
+
+    # ------------------------------------------------------------------------------ stepping
+
+    def set_stance(self, stance: tuple[str, ...]) -> None:
+        """Change which soles form the support zone (e.g. a foot lifted or landed)."""
+        if not set(stance) <= set(LEGS) or not stance:
+            raise ValueError(f"stance must be a non-empty subset of {LEGS}, got {stance}")
+        self.stance = tuple(stance)
+        self._nominal_corners = self._stance_corners_platform()
+
+    def step(
+        self,
+        joint_pos: np.ndarray,
+        joint_vel: np.ndarray | None,
+        platform_pose: np.ndarray,
+        platform_vel: np.ndarray,
+        platform_acc: np.ndarray,
+        push: np.ndarray | None = None,
+    ) -> SensorReading:
+        """Advance one control tick: servo to the command while the platform moves to tick k+1.
+
+        `platform_*` is the platform state at the END of this tick; the pose in between is the
+        quintic through both ends, so velocity stays the exact derivative of the pose.
+        """
+        cmd = np.asarray(joint_pos, float)
+        if cmd.shape != (len(JOINT_NAMES),) or not np.all(np.isfinite(cmd)):
+            raise ValueError("joint position command must be 12 finite values")
+        self._command_pos = np.clip(cmd, self.params.lower, self.params.upper)
+        if joint_vel is None:
+            self._command_vel = np.zeros(len(JOINT_NAMES))
+        else:
+            vel = np.nan_to_num(np.asarray(joint_vel, float))
+            lim = self.params.max_velocity
+            self._command_vel = np.clip(vel, -lim, lim)
+        self._apply_command()
+        self._push = np.zeros(3) if push is None else np.asarray(push, float)
+        nxt = (
+            np.asarray(platform_pose, float),
+            np.asarray(platform_vel, float),
+            np.asarray(platform_acc, float),
+        )
+        poses, vels = self._platform_substeps(self._platform_prev, nxt)
+        ft_sum = np.zeros((2, 6))
+        zmp_acc = np.zeros(4)
+        for i in range(self.config.substeps):
+            self._set_platform(poses[i], vels[i])
+            ft, zc = self._physics_step_readings()
+            ft_sum += ft
+            zmp_acc += zc
+        self._platform_prev = nxt
+        self.tick += 1
+        self.sim_time = self.tick * self.config.control_dt
+        return self._finish_tick(ft_sum, zmp_acc, self.config.substeps, self.config.control_dt)
+
+    def _platform_substeps(self, prev, nxt) -> tuple[np.ndarray, np.ndarray]:
+        T = self.config.control_dt
+        stack = np.stack(
+            [prev[0], prev[1] * T, prev[2] * T * T, nxt[0], nxt[1] * T, nxt[2] * T * T]
+        )
+        return self._w_pose @ stack, (self._w_dpose @ stack) / T
+
+    def _set_platform(self, pose: np.ndarray, vel: np.ndarray) -> None:
+        c = self._client
+        quat = euler_to_quaternion(pose[3:])
+        omega = euler_rates_to_angular_velocity(pose[3:], vel[3:])
+        c.resetBasePositionAndOrientation(self.platform_id, pose[:3].tolist(), quat.tolist())
+        c.resetBaseVelocity(self.platform_id, vel[:3].tolist(), np.asarray(omega).tolist())
+        self._platform_pose = pose
+
+    def _apply_command(self) -> None:
+        n = len(JOINT_NAMES)
+        self._client.setJointMotorControlArray(
+            self.robot_id,
+            self.joint_ids,
+            pb.POSITION_CONTROL,
+            targetPositions=self._command_pos.tolist(),
+            targetVelocities=self._command_vel.tolist(),
+            forces=self.params.max_torque.tolist(),
+            positionGains=[self.params.position_gain] * n,
+            velocityGains=[self.params.velocity_gain] * n,
+        )
+
+    def _physics_step_readings(self) -> tuple[np.ndarray, np.ndarray]:
+        """One physics step; returns the sole F/T readings and the contact ZMP accumulators."""
+        c = self._client
+        if np.any(self._push):
+            at = c.getBasePositionAndOrientation(self.robot_id)[0]
+            c.applyExternalForce(self.robot_id, -1, self._push.tolist(), at, pb.WORLD_FRAME)
+        c.stepSimulation()
+        states = c.getJointStates(self.robot_id, self.sole_ids)
+        # The sensor reports minus the external wrench on the child (sole) link; negate it to get
+        # the wrench the platform exerts on the foot.
+        ft = -np.array([s[2] for s in states])
+        acc = np.zeros(4)
+        bad = False
+        for cp in c.getContactPoints(self.robot_id, self.platform_id):
+            if cp[3] not in self._sole_set:
+                bad = True
+                continue
+            fn = cp[9]
+            acc[:3] += fn * np.asarray(cp[6])
+            acc[3] += fn
+        if bad and self._failure_code == FAILURE_NONE:
+            self._failure_code = FAILURE_LINK_CONTACT
+        return ft, acc
+
+    # ------------------------------------------------------------------------------ readings
+
+    def _imu_velocity(self) -> np.ndarray:
+        lin, ang = self._client.getBaseVelocity(self.robot_id)
+        _, quat = self._client.getBasePositionAndOrientation(self.robot_id)
+        rot = np.array(self._client.getMatrixFromQuaternion(quat)).reshape(3, 3)
+        imu_from_com = np.asarray(self.params.raw["torso"]["imu_offset"]) - self._base_com_local
+        return np.asarray(lin) + np.cross(ang, rot @ imu_from_com)
+
+    def _sole_poses_world(self) -> tuple[np.ndarray, np.ndarray]:
+        c = self._client
+        states = c.getLinkStates(self.robot_id, self.sole_ids)
+        pos = np.array([s[4] for s in states])
+        rot = np.array([c.getMatrixFromQuaternion(s[5]) for s in states]).reshape(-1, 3, 3)
+        return pos, rot
+
+    def _stance_corners_platform(self) -> np.ndarray:
+        pos, rot = self._sole_poses_world()
+        corners = self.params.sole_corners_local()
+        rot_p = euler321_matrix(self._platform_pose[3:])
+        out = []
+        for i, leg in enumerate(LEGS):
+            if leg in self.stance:
+                world = pos[i] + corners @ rot[i].T
+                out.append((world - self._platform_pose[:3]) @ rot_p)
+        return np.concatenate(out)
+
+    def _finish_tick(
+        self,
+        ft_sum: np.ndarray,
+        zmp_acc: np.ndarray,
+        nsteps: int,
+        dt_vel: float,
+        judge: bool = True,
+    ) -> SensorReading:
+        c, cfg, sens = self._client, self.config, self.params.raw["sensors"]
+        ft = ft_sum / nsteps
+        jstates = c.getJointStates(self.robot_id, self.joint_ids)
+        jpos = np.array([s[0] for s in jstates])
+        jvel = np.array([s[1] for s in jstates])
+        jtau = np.array([s[3] for s in jstates])
+        com_pos, quat = c.getBasePositionAndOrientation(self.robot_id)
+        lin, ang = c.getBaseVelocity(self.robot_id)
+        quat = np.asarray(quat)
+        rot = np.array(c.getMatrixFromQuaternion(quat)).reshape(3, 3)
+        ang = np.asarray(ang)
+        base_pos = np.asarray(com_pos) - rot @ self._base_com_local
+        base_vel = np.asarray(lin) - np.cross(ang, rot @ self._base_com_local)
+
+        # Sensors: encoders (quantised), IMU (noise + per-episode bias), sole F/T (noise).
+        noisy = cfg.sensor_noise
+        rng = self._rng
+        res = sens["encoder_resolution"]
+        enc = jpos + (rng.normal(0, sens["encoder_noise"], 12) if noisy else 0.0)
+        enc = np.round(enc / res) * res
+        imu_vel = self._imu_velocity()
+        accel_world = (imu_vel - self._prev_imu_vel) / dt_vel
+        self._prev_imu_vel = imu_vel
+        g = np.array([0, 0, -self.params.gravity])
+        gyro = rot.T @ ang + self._gyro_bias
+        accel = rot.T @ (accel_world - g) + self._accel_bias
+        ft_meas = ft.copy()
+        if noisy:
+            gyro += rng.normal(0, sens["gyro_noise"], 3)
+            accel += rng.normal(0, sens["accel_noise"], 3)
+            ft_meas[:, :3] += rng.normal(0, sens["ft_force_noise"], (2, 3))
+            ft_meas[:, 3:] += rng.normal(0, sens["ft_torque_noise"], (2, 3))
+
+        # Ground truth.
+        q = self.kin.configuration(base_pos, quat, jpos)
+        v = self.kin.velocity(quat, base_vel, ang, jvel)
+        com = pin.centerOfMass(self.kin.model, self.kin.data, q, v)
+        com_vel = self.kin.data.vcom[0].copy()
+        zmp = zmp_acc[:3] / zmp_acc[3] if zmp_acc[3] > 0 else np.full(3, np.nan)
+        sole_pos, sole_rot = self._sole_poses_world()
+        corners_now = self._stance_corners_platform()
+        flip = flip_angles(corners_now, self._nominal_corners)
+        polygon = support_polygon(self._nominal_corners[:, :2])
+        rot_p = euler321_matrix(self._platform_pose[3:])
+        if np.all(np.isfinite(zmp)):
+            zmp_plane = (zmp - self._platform_pose[:3]) @ rot_p
+            margin = polygon_margin(polygon, zmp_plane[:2])
+        else:
+            margin = float("nan")
+        if judge:
+            self._judge(flip, zmp_acc[3] > 0)
+        self.truth = GroundTruth(
+            tick=self.tick,
+            sim_time=self.sim_time,
+            base_pos=base_pos,
+            base_quat=quat,
+            base_lin_vel=base_vel,
+            base_ang_vel=ang,
+            joint_pos=jpos,
+            joint_vel=jvel,
+            joint_torque=jtau,
+            com=np.asarray(com).copy(),
+            com_vel=com_vel,
+            zmp=zmp,
+            normal_force=float(zmp_acc[3] / nsteps),
+            flip=flip,
+            support_margin=margin,
+            failed=self._failure_code != FAILURE_NONE,
+            failure_code=self._failure_code,
+            failure_time=self._failure_time,
+            sole_pos=sole_pos,
+            sole_rot=sole_rot,
+        )
+        return SensorReading(self.tick, self.sim_time, enc, gyro, accel, ft_meas)
+
+    def _judge(self, flip: np.ndarray, in_contact: bool) -> None:
+        """Failure: flip over 45°, a non-sole link on the platform, or airborne for 0.1 s."""
+        self._airborne_ticks = 0 if in_contact else self._airborne_ticks + 1
+        if self._failure_code == FAILURE_NONE:
+            if np.max(np.abs(flip)) > FLIP_LIMIT:
+                self._failure_code = FAILURE_FLIP
+            elif self._airborne_ticks * self.config.control_dt >= AIRBORNE_LIMIT_S:
+                self._failure_code = FAILURE_NO_CONTACT
+        if self._failure_code != FAILURE_NONE and np.isnan(self._failure_time):
+            self._failure_time = self.sim_time
+
+    def refresh_truth(self) -> GroundTruth:
+        """Recompute ground truth from the current simulator state without stepping.
+
+        For tools and tests that pose the robot by hand (e.g. tipped onto a sole edge).
+        """
+        self._finish_tick(np.zeros((2, 6)), np.zeros(4), 1, self.config.physics_dt, judge=False)
+        assert self.truth is not None
+        return self.truth
+
+    @property
+    def failed(self) -> bool:
+        return self._failure_code != FAILURE_NONE
+
+    def measured_zmp(self, reading: SensorReading) -> tuple[np.ndarray, float]:
+        """ZMP from the foot F/T readings, using the true sole poses (for tests and truth)."""
+        assert self.truth is not None
+        rot_p = euler321_matrix(self._platform_pose[3:])
+        return zmp_from_wrenches(
+            self.truth.sole_pos,
+            self.truth.sole_rot,
+            reading.ft,
+            self._platform_pose[:3],
+            rot_p[:, 2],
+        )
+
+    @property
+    def bullet(self) -> BulletClient:
+        """The underlying pybullet client, for tests and tools that add bodies."""
+        return self._client
+
+
+__all__ = [
+    "BASE_LINK",
+    "FAILURE_REASONS",
+    "GroundTruth",
+    "PlantConfig",
+    "PybulletPlant",
+    "SensorReading",
+]
