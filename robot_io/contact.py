@@ -42,33 +42,51 @@ def zmp_from_points(points: np.ndarray, normal_forces: np.ndarray) -> np.ndarray
     return (normal_forces[:, None] * points).sum(axis=0) / total
 
 
-def support_polygon(corners_plane_xy: np.ndarray) -> np.ndarray:
-    """Support zone: convex hull (counter-clockwise vertices, m×2) of the stance sole corners."""
-    hull = ConvexHull(corners_plane_xy)
-    return corners_plane_xy[hull.vertices]
+class SupportZone:
+    """The support zone: convex hull of the stance sole corners on the platform plane.
+
+    Built once per change of stance (the hull and its edge normals are cached), so the per-tick
+    question "how far inside is the ZMP" is one small matrix product.
+    """
+
+    def __init__(self, corners_plane_xy: np.ndarray) -> None:
+        hull = ConvexHull(corners_plane_xy)
+        self.vertices = corners_plane_xy[hull.vertices]  # counter-clockwise
+        edges = np.roll(self.vertices, -1, axis=0) - self.vertices
+        normals = np.stack([edges[:, 1], -edges[:, 0]], axis=1)  # outward for CCW
+        self._normals = normals / np.linalg.norm(normals, axis=1, keepdims=True)
+        self._offsets = (self._normals * self.vertices).sum(axis=1)
+        self.centre = self.vertices.mean(axis=0)
+
+    def margin(self, point_xy: np.ndarray) -> float:
+        """Signed distance to the boundary: > 0 inside, < 0 outside (exact inside)."""
+        return float(np.min(self._offsets - self._normals @ point_xy))
 
 
-def polygon_margin(polygon: np.ndarray, point_xy: np.ndarray) -> float:
-    """Signed distance of a point to a convex CCW polygon's boundary: > 0 inside, < 0 outside."""
-    edges = np.roll(polygon, -1, axis=0) - polygon
-    normals = np.stack([edges[:, 1], -edges[:, 0]], axis=1)  # outward for CCW
-    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-    dist_out = ((point_xy - polygon) * normals).sum(axis=1)
-    return float(-dist_out.max())
+def kabsch_rotation(current: np.ndarray, nominal: np.ndarray) -> np.ndarray:
+    """Rotation R minimising ‖(current − c̄) − R (nominal − n̄)‖ (proper, det = +1).
+
+    Same answer as scipy's Rotation.align_vectors on centred points (tested), at a fraction of
+    its per-call cost, which matters on the per-tick path.
+    """
+    a = current - current.mean(axis=0)
+    b = nominal - nominal.mean(axis=0)
+    u, _, vt = np.linalg.svd(a.T @ b)
+    d = np.sign(np.linalg.det(u @ vt))
+    return (u * np.array([1.0, 1.0, d])) @ vt
 
 
 def flip_angles(corners_now: np.ndarray, corners_nominal: np.ndarray) -> np.ndarray:
     """Flip angles (θ_S1 roll, θ_S2 pitch) of the stance soles, taken as one rigid body.
 
     Both point sets are in the platform frame; a Kabsch fit of the nominal contact corners onto
-    the current ones gives the rotation, whose 3-2-1 Euler roll and pitch are the flip angles.
-    Works for one or several stance feet alike.
+    the current ones gives the rotation R = Rz Ry Rx, whose 3-2-1 roll and pitch are the flip
+    angles. Works for one or several stance feet alike.
     """
-    a = corners_now - corners_now.mean(axis=0)
-    b = corners_nominal - corners_nominal.mean(axis=0)
-    rot, _ = Rotation.align_vectors(a, b)
-    yaw_pitch_roll = rot.as_euler("ZYX")
-    return np.array([yaw_pitch_roll[2], yaw_pitch_roll[1]])
+    r = kabsch_rotation(corners_now, corners_nominal)
+    pitch = np.arcsin(np.clip(-r[2, 0], -1.0, 1.0))
+    roll = np.arctan2(r[2, 1], r[2, 2])
+    return np.array([roll, pitch])
 
 
 def euler321_matrix(angles: np.ndarray) -> np.ndarray:

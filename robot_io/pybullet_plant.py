@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 import pinocchio as pin
@@ -18,10 +19,9 @@ from pybullet_utils.bullet_client import BulletClient
 
 from platform_sim.motion import euler_rates_to_angular_velocity, euler_to_quaternion
 from robot_io.contact import (
+    SupportZone,
     euler321_matrix,
     flip_angles,
-    polygon_margin,
-    support_polygon,
     zmp_from_wrenches,
 )
 from robot_io.kinematics import RobotKinematics, standing_posture
@@ -111,6 +111,13 @@ class GroundTruth:
         return FAILURE_REASONS[self.failure_code]
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """3-vector cross product without np.cross's per-call overhead (hot path)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
 def _quintic_weights(n: int) -> tuple[np.ndarray, np.ndarray]:
     """Quintic Hermite weights for pose and its s-derivative at s = i/n, i = 0..n-1.
 
@@ -198,6 +205,15 @@ class PybulletPlant:
             self.robot_id, self.joint_ids, pb.VELOCITY_CONTROL, forces=[0.0] * len(JOINT_NAMES)
         )
         self._base_com_local = np.array(c.getDynamicsInfo(self.robot_id, -1)[3])
+        # Hot-path calls bound once: BulletClient's attribute lookup costs ~1 µs per call.
+        cid = c._client
+        self._pb_step = partial(pb.stepSimulation, physicsClientId=cid)
+        self._pb_joint_states = partial(pb.getJointStates, physicsClientId=cid)
+        self._pb_contacts = partial(pb.getContactPoints, physicsClientId=cid)
+        self._pb_reset_pose = partial(pb.resetBasePositionAndOrientation, physicsClientId=cid)
+        self._pb_reset_vel = partial(pb.resetBaseVelocity, physicsClientId=cid)
+        self._sole_corners = self.params.sole_corners_local()
+        self._imu_from_com = np.asarray(self.params.raw["torso"]["imu_offset"]) - self._base_com_local
         self.torso_mass = c.getDynamicsInfo(self.robot_id, -1)[0]
 
     def close(self) -> None:
@@ -254,6 +270,7 @@ class PybulletPlant:
         self._push = np.zeros(3)
         self._prev_imu_vel = self._imu_velocity()
         self._nominal_corners = self._stance_corners_platform()
+        self._support = SupportZone(self._nominal_corners[:, :2])
         ft_sum, zmp_acc = self._physics_step_readings()
         return self._finish_tick(ft_sum, zmp_acc, nsteps=1, dt_vel=cfg.physics_dt)
 
@@ -281,6 +298,7 @@ class PybulletPlant:
             raise ValueError(f"stance must be a non-empty subset of {LEGS}, got {stance}")
         self.stance = tuple(stance)
         self._nominal_corners = self._stance_corners_platform()
+        self._support = SupportZone(self._nominal_corners[:, :2])
 
     def step(
         self,
@@ -314,10 +332,12 @@ class PybulletPlant:
             np.asarray(platform_acc, float),
         )
         poses, vels = self._platform_substeps(self._platform_prev, nxt)
+        quats = euler_to_quaternion(poses[:, 3:])
+        omegas = euler_rates_to_angular_velocity(poses[:, 3:], vels[:, 3:])
         ft_sum = np.zeros((2, 6))
         zmp_acc = np.zeros(4)
         for i in range(self.config.substeps):
-            self._set_platform(poses[i], vels[i])
+            self._drive_platform(poses[i], quats[i], vels[i, :3], omegas[i])
             ft, zc = self._physics_step_readings()
             ft_sum += ft
             zmp_acc += zc
@@ -334,12 +354,18 @@ class PybulletPlant:
         return self._w_pose @ stack, (self._w_dpose @ stack) / T
 
     def _set_platform(self, pose: np.ndarray, vel: np.ndarray) -> None:
-        c = self._client
         quat = euler_to_quaternion(pose[3:])
         omega = euler_rates_to_angular_velocity(pose[3:], vel[3:])
-        c.resetBasePositionAndOrientation(self.platform_id, pose[:3].tolist(), quat.tolist())
-        c.resetBaseVelocity(self.platform_id, vel[:3].tolist(), np.asarray(omega).tolist())
+        self._drive_platform(pose, quat, vel[:3], omega)
+
+    def _drive_platform(
+        self, pose: np.ndarray, quat: np.ndarray, lin_vel: np.ndarray, omega: np.ndarray
+    ) -> None:
+        """Set the platform body's pose and its exact velocity for the next physics step."""
+        self._pb_reset_pose(self.platform_id, pose[:3].tolist(), quat.tolist())
+        self._pb_reset_vel(self.platform_id, lin_vel.tolist(), omega.tolist())
         self._platform_pose = pose
+        self._platform_quat = quat
 
     def _apply_command(self) -> None:
         n = len(JOINT_NAMES)
@@ -360,14 +386,14 @@ class PybulletPlant:
         if np.any(self._push):
             at = c.getBasePositionAndOrientation(self.robot_id)[0]
             c.applyExternalForce(self.robot_id, -1, self._push.tolist(), at, pb.WORLD_FRAME)
-        c.stepSimulation()
-        states = c.getJointStates(self.robot_id, self.sole_ids)
+        self._pb_step()
+        states = self._pb_joint_states(self.robot_id, self.sole_ids)
         # The sensor reports minus the external wrench on the child (sole) link; negate it to get
         # the wrench the platform exerts on the foot.
         ft = -np.array([s[2] for s in states])
         acc = np.zeros(4)
         bad = False
-        for cp in c.getContactPoints(self.robot_id, self.platform_id):
+        for cp in self._pb_contacts(self.robot_id, self.platform_id):
             if cp[3] not in self._sole_set:
                 bad = True
                 continue
@@ -384,8 +410,7 @@ class PybulletPlant:
         lin, ang = self._client.getBaseVelocity(self.robot_id)
         _, quat = self._client.getBasePositionAndOrientation(self.robot_id)
         rot = np.array(self._client.getMatrixFromQuaternion(quat)).reshape(3, 3)
-        imu_from_com = np.asarray(self.params.raw["torso"]["imu_offset"]) - self._base_com_local
-        return np.asarray(lin) + np.cross(ang, rot @ imu_from_com)
+        return np.asarray(lin) + _cross(np.asarray(ang), rot @ self._imu_from_com)
 
     def _sole_poses_world(self) -> tuple[np.ndarray, np.ndarray]:
         c = self._client
@@ -394,10 +419,14 @@ class PybulletPlant:
         rot = np.array([c.getMatrixFromQuaternion(s[5]) for s in states]).reshape(-1, 3, 3)
         return pos, rot
 
-    def _stance_corners_platform(self) -> np.ndarray:
-        pos, rot = self._sole_poses_world()
-        corners = self.params.sole_corners_local()
-        rot_p = euler321_matrix(self._platform_pose[3:])
+    def _platform_rotation(self) -> np.ndarray:
+        return np.array(self._client.getMatrixFromQuaternion(self._platform_quat)).reshape(3, 3)
+
+    def _stance_corners_platform(self, pos=None, rot=None) -> np.ndarray:
+        if pos is None:
+            pos, rot = self._sole_poses_world()
+        corners = self._sole_corners
+        rot_p = self._platform_rotation()
         out = []
         for i, leg in enumerate(LEGS):
             if leg in self.stance:
@@ -425,7 +454,7 @@ class PybulletPlant:
         rot = np.array(c.getMatrixFromQuaternion(quat)).reshape(3, 3)
         ang = np.asarray(ang)
         base_pos = np.asarray(com_pos) - rot @ self._base_com_local
-        base_vel = np.asarray(lin) - np.cross(ang, rot @ self._base_com_local)
+        base_vel = np.asarray(lin) - _cross(ang, rot @ self._base_com_local)
 
         # Sensors: encoders (quantised), IMU (noise + per-episode bias), sole F/T (noise).
         noisy = cfg.sensor_noise
@@ -453,13 +482,11 @@ class PybulletPlant:
         com_vel = self.kin.data.vcom[0].copy()
         zmp = zmp_acc[:3] / zmp_acc[3] if zmp_acc[3] > 0 else np.full(3, np.nan)
         sole_pos, sole_rot = self._sole_poses_world()
-        corners_now = self._stance_corners_platform()
+        corners_now = self._stance_corners_platform(sole_pos, sole_rot)
         flip = flip_angles(corners_now, self._nominal_corners)
-        polygon = support_polygon(self._nominal_corners[:, :2])
-        rot_p = euler321_matrix(self._platform_pose[3:])
         if np.all(np.isfinite(zmp)):
-            zmp_plane = (zmp - self._platform_pose[:3]) @ rot_p
-            margin = polygon_margin(polygon, zmp_plane[:2])
+            zmp_plane = (zmp - self._platform_pose[:3]) @ self._platform_rotation()
+            margin = self._support.margin(zmp_plane[:2])
         else:
             margin = float("nan")
         if judge:
@@ -515,7 +542,7 @@ class PybulletPlant:
     def measured_zmp(self, reading: SensorReading) -> tuple[np.ndarray, float]:
         """ZMP from the foot F/T readings, using the true sole poses (for tests and truth)."""
         assert self.truth is not None
-        rot_p = euler321_matrix(self._platform_pose[3:])
+        rot_p = self._platform_rotation()
         return zmp_from_wrenches(
             self.truth.sole_pos,
             self.truth.sole_rot,

@@ -1,0 +1,90 @@
+"""Plant cost: wall time per simulated second against bare pybullet stepping, and per-part costs.
+
+Run: python benchmarks/plant_bench.py [--seconds 10]. Prints figures; asserts nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import pybullet as pb
+
+from gss.episode import EpisodeSpec, run_standing_episode
+from robot_io.pybullet_plant import PlantConfig, PybulletPlant
+
+
+def _per_call(fn, n: int) -> float:
+    start = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return (time.perf_counter() - start) / n
+
+
+def _drive(plant: PybulletPlant, sub: int) -> None:
+    """What plant.step does for the platform in one tick (interpolate, convert, drive x5)."""
+    from platform_sim.motion import euler_rates_to_angular_velocity, euler_to_quaternion
+
+    z = np.zeros(6)
+    poses, vels = plant._platform_substeps((z, z, z), (z, z, z))
+    quats = euler_to_quaternion(poses[:, 3:])
+    omegas = euler_rates_to_angular_velocity(poses[:, 3:], vels[:, 3:])
+    for i in range(sub):
+        plant._drive_platform(poses[i], quats[i], vels[i, :3], omegas[i])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per run")
+    args = ap.parse_args()
+    sim_s = args.seconds
+
+    # 1. A plant episode (fixed posture on a moving platform, sensor noise on).
+    res = run_standing_episode(EpisodeSpec("table9-row1", seed=0, duration=sim_s))
+    episode_per_s = res.wall_time / (res.ticks * 0.005)
+
+    # 2. Bare pybullet stepping of the same world with the same physics step and solver.
+    plant = PybulletPlant()
+    plant.reset(0)
+    c = plant.bullet
+    n_phys = round(sim_s / plant.config.physics_dt)
+    start = time.perf_counter()
+    for _ in range(n_phys):
+        c.stepSimulation()
+    bare_per_s = (time.perf_counter() - start) / sim_s
+
+    # 3. Parts of one tick, each timed on its own on a live plant.
+    plant.reset(0)
+    z = np.zeros(6)
+    n = 2000
+    sub = plant.config.substeps
+    parts = {
+        "platform interpolation + drive (x5)": _per_call(lambda: _drive(plant, sub), n),
+        "servo command": _per_call(plant._apply_command, n),
+        "stepSimulation (x5)": _per_call(lambda: [c.stepSimulation() for _ in range(sub)], n // 4),
+        "F/T + contact points (x5)": _per_call(
+            lambda: [(c.getJointStates(plant.robot_id, plant.sole_ids),
+                      c.getContactPoints(plant.robot_id, plant.platform_id))
+                     for _ in range(sub)], n),
+        "sensors + truth (end of tick)": _per_call(
+            lambda: plant._finish_tick(np.zeros((2, 6)), np.array([0, 0, 0, 1.0]), 5, 0.005,
+                                       judge=False), n),
+    }
+    tick = _per_call(lambda: plant.step(plant.nominal_posture, None, z, z, z), n)
+    plant.close()
+
+    print(f"{'':38s}{'wall s / sim s':>16s}")
+    print(f"{'plant episode (sensors, truth, noise)':38s}{episode_per_s:16.3f}")
+    print(f"{'bare pybullet stepping':38s}{bare_per_s:16.3f}")
+    print(f"{'ratio plant / bare':38s}{episode_per_s / bare_per_s:16.2f}")
+    print(f"\nreal-time factor of the plant: {1 / episode_per_s:.1f}x")
+    print(f"\n{'part of one 5 ms control tick':38s}{'µs':>10s}")
+    for name, sec in parts.items():
+        print(f"{name:38s}{sec * 1e6:10.1f}")
+    print(f"{'whole plant.step()':38s}{tick * 1e6:10.1f}")
+    print(f"\npybullet {pb.getAPIVersion()} numSolverIterations={PlantConfig().solver_iterations}")
+
+
+if __name__ == "__main__":
+    main()
