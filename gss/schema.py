@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from robot_io.robot_model import JOINT_NAMES
+
 SCHEMA_VERSION = 1
 MAGIC = b"GS"
 HEADER = struct.Struct("<2sHHHQd")
@@ -43,7 +45,7 @@ class SchemaError(ValueError):
         self.detail = detail
 
 
-JOINTS = ("L1", "L2", "L3", "L4", "L5", "L6", "R1", "R2", "R3", "R4", "R5", "R6")
+JOINTS = JOINT_NAMES  # the robot model owns the joint names and their order
 XYZ = ("x", "y", "z")
 WRENCH = ("fx", "fy", "fz", "tx", "ty", "tz")
 # Euler 3-2-1 with index 1 about x (roll), 2 about y (pitch), 3 about z (yaw); DESIGN section 3.
@@ -123,7 +125,7 @@ class MessageSpec:
         return HEADER_SIZE + 8 * self.size
 
     def names(self) -> list[str]:
-        """Flat column names in data order, e.g. ``joint_pos.L1`` or ``gyro.x``."""
+        """Flat column names in data order, e.g. ``joint_pos.L_hip_yaw`` or ``gyro.x``."""
         return [n for f in self.fields for n in f.names()]
 
     def columns(self) -> list[str]:

@@ -55,7 +55,8 @@ def test_table_matches_the_brief():
 def test_names_slices_and_columns():
     names = SENSORS.names()
     assert len(names) == SENSORS.size == 30
-    assert names[:2] == ["joint_pos.L1", "joint_pos.L2"] and names[11] == "joint_pos.R6"
+    assert names[:2] == ["joint_pos.L_hip_yaw", "joint_pos.L_hip_roll"]
+    assert names[11] == "joint_pos.R_ankle_roll"
     assert names[12:15] == ["gyro.x", "gyro.y", "gyro.z"]
     assert names[18:24] == ["ft_left.fx", "ft_left.fy", "ft_left.fz", "ft_left.tx", "ft_left.ty",
                             "ft_left.tz"]  # fmt: skip
@@ -64,7 +65,7 @@ def test_names_slices_and_columns():
     assert schema.STATUS.names() == ["late_commands", "ticks", "rejected"]
     assert schema.TRUTH.names()[3:7] == [f"base_quat.{c}" for c in "xyzw"]
     assert schema.PLATFORM.names()[3:6] == ["pose.roll", "pose.pitch", "pose.yaw"]
-    assert schema.STABILIZER.names()[0] == "active.joint_L1"
+    assert schema.STABILIZER.names()[0] == "active.joint_L_hip_yaw"
     assert schema.STABILIZER.names()[-1] == "level.zmp_y"
     for spec in MESSAGES.values():
         assert len(set(spec.names())) == spec.size
