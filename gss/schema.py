@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gss.control.actions import ACTION_NAMES
 from robot_io.robot_model import JOINT_NAMES
 
 SCHEMA_VERSION = 1
@@ -54,15 +55,7 @@ QUAT = ("x", "y", "z", "w")
 FLIP = ("roll", "pitch")
 # The 35 actions of DESIGN section 8, in that order (12 joints, torso 6, swing foot 6, CoM 3,
 # inertial force 3, moment 3, ZMP 2).
-ACTIONS = (
-    tuple(f"joint_{j}" for j in JOINTS)
-    + tuple(f"torso_{a}" for a in POSE)
-    + tuple(f"swing_{a}" for a in POSE)
-    + tuple(f"com_{a}" for a in XYZ)
-    + tuple(f"force_{a}" for a in XYZ)
-    + tuple(f"moment_{a}" for a in XYZ)
-    + ("zmp_x", "zmp_y")
-)
+ACTIONS = ACTION_NAMES  # the action set owns the 35 names and their order
 
 
 @dataclass(frozen=True)

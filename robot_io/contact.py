@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.spatial import ConvexHull
-from scipy.spatial.transform import Rotation
 
 
 def zmp_from_wrenches(
@@ -90,6 +89,24 @@ def flip_angles(corners_now: np.ndarray, corners_nominal: np.ndarray) -> np.ndar
 
 
 def euler321_matrix(angles: np.ndarray) -> np.ndarray:
-    """Rotation matrix R = Rz(θ3) Ry(θ2) Rx(θ1) of 3-2-1 Euler angles [θ1, θ2, θ3]."""
-    a = np.asarray(angles)
-    return Rotation.from_euler("ZYX", a[..., ::-1]).as_matrix()
+    """Rotation matrix R = Rz(θ3) Ry(θ2) Rx(θ1) of 3-2-1 Euler angles [θ1, θ2, θ3], (..., 3, 3).
+
+    Written out rather than through scipy: it sits on per-tick paths, where scipy's per-call
+    overhead is ~20× the arithmetic.
+    """
+    a = np.asarray(angles, dtype=float)
+    c1, c2, c3 = np.cos(a[..., 0]), np.cos(a[..., 1]), np.cos(a[..., 2])
+    s1, s2, s3 = np.sin(a[..., 0]), np.sin(a[..., 1]), np.sin(a[..., 2])
+    rows = [
+        [c3 * c2, c3 * s2 * s1 - s3 * c1, c3 * s2 * c1 + s3 * s1],
+        [s3 * c2, s3 * s2 * s1 + c3 * c1, s3 * s2 * c1 - c3 * s1],
+        [-s2, c2 * s1, c2 * c1],
+    ]
+    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+
+
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of two 3-vectors without np.cross's per-call overhead (per-tick paths)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )

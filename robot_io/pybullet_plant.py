@@ -20,6 +20,7 @@ from pybullet_utils.bullet_client import BulletClient
 from platform_sim.motion import euler_rates_to_angular_velocity, euler_to_quaternion
 from robot_io.contact import (
     SupportZone,
+    cross3,
     euler321_matrix,
     flip_angles,
     zmp_from_wrenches,
@@ -109,13 +110,6 @@ class GroundTruth:
     @property
     def failure_reason(self) -> str:
         return FAILURE_REASONS[self.failure_code]
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """3-vector cross product without np.cross's per-call overhead (hot path)."""
-    return np.array(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
 
 
 def _quintic_weights(n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -213,7 +207,8 @@ class PybulletPlant:
         self._pb_reset_pose = partial(pb.resetBasePositionAndOrientation, physicsClientId=cid)
         self._pb_reset_vel = partial(pb.resetBaseVelocity, physicsClientId=cid)
         self._sole_corners = self.params.sole_corners_local()
-        self._imu_from_com = np.asarray(self.params.raw["torso"]["imu_offset"]) - self._base_com_local
+        imu_offset = np.asarray(self.params.raw["torso"]["imu_offset"])
+        self._imu_from_com = imu_offset - self._base_com_local
         self.torso_mass = c.getDynamicsInfo(self.robot_id, -1)[0]
 
     def close(self) -> None:
@@ -410,7 +405,7 @@ class PybulletPlant:
         lin, ang = self._client.getBaseVelocity(self.robot_id)
         _, quat = self._client.getBasePositionAndOrientation(self.robot_id)
         rot = np.array(self._client.getMatrixFromQuaternion(quat)).reshape(3, 3)
-        return np.asarray(lin) + _cross(np.asarray(ang), rot @ self._imu_from_com)
+        return np.asarray(lin) + cross3(np.asarray(ang), rot @ self._imu_from_com)
 
     def _sole_poses_world(self) -> tuple[np.ndarray, np.ndarray]:
         c = self._client
@@ -454,7 +449,7 @@ class PybulletPlant:
         rot = np.array(c.getMatrixFromQuaternion(quat)).reshape(3, 3)
         ang = np.asarray(ang)
         base_pos = np.asarray(com_pos) - rot @ self._base_com_local
-        base_vel = np.asarray(lin) - _cross(ang, rot @ self._base_com_local)
+        base_vel = np.asarray(lin) - cross3(ang, rot @ self._base_com_local)
 
         # Sensors: encoders (quantised), IMU (noise + per-episode bias), sole F/T (noise).
         noisy = cfg.sensor_noise

@@ -1,0 +1,1 @@
+"""Model-based balance control: the action set, joint mapping B, control law and controllers."""

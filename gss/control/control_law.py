@@ -1,0 +1,84 @@
+"""The control law θ̈ = (AB)⁻¹ A q (Eq. 14) with its conditioning check, and Eq. 15.
+
+A is kept as an index vector of the 12 selected actions (rows of B), not as a 12×35 matrix.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gss.control.actions import JOINT
+
+COND_MAX = 1e4  # AB worse than this is rejected (DESIGN §19 saw 1e4–1e10 near singularity)
+DAMPING = 1e-2  # damped least squares used when AB is rejected
+
+
+@dataclass
+class Solution:
+    ddtheta: np.ndarray  # (12,) joint accelerations
+    cond: float  # condition number of AB
+    rejected: bool  # AB was too badly conditioned; a damped solve was used
+
+
+def mutual_influence(b: np.ndarray) -> np.ndarray:
+    """c_ij = |b_i·b_j| / (‖b_i‖ ‖b_j‖) (Eq. 15) for all pairs of rows of b."""
+    norms = np.linalg.norm(b, axis=1)
+    norms = np.where(norms > 0, norms, 1.0)
+    unit = b / norms[:, None]
+    return np.abs(unit @ unit.T)
+
+
+def solve(b: np.ndarray, selected: np.ndarray, q: np.ndarray, offset: np.ndarray) -> Solution:
+    """Joint accelerations realising the selected actions' targets q (Eq. 14).
+
+    Each action is affine in θ̈: value_j = b_j·θ̈ + offset_j, so AB θ̈ = A(q − offset).
+    """
+    ab = b[selected]
+    rhs = q[selected] - offset[selected]
+    s = np.linalg.svd(ab, compute_uv=False)
+    cond = float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
+    if cond <= COND_MAX:
+        return Solution(np.linalg.solve(ab, rhs), cond, False)
+    lam2 = (DAMPING * s[0]) ** 2
+    dd = ab.T @ np.linalg.solve(ab @ ab.T + lam2 * np.eye(len(selected)), rhs)
+    return Solution(dd, cond, True)
+
+
+def joints_near_limits(
+    theta: np.ndarray,
+    dtheta: np.ndarray,
+    ddtheta: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    vmax: np.ndarray,
+    amax: np.ndarray,
+    eps: tuple[float, float, float],
+) -> np.ndarray:
+    """Boolean mask of joints whose position, velocity or acceleration is in its ε-neighbourhood."""
+    e1, e2, e3 = eps
+    return (
+        (theta > upper - e1)
+        | (theta < lower + e1)
+        | (np.abs(dtheta) > vmax - e2)
+        | (np.abs(ddtheta) > amax - e3)
+    )
+
+
+def replace_for_limits(selected: np.ndarray, b: np.ndarray, near: np.ndarray) -> np.ndarray:
+    """For each joint near its limit, swap in its single-joint action (Table 5 footnote, Eq. 15).
+
+    The selected action replaced is the one with the largest influence on that joint,
+    |b_i·e_k| / ‖b_i‖ (Eq. 15 with b_k = e_k); single-joint actions already selected stay.
+    """
+    out = selected.copy()
+    for k in np.flatnonzero(near):
+        joint_action = JOINT[k]
+        if joint_action in out:
+            continue
+        rows = b[out]
+        influence = np.abs(rows[:, k]) / np.maximum(np.linalg.norm(rows, axis=1), 1e-12)
+        influence[np.isin(out, JOINT)] = -1.0  # never displace another limit action
+        out[int(np.argmax(influence))] = joint_action
+    return out

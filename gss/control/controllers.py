@@ -1,0 +1,268 @@
+"""The 18 model-based balance controllers of Table 5 (TC, FC, TE, FE, TB, FB × levels 1–3).
+
+Each controller is a fixed action selection A (Table 5) with the formulas at one parameter
+level, run through the control law every 5 ms tick. The joint accelerations are integrated into
+position and velocity commands for the servos. Every tick leaves the data of the transition
+⟨x, I, θ̈, r, x'⟩ (I: which formula of which action was active) in `last`.
+
+Which motions each family applies to: the torso families (TC, TE, TB) apply to every motion; the
+foot families (FC, FE, FB) act through a swing foot, so they apply to single-leg stance and
+stepping only (in stepping's double-support phases they use their torso counterpart).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gss.control.actions import (
+    COM,
+    FORCE,
+    MOMENT,
+    N_ACTIONS,
+    SWING,
+    SWING_ROT,
+    TORSO,
+    TORSO_ROT,
+    ZMP,
+)
+from gss.control.adjustments import JointLimits, Target, adjustments
+from gss.control.control_law import joints_near_limits, replace_for_limits, solve
+from gss.control.gains import gains
+from gss.control.task_model import PlatformKinematics, TaskModel
+from robot_io.kinematics import RobotKinematics, standing_posture
+from robot_io.robot_model import JOINT_NAMES
+
+FAMILIES = ("TC", "FC", "TE", "FE", "TB", "FB")
+FOOT_FAMILIES = frozenset({"FC", "FE", "FB"})
+MOTIONS = ("double", "single", "stepping")
+CONTROLLER_NAMES = tuple(f"{f}{lvl}" for f in FAMILIES for lvl in (1, 2, 3))
+
+_SELECTIONS: dict[str, np.ndarray] = {
+    "track": np.concatenate([TORSO, SWING]),
+    "TC": np.concatenate([COM, TORSO_ROT, SWING]),
+    "FC": np.concatenate([TORSO, COM, SWING_ROT]),
+    "TE": np.concatenate([FORCE, MOMENT, SWING]),
+    "FE": np.concatenate([TORSO, FORCE, MOMENT]),
+    "TB": np.concatenate([ZMP, TORSO[2:3], TORSO_ROT, SWING]),
+    "FB": np.concatenate([TORSO, ZMP, SWING[2:3], SWING_ROT]),
+}
+_TORSO_COUNTERPART = {"FC": "TC", "FE": "TE", "FB": "TB"}
+
+
+def selection(family: str) -> np.ndarray:
+    """The 12 action indices a family selects (Table 5)."""
+    try:
+        return _SELECTIONS[family]
+    except KeyError:
+        raise ValueError(f"unknown controller family {family!r}") from None
+
+
+def parse_controller(name: str) -> tuple[str, int]:
+    """'TB2' → ('TB', 2); also 'track1'..'track3' (tracking selection only) and 'fixed'."""
+    if name == "fixed":
+        return "fixed", 0
+    m = re.fullmatch(r"(TC|FC|TE|FE|TB|FB|track)([123])", name)
+    if not m:
+        raise ValueError(
+            f"unknown controller {name!r}; use one of {', '.join(CONTROLLER_NAMES)}, "
+            "track1..3 or fixed"
+        )
+    return m.group(1), int(m.group(2))
+
+
+def applies(controller: str, motion: str) -> bool:
+    """Whether a controller applies to a motion (foot families need a swing foot)."""
+    family, _ = parse_controller(controller)
+    if motion not in MOTIONS:
+        raise ValueError(f"unknown motion {motion!r}; use one of {', '.join(MOTIONS)}")
+    return not (family in FOOT_FAMILIES and motion == "double")
+
+
+@dataclass
+class TickRecord:
+    """What one tick of a controller did: the transition's I and θ̈, and diagnostics."""
+
+    active: np.ndarray = field(default_factory=lambda: np.zeros(N_ACTIONS))  # 0/1 per action
+    level: np.ndarray = field(default_factory=lambda: np.zeros(N_ACTIONS))  # formula level
+    ddtheta: np.ndarray = field(default_factory=lambda: np.zeros(12))
+    q: np.ndarray = field(default_factory=lambda: np.zeros(N_ACTIONS))
+    cond: float = 1.0
+    rejected: bool = False
+    limit_swaps: int = 0
+
+
+class NominalDoubleStance:
+    """The double-leg stance motion sample: the nominal posture, held (Section 4.3)."""
+
+    def __init__(self, kin: RobotKinematics) -> None:
+        import pinocchio as pin
+
+        self.theta = standing_posture(kin)
+        q = kin.configuration(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), self.theta)
+        soles = kin.sole_poses(q)
+        mid = 0.5 * (soles["L"].translation + soles["R"].translation)
+        shift = pin.SE3(np.eye(3), -mid)  # sole midpoint on the platform origin (the plant's)
+        left, right = shift * soles["L"], shift * soles["R"]
+        torso = shift * pin.SE3.Identity()
+        rel = left.inverse() * right
+        z6 = np.zeros(6)
+        self._target = Target(
+            stance=("L", "R"),
+            ref_sole_pos=left.translation,
+            ref_sole_rot=left.rotation,
+            torso_pos=torso.translation,
+            torso_rot=torso.rotation,
+            torso_vel=z6,
+            torso_acc=z6,
+            swing_pos=rel.translation,
+            swing_rot=rel.rotation,
+            swing_vel=z6,
+            swing_acc=z6,
+            support_centre=np.zeros(3),
+            theta=self.theta,
+        )
+
+    def target(self, tick: int) -> Target:
+        return self._target
+
+
+class BalanceController:
+    """One of the Table 5 controllers (or the plain tracking selection) at one level."""
+
+    def __init__(
+        self,
+        name: str,
+        kin: RobotKinematics | None = None,
+        motion=None,
+        dt: float = 0.005,
+    ) -> None:
+        self.name = name
+        self.family, self.level = parse_controller(name)
+        if self.family == "fixed":
+            raise ValueError("use FixedPosture for the 'fixed' controller")
+        self.kin = kin or RobotKinematics.default()
+        p = self.kin.params
+        self.limits = JointLimits(p.lower, p.upper, p.max_velocity, p.max_acceleration)
+        self.gains = gains(self.level)
+        self.model = TaskModel(self.kin)
+        self.motion = motion or NominalDoubleStance(self.kin)
+        self.dt = dt
+        self.g = p.gravity
+        self.last = TickRecord()
+        self.reset()
+
+    def reset(self, rng: np.random.Generator | None = None) -> None:
+        target = self.motion.target(0)
+        self.theta = np.array(target.theta, dtype=float)
+        self.dtheta = np.zeros(12)
+        self.ddtheta = np.zeros(12)
+        self.tick = 0
+        # l_C: the CoM's distance from the support centre in the nominal posture.
+        import pinocchio as pin
+
+        state = self.model.update(
+            self.theta,
+            self.dtheta,
+            target.stance,
+            pin.SE3(target.ref_sole_rot, target.ref_sole_pos),
+            PlatformKinematics.at_rest(self.g),
+        )
+        self.com_height = float(np.linalg.norm(state.com - target.support_centre))
+
+    def command(
+        self,
+        platform_pose: np.ndarray,
+        platform_vel: np.ndarray,
+        platform_acc: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """One control tick: joint position and velocity commands for the servos."""
+        import pinocchio as pin
+
+        target = self.motion.target(self.tick)
+        platform = PlatformKinematics.from_state(platform_pose, platform_vel, platform_acc, self.g)
+        state = self.model.update(
+            self.theta,
+            self.dtheta,
+            target.stance,
+            pin.SE3(target.ref_sole_rot, target.ref_sole_pos),
+            platform,
+        )
+        q = adjustments(
+            state,
+            target,
+            platform,
+            self.gains,
+            self.limits,
+            self.theta,
+            self.dtheta,
+            self.ddtheta,
+            self.com_height,
+        )
+        family = self.family
+        if family in FOOT_FAMILIES and len(target.stance) == 2:
+            family = _TORSO_COUNTERPART[family]
+        base = selection(family)
+        near = joints_near_limits(
+            self.theta,
+            self.dtheta,
+            self.ddtheta,
+            self.limits.lower,
+            self.limits.upper,
+            self.limits.vmax,
+            self.limits.amax,
+            self.gains.eps_joint,
+        )
+        chosen = replace_for_limits(base, state.B, near) if near.any() else base
+        sol = solve(state.B, chosen, q, state.offset)
+        self._integrate(sol.ddtheta)
+        rec = self.last
+        rec.active = np.zeros(N_ACTIONS)
+        rec.active[chosen] = 1.0
+        rec.level = rec.active * self.level
+        rec.ddtheta = self.ddtheta.copy()
+        rec.q = q
+        rec.cond, rec.rejected = sol.cond, sol.rejected
+        rec.limit_swaps = int(np.count_nonzero(chosen != base))
+        self.tick += 1
+        return self.theta.copy(), self.dtheta.copy()
+
+    def _integrate(self, ddtheta: np.ndarray) -> None:
+        lim, dt = self.limits, self.dt
+        dd = np.clip(ddtheta, -lim.amax, lim.amax)
+        v = np.clip(self.dtheta + dd * dt, -lim.vmax, lim.vmax)
+        th = self.theta + v * dt
+        clipped = (th < lim.lower) | (th > lim.upper)
+        self.theta = np.clip(th, lim.lower, lim.upper)
+        self.dtheta = np.where(clipped, 0.0, v)
+        self.ddtheta = dd
+
+
+class FixedPosture:
+    """The stiff baseline: hold the motion's nominal posture, no balance control."""
+
+    name = "fixed"
+
+    def __init__(self, kin: RobotKinematics | None = None, motion=None) -> None:
+        self.kin = kin or RobotKinematics.default()
+        self.motion = motion or NominalDoubleStance(self.kin)
+        self.last = TickRecord()
+        self.tick = 0
+
+    def reset(self, rng: np.random.Generator | None = None) -> None:
+        self.tick = 0
+
+    def command(self, platform_pose, platform_vel, platform_acc):
+        theta = np.array(self.motion.target(self.tick).theta, dtype=float)
+        self.tick += 1
+        return theta, np.zeros(len(JOINT_NAMES))
+
+
+def make_controller(name: str, kin: RobotKinematics | None = None, motion=None):
+    """A controller by name: TC1 … FB3, track1..3, or fixed."""
+    family, _ = parse_controller(name)
+    if family == "fixed":
+        return FixedPosture(kin, motion)
+    return BalanceController(name, kin, motion)

@@ -1,0 +1,164 @@
+"""Adjustment formulas (Eq. 1–7), the control law (Eq. 14–15) and the controllers of Table 5."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from gss.control.actions import COM, FORCE, JOINT, MOMENT, N_ACTIONS, SWING, TORSO, ZMP
+from gss.control.adjustments import JointLimits, Target, adjustments, limit_compensation
+from gss.control.control_law import mutual_influence, replace_for_limits, solve
+from gss.control.controllers import (
+    CONTROLLER_NAMES,
+    BalanceController,
+    applies,
+    make_controller,
+    parse_controller,
+    selection,
+)
+from gss.control.gains import gains
+from gss.control.task_model import PlatformKinematics, TaskModel, TaskState
+from robot_io.kinematics import RobotKinematics
+from robot_io.pybullet_plant import PlantConfig, PybulletPlant
+
+Z3, Z6 = np.zeros(3), np.zeros(6)
+
+
+def test_limit_compensation_eq2_hand_computed():
+    lo, hi = np.array([-1.0]), np.array([1.0])
+    # inside the upper neighbourhood: −K (θ − θmax + ε) = −5 (0.95 − 1 + 0.1) = −0.25
+    assert limit_compensation(np.array([0.95]), lo, hi, 5.0, 0.1)[0] == pytest.approx(-0.25)
+    assert limit_compensation(np.array([-0.97]), lo, hi, 5.0, 0.1)[0] == pytest.approx(0.35)
+    assert limit_compensation(np.array([0.5]), lo, hi, 5.0, 0.1)[0] == 0.0
+
+
+def _state(**kw) -> TaskState:
+    base = dict(
+        B=np.zeros((N_ACTIONS, 12)), offset=np.zeros(N_ACTIONS),
+        torso_pos=np.array([0.0, 0.0, 0.5]), torso_rot=np.eye(3), torso_vel=Z6.copy(),
+        swing_pos=np.array([0.0, -0.125, 0.0]), swing_rot=np.eye(3), swing_vel=Z6.copy(),
+        com=np.array([0.01, 0.0, 0.45]), com_vel_rel=Z3.copy(), com_vel=np.array([0.1, 0, 0]),
+        com_acc_induced=Z3.copy(), ang_momentum=np.array([0.0, 0.2, 0.0]),
+        ang_momentum_rate_induced=Z3.copy(), zmp_static=np.zeros(2),
+        com_ground=np.array([0.01, 0.0]), gravity_normal=9.81, mass=30.0, double_stance=True,
+    )
+    base.update(kw)
+    return TaskState(**base)
+
+
+def _target() -> Target:
+    return Target(
+        stance=("L", "R"), ref_sole_pos=np.array([0.0, 0.0625, 0.0]), ref_sole_rot=np.eye(3),
+        torso_pos=np.array([0.0, 0.0, 0.52]), torso_rot=np.eye(3),
+        torso_vel=np.array([0.0, 0, 0, 0, 0, 0.1]), torso_acc=Z6.copy(),
+        swing_pos=np.array([0.0, -0.125, 0.0]), swing_rot=np.eye(3), swing_vel=Z6.copy(),
+        swing_acc=Z6.copy(), support_centre=np.zeros(3), theta=np.zeros(12),
+    )
+
+
+def test_adjustment_formulas_hand_computed():
+    g = gains(2)
+    limits = JointLimits(-np.ones(12), np.ones(12), 3 * np.ones(12), 30 * np.ones(12))
+    st = _state()
+    q = adjustments(st, _target(), PlatformKinematics.at_rest(9.81), g, limits,
+                    np.zeros(12), np.zeros(12), np.zeros(12), com_height=0.45)
+    # Eq. 3: Kp (0.52 − 0.5) = 100·0.02 = 2 on z; Kd·0.1 = 2 on the yaw rate.
+    np.testing.assert_allclose(q[TORSO], [0, 0, 2.0, 0, 0, 2.0], atol=1e-12)
+    np.testing.assert_allclose(q[SWING], 0.0, atol=1e-12)
+    # Eq. 5: target (0, 0, 0.45): Kp (−0.01, 0, 0) + Kd (−0.1, 0, 0) = (−1 − 2, 0, 0)
+    np.testing.assert_allclose(q[COM], [-3.0, 0, 0], atol=1e-12)
+    # Eq. 6: F = −K51 m v = −1.5·30·0.1 = −4.5 N on x; M = −K52 L = −0.8·0.2 on y.
+    np.testing.assert_allclose(q[FORCE], [-4.5, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(q[MOMENT], [0, -0.16, 0], atol=1e-12)
+    # Eq. 7: ω = √(9.81/0.45); P_CP = 0.01 + 0.1/ω; target (1 + 1.2) P_CP − 1.2·0.
+    cp = 0.01 + 0.1 / np.sqrt(9.81 / 0.45)
+    np.testing.assert_allclose(q[ZMP], [2.2 * cp, 0.0], atol=1e-12)
+    np.testing.assert_allclose(q[JOINT], 0.0)
+
+
+def test_energy_attenuation_does_negative_work():
+    """F·v_C < 0 and M·L_C < 0 for any motion, at every level."""
+    rng = np.random.default_rng(0)
+    limits = JointLimits(-np.ones(12), np.ones(12), 3 * np.ones(12), 30 * np.ones(12))
+    for level in (1, 2, 3):
+        for _ in range(20):
+            v, ang = rng.normal(size=3), rng.normal(size=3)
+            st = _state(com_vel=v, ang_momentum=ang)
+            q = adjustments(st, _target(), PlatformKinematics.at_rest(9.81), gains(level),
+                            limits, np.zeros(12), np.zeros(12), np.zeros(12), 0.45)
+            assert q[FORCE] @ v < 0 and q[MOMENT] @ ang < 0
+
+
+def test_energy_attenuation_controller_drains_kinetic_energy():
+    """TE on a static platform, started moving: the CoM's kinetic energy decays."""
+    kin = RobotKinematics.default()
+    ctrl = BalanceController("TE2", kin)
+    ctrl.dtheta = np.random.default_rng(3).normal(0, 0.3, 12)
+    model = TaskModel(kin)
+    target = ctrl.motion.target(0)
+    sole = pin.SE3(target.ref_sole_rot, target.ref_sole_pos)
+    energy = []
+    for _ in range(100):
+        ctrl.command(Z6, Z6, Z6)
+        st = model.update(ctrl.theta, ctrl.dtheta, ("L", "R"), sole,
+                          PlatformKinematics.at_rest(9.81))
+        energy.append(0.5 * st.mass * st.com_vel @ st.com_vel)
+    energy = np.array(energy)
+    # c̈ = −K51 v: the energy falls as exp(−2 K51 t) = exp(−1.43) over the 95 ticks: ≈ 0.24.
+    assert energy[-1] < 0.35 * energy[5]
+    assert np.mean(np.diff(energy[5:]) < 0) > 0.9
+
+
+def test_solve_is_exact_when_well_conditioned_and_damped_when_not():
+    rng = np.random.default_rng(1)
+    b = rng.normal(size=(N_ACTIONS, 12))
+    sel = np.arange(12)
+    dd = rng.normal(size=12)
+    q = b @ dd + 0.3
+    sol = solve(b, sel, q, np.full(N_ACTIONS, 0.3))
+    np.testing.assert_allclose(sol.ddtheta, dd, atol=1e-9)
+    assert not sol.rejected
+    b[1] = b[0]  # two identical rows: AB singular
+    sol = solve(b, sel, q, np.zeros(N_ACTIONS))
+    assert sol.rejected and np.all(np.isfinite(sol.ddtheta))
+
+
+def test_mutual_influence_eq15_and_limit_replacement():
+    b = np.zeros((N_ACTIONS, 12))
+    b[JOINT] = np.eye(12)
+    b[12] = np.eye(12)[0] + np.eye(12)[1]  # influences joints 0 and 1 equally
+    b[13] = np.eye(12)[0] * 3 + np.eye(12)[2] * 0.1  # mostly joint 0
+    c = mutual_influence(b)
+    assert c[12, 13] == pytest.approx(3 / (np.sqrt(2) * np.sqrt(9.01)))
+    near = np.zeros(12, dtype=bool)
+    near[0] = True
+    sel = np.array([12, 13] + list(range(14, 24)))
+    out = replace_for_limits(sel, b, near)
+    assert out[1] == JOINT[0] and out[0] == 12  # action 13 influences joint 0 most
+
+
+def test_table5_selections_and_names():
+    assert len(CONTROLLER_NAMES) == 18
+    for family in ("TC", "FC", "TE", "FE", "TB", "FB"):
+        sel = selection(family)
+        assert len(sel) == 12 == len(set(sel.tolist()))
+    assert set(selection("TB").tolist()) >= set(ZMP.tolist())
+    assert parse_controller("FB3") == ("FB", 3)
+    with pytest.raises(ValueError, match="unknown controller"):
+        parse_controller("XX1")
+    assert applies("TC1", "double") and not applies("FC1", "double")
+    assert applies("FB2", "single") and applies("FE3", "stepping")
+
+
+@pytest.mark.parametrize("name", [n for n in CONTROLLER_NAMES if applies(n, "double")])
+def test_controller_keeps_double_stance_20_s_on_static_platform(name):
+    with PybulletPlant(PlantConfig(sensor_noise=True)) as plant:
+        ctrl = make_controller(name, plant.kin)
+        plant.reset(seed=0)
+        ctrl.reset()
+        for _ in range(4000):
+            theta, dtheta = ctrl.command(Z6, Z6, Z6)
+            plant.step(theta, dtheta, Z6, Z6, Z6)
+        assert not plant.truth.failed
+        assert plant.truth.support_margin > 0.05

@@ -1,0 +1,124 @@
+"""B rows of the flat-foot task model against finite differences through pinocchio (Eq. 12)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from gss.control.actions import COM, FORCE, MOMENT, SWING, TORSO, ZMP
+from gss.control.task_model import PlatformKinematics, TaskModel
+from robot_io.kinematics import RobotKinematics, standing_posture
+
+H = 1e-6
+
+
+@pytest.fixture(scope="module")
+def kin():
+    return RobotKinematics.default()
+
+
+def _placed(kin, model_, joints, ref_sole, ref="L"):
+    """Configuration with the reference sole at ref_sole (independent of TaskModel)."""
+    q = kin.configuration(np.zeros(3), np.array([0, 0, 0, 1.0]), joints)
+    data = kin.model.createData()
+    pin.framesForwardKinematics(kin.model, data, q)
+    base = ref_sole * data.oMf[model_.sole_fid[ref]].inverse()
+    q[:3] = base.translation
+    q[3:7] = pin.Quaternion(base.rotation).coeffs()
+    pin.framesForwardKinematics(kin.model, data, q)
+    return q, data, base
+
+
+def _random_joints(kin, rng):
+    return standing_posture(kin) + rng.uniform(-0.15, 0.15, 12)
+
+
+def _base_velocity_fd(kin, tm, joints, k, ref_sole, ref="L"):
+    """Base twist (pinocchio's body-frame v[:6]) for θ̇ = e_k, from the placement's change."""
+    _, _, b0 = _placed(kin, tm, joints, ref_sole, ref)
+    jp = joints.copy()
+    jp[k] += H
+    _, _, b1 = _placed(kin, tm, jp, ref_sole, ref)
+    return pin.log6(b0.inverse() * b1).vector / H
+
+
+@pytest.mark.parametrize("stance", [("L", "R"), ("L",)])
+def test_kinematic_rows_match_finite_differences(kin, stance):
+    tm = TaskModel(kin)
+    rng = np.random.default_rng(0)
+    ref_sole = pin.SE3(np.eye(3), np.array([0.03, 0.0625, 0.0]))
+    for _ in range(5):
+        joints = _random_joints(kin, rng)
+        st = tm.update(joints, np.zeros(12), stance, ref_sole, PlatformKinematics.at_rest(9.81))
+        for k in range(12):
+            jp = joints.copy()
+            jp[k] += H
+            sp = tm.update(jp, np.zeros(12), stance, ref_sole, PlatformKinematics.at_rest(9.81))
+            fd_torso = np.concatenate([
+                (sp.torso_pos - st.torso_pos) / H, pin.log3(sp.torso_rot @ st.torso_rot.T) / H
+            ])
+            fd_swing_rot = pin.log3(sp.swing_rot @ st.swing_rot.T) / H
+            if len(stance) == 1:  # torso axes: rotation of the relative pose seen from the torso
+                fd_swing_rot = pin.log3(st.swing_rot.T @ sp.swing_rot) / H
+                fd_swing_rot = st.swing_rot @ fd_swing_rot
+            else:
+                fd_swing_rot = st.swing_rot @ pin.log3(st.swing_rot.T @ sp.swing_rot) / H
+            fd_swing = np.concatenate([(sp.swing_pos - st.swing_pos) / H, fd_swing_rot])
+            fd_com = (sp.com - st.com) / H
+            for rows, fd in ((TORSO, fd_torso), (SWING, fd_swing), (COM, fd_com),
+                             (FORCE, kin.total_mass * fd_com)):
+                b = st.B[rows, k]
+                scale = max(np.linalg.norm(b), 1e-3)
+                assert np.linalg.norm(b - fd) / scale < 1e-5, (rows, k, b, fd)
+
+
+def test_angular_momentum_rows_match_pinocchio(kin):
+    """M rows: angular momentum about the CoM per joint velocity, base motion from the placement."""
+    tm = TaskModel(kin)
+    rng = np.random.default_rng(1)
+    ref_sole = pin.SE3(np.eye(3), np.array([0.03, 0.0625, 0.0]))
+    for _ in range(3):
+        joints = _random_joints(kin, rng)
+        st = tm.update(joints, np.zeros(12), ("L", "R"), ref_sole,
+                       PlatformKinematics.at_rest(9.81))
+        q, _, _ = _placed(kin, tm, joints, ref_sole)
+        data = kin.model.createData()
+        for k in range(12):
+            v = np.zeros(kin.model.nv)
+            v[:6] = _base_velocity_fd(kin, tm, joints, k, ref_sole)
+            v[kin.joint_v_idx[k]] = 1.0
+            h = pin.computeCentroidalMomentum(kin.model, data, q, v)
+            b = st.B[MOMENT, k]
+            assert np.linalg.norm(b - h.angular) / max(np.linalg.norm(b), 1e-3) < 1e-4
+
+
+def test_zmp_rows_match_numeric_linearisation(kin):
+    """ZMP from the contact wrench pinocchio's RNEA needs for θ̈ = ε e_k (at rest, flat)."""
+    tm = TaskModel(kin)
+    rng = np.random.default_rng(2)
+    ref_sole = pin.SE3(np.eye(3), np.array([0.03, 0.0625, 0.0]))
+    data = kin.model.createData()
+    for _ in range(3):
+        joints = _random_joints(kin, rng)
+        st = tm.update(joints, np.zeros(12), ("L", "R"), ref_sole,
+                       PlatformKinematics.at_rest(9.81))
+        q, _, base = _placed(kin, tm, joints, ref_sole)
+
+        def zmp(a: np.ndarray, q=q, base=base) -> np.ndarray:
+            tau = pin.rnea(kin.model, data, q, np.zeros(kin.model.nv), a)
+            wrench = pin.Force(tau[:6])  # total external wrench needed, base frame
+            w = base.act(wrench)  # world frame, about the world origin
+            f, m = w.linear, w.angular
+            return np.array([-m[1] / f[2], m[0] / f[2]])  # ZMP on z = 0
+
+        z0 = zmp(np.zeros(kin.model.nv))
+        np.testing.assert_allclose(z0, st.offset[ZMP], atol=1e-9)
+        eps = 1e-4
+        for k in range(12):
+            a = np.zeros(kin.model.nv)
+            a[:6] = _base_velocity_fd(kin, tm, joints, k, ref_sole) * eps
+            a[kin.joint_v_idx[k]] = eps
+            fd = (zmp(a) - z0) / eps
+            b = st.B[ZMP, k]
+            assert np.linalg.norm(b - fd) / max(np.linalg.norm(b), 1e-3) < 1e-3, (k, b, fd)
