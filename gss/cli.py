@@ -9,7 +9,13 @@ import sys
 
 def build_parser() -> argparse.ArgumentParser:
     # Each subcommand module exposes add_parser(subparsers), which sets `func` on its parser.
-    from gss.commands import platform_cmd, run_cmd, urdf_cmd
+    from gss.commands import (
+        emulate_cmd,
+        evaluate_cmd,
+        platform_cmd,
+        run_cmd,
+        urdf_cmd,
+    )
 
     parser = argparse.ArgumentParser(
         prog="gss",
@@ -17,7 +23,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", required=True)
-    for module in (run_cmd, urdf_cmd, platform_cmd):
+    modules = (run_cmd, urdf_cmd, platform_cmd, emulate_cmd, evaluate_cmd)
+    for module in modules:
         module.add_parser(sub)
     return parser
 

@@ -1,7 +1,7 @@
 """One seeded episode of the robot on the moving platform, in one process.
 
-Until the co-simulation nodes exist this is the toolkit's main job: the robot holds its nominal
-standing posture (no balance control) while the platform moves, and every tick is recorded.
+The fast path for batch work (evaluation, data generation): plant, platform and controller in
+one loop, every tick recorded. The co-simulation nodes run the same steps over a bus.
 """
 
 from __future__ import annotations
@@ -14,6 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
+from gss.control.actions import N_ACTIONS
+from gss.control.controllers import applies, make_controller
+from gss.control.targets import MotionTargets
+from gss.motions import make_motion
 from platform_sim.impacts import ImpactConfig
 from platform_sim.motion import generate_motion
 from platform_sim.presets import get_preset
@@ -30,9 +34,14 @@ class EpisodeSpec:
     impact: str | None = None  # None, "platform" or "push"
     sensor_noise: bool = True
     stop_on_failure: bool = True
+    controller: str = "fixed"  # TC1 … FB3, track1..3 or fixed (the stiff posture)
+    motion: str = "double"
 
     def validate(self) -> None:
         get_preset(self.preset)
+        if not applies(self.controller, self.motion):
+            raise ValueError(f"controller {self.controller} does not apply to {self.motion} "
+                             "stance (the foot families need a swing foot)")
         if not (np.isfinite(self.duration) and self.duration > 0):
             raise ValueError(f"duration must be a positive number of seconds, got {self.duration}")
         if self.impact not in (None, "platform", "push"):
@@ -81,12 +90,28 @@ class EpisodeResult:
         return path
 
 
+def reward(theta_d: np.ndarray, theta: np.ndarray, span: np.ndarray, failed: bool) -> float:
+    """Eq. 19: mean normalised joint-tracking closeness while not failed, −100 on failure."""
+    if failed:
+        return -100.0
+    return float(np.mean(1.0 - np.abs(theta_d - theta) / span))
+
+
 def run_standing_episode(
     spec: EpisodeSpec,
     plant: PybulletPlant | None = None,
     on_tick: Callable[[int, int], None] | None = None,
 ) -> EpisodeResult:
-    """Run the fixed-posture episode; `on_tick(k, n)` reports progress."""
+    """Run `spec` (by default the fixed-posture controller); `on_tick(k, n)` reports progress."""
+    return run_episode(spec, plant, on_tick)
+
+
+def run_episode(
+    spec: EpisodeSpec,
+    plant: PybulletPlant | None = None,
+    on_tick: Callable[[int, int], None] | None = None,
+) -> EpisodeResult:
+    """Run one episode of `spec.controller` on `spec.motion`; `on_tick(k, n)` reports progress."""
     spec.validate()
     own_plant = plant is None
     plant = plant or PybulletPlant(PlantConfig(sensor_noise=spec.sensor_noise))
@@ -106,11 +131,22 @@ def run_standing_episode(
         "flip": np.zeros((n + 1, 2)),
         "support_margin": np.zeros(n + 1),
         "failed": np.zeros(n + 1, dtype=bool),
+        "command_pos": np.zeros((n + 1, 12)),
+        "command_vel": np.zeros((n + 1, 12)),
+        "ddtheta": np.zeros((n + 1, 12)),
+        "active": np.zeros((n + 1, N_ACTIONS), dtype=np.int8),
+        "level": np.zeros((n + 1, N_ACTIONS), dtype=np.int8),
+        "reward": np.zeros(n + 1),
     }
     start = time.perf_counter()
     try:
-        reading = plant.reset(rngs["sensors"], platform_pose=traj.pose[0])
-        posture = plant.nominal_posture
+        targets = MotionTargets(make_motion(spec.motion, rngs["plan"], spec.duration))
+        controller = make_controller(spec.controller, plant.kin, targets)
+        controller.reset(rngs["controller"])
+        first = targets.target(0)
+        reading = plant.reset(rngs["sensors"], platform_pose=traj.pose[0], posture=first.theta,
+                              stance=first.stance)
+        span = plant.params.upper - plant.params.lower
         k = 0
         while True:
             truth = plant.truth
@@ -124,10 +160,20 @@ def run_standing_episode(
             rec["flip"][k] = truth.flip
             rec["support_margin"][k] = truth.support_margin
             rec["failed"][k] = truth.failed
+            theta_d = targets.target(k).theta
+            rec["reward"][k] = reward(theta_d, reading.joint_pos, span, truth.failed)
             if k == n or (truth.failed and spec.stop_on_failure):
                 break
+            stance = targets.target(k).stance
+            if set(stance) != set(plant.stance):  # lift-off or touchdown in the plan
+                plant.set_stance(stance)
+            cmd_pos, cmd_vel = controller.command(traj.pose[k], traj.vel[k], traj.acc[k])
+            last = controller.last
+            rec["command_pos"][k], rec["command_vel"][k] = cmd_pos, cmd_vel
+            rec["ddtheta"][k], rec["active"][k], rec["level"][k] = (
+                last.ddtheta, last.active, last.level)
             reading = plant.step(
-                posture, None, traj.pose[k + 1], traj.vel[k + 1], traj.acc[k + 1], traj.push[k]
+                cmd_pos, cmd_vel, traj.pose[k + 1], traj.vel[k + 1], traj.acc[k + 1], traj.push[k]
             )
             k += 1
             if on_tick is not None:

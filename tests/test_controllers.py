@@ -54,6 +54,8 @@ def _target() -> Target:
         torso_vel=np.array([0.0, 0, 0, 0, 0, 0.1]), torso_acc=Z6.copy(),
         swing_pos=np.array([0.0, -0.125, 0.0]), swing_rot=np.eye(3), swing_vel=Z6.copy(),
         swing_acc=Z6.copy(), support_centre=np.zeros(3), theta=np.zeros(12),
+        com_ref=np.array([0.0, 0.0, 0.45]), com_vel_ref=Z3.copy(), com_acc_ref=Z3.copy(),
+        zmp_ref=np.zeros(2), ang_momentum_ref=Z3.copy(), ang_momentum_rate_ref=Z3.copy(),
     )
 
 

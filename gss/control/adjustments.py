@@ -33,8 +33,14 @@ class Target:
     swing_rot: np.ndarray
     swing_vel: np.ndarray
     swing_acc: np.ndarray
-    support_centre: np.ndarray  # P_S = P_0: centre of the support zone, platform frame
+    support_centre: np.ndarray  # P_S: centre of the support zone, platform frame
     theta: np.ndarray  # θ^d (12,) for the reward
+    com_ref: np.ndarray  # the motion's CoM (platform frame) with its rate and acceleration
+    com_vel_ref: np.ndarray
+    com_acc_ref: np.ndarray
+    zmp_ref: np.ndarray  # (2,) the motion's ZMP: P_0 of Eq. 7
+    ang_momentum_ref: np.ndarray  # the motion's own angular momentum about its CoM and its rate
+    ang_momentum_rate_ref: np.ndarray
 
 
 def limit_compensation(x: np.ndarray, lo: np.ndarray, hi: np.ndarray, k: float, eps: float):
@@ -104,20 +110,31 @@ def adjustments(
         target.swing_acc[3:],
         g,
     )
-    # Eq. 5: CoM held vertically above the support centre, at height l_C, in world axes; the
-    # target's (inertial) velocity is that of the support centre (DESIGN §19).
+    # Eq. 5: CoM held vertically above the support point, at height l_C, in world axes; the
+    # target's (inertial) velocity is that of the support point (DESIGN §19). The support point
+    # is the motion's CoM ground point: the support centre when the motion stands still, the
+    # stance sole as the motion shifts its weight (our reading for motions that move the CoM).
     up = -platform.gravity / np.linalg.norm(platform.gravity)
-    com_target = target.support_centre + com_height * up
-    v_target = platform.point_velocity(target.support_centre)
+    ground = np.array([target.com_ref[0], target.com_ref[1], 0.0])
+    ground_rate = np.array([target.com_vel_ref[0], target.com_vel_ref[1], 0.0])
+    com_target = ground + com_height * up
+    v_target = platform.point_velocity(ground) + ground_rate
     a_com = g.kp * (com_target - state.com) + g.kd * (v_target - state.com_vel)
     q[COM] = a_com - state.com_acc_induced
     # Eq. 6: energy attenuation, F = −K51 m v_C and M = −K52 L_C (negative work on the robot).
-    q[FORCE] = state.mass * (-g.k51 * state.com_vel - state.com_acc_induced)
-    q[MOMENT] = -g.k52 * state.ang_momentum - state.ang_momentum_rate_induced
+    # v_C is inertial; the motion's own CoM rate and acceleration are let through, so that a
+    # weight shift of the motion sample is not "attenuated" (zero for a standing motion).
+    v_excess = state.com_vel - target.com_vel_ref
+    q[FORCE] = state.mass * (target.com_acc_ref - g.k51 * v_excess - state.com_acc_induced)
+    q[MOMENT] = (target.ang_momentum_rate_ref - g.k52 * (state.ang_momentum
+                 - target.ang_momentum_ref) - state.ang_momentum_rate_induced)
     # Eq. 7: ZMP to (1 + K6) P_CP − K6 P_0 with the capture point P_CP = P_C + Ṗ_C / ω. On a
     # tilted platform P_C is the CoM's projection along gravity onto the platform plane: that is
-    # the point the pendulum falls about (without it TB fell sooner than the stiff robot).
+    # the point the pendulum falls about (without it TB fell sooner than the stiff robot). For a
+    # motion that moves its CoM, Eq. 7 is taken about the motion's own capture point and ZMP,
+    # P_ref + (1 + K6)(P_CP − P_CP,ref); for a standing motion both equal P_0 and this is Eq. 7.
     omega = np.sqrt(state.gravity_normal / max(state.com[2], 1e-3))
     capture = state.com_ground + state.com_vel[:2] / omega
-    q[ZMP] = (1.0 + g.k6) * capture - g.k6 * target.support_centre[:2]
+    capture_ref = target.com_ref[:2] + target.com_vel_ref[:2] / omega  # relative to the platform
+    q[ZMP] = target.zmp_ref + (1.0 + g.k6) * (capture - capture_ref)
     return q

@@ -28,11 +28,12 @@ from gss.control.actions import (
     TORSO_ROT,
     ZMP,
 )
-from gss.control.adjustments import JointLimits, Target, adjustments
+from gss.control.adjustments import JointLimits, adjustments
 from gss.control.control_law import joints_near_limits, replace_for_limits, solve
 from gss.control.gains import gains
+from gss.control.targets import motion_targets
 from gss.control.task_model import PlatformKinematics, TaskModel
-from robot_io.kinematics import RobotKinematics, standing_posture
+from robot_io.kinematics import RobotKinematics
 from robot_io.robot_model import JOINT_NAMES
 
 FAMILIES = ("TC", "FC", "TE", "FE", "TB", "FB")
@@ -94,41 +95,6 @@ class TickRecord:
     limit_swaps: int = 0
 
 
-class NominalDoubleStance:
-    """The double-leg stance motion sample: the nominal posture, held (Section 4.3)."""
-
-    def __init__(self, kin: RobotKinematics) -> None:
-        import pinocchio as pin
-
-        self.theta = standing_posture(kin)
-        q = kin.configuration(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), self.theta)
-        soles = kin.sole_poses(q)
-        mid = 0.5 * (soles["L"].translation + soles["R"].translation)
-        shift = pin.SE3(np.eye(3), -mid)  # sole midpoint on the platform origin (the plant's)
-        left, right = shift * soles["L"], shift * soles["R"]
-        torso = shift * pin.SE3.Identity()
-        rel = left.inverse() * right
-        z6 = np.zeros(6)
-        self._target = Target(
-            stance=("L", "R"),
-            ref_sole_pos=left.translation,
-            ref_sole_rot=left.rotation,
-            torso_pos=torso.translation,
-            torso_rot=torso.rotation,
-            torso_vel=z6,
-            torso_acc=z6,
-            swing_pos=rel.translation,
-            swing_rot=rel.rotation,
-            swing_vel=z6,
-            swing_acc=z6,
-            support_centre=np.zeros(3),
-            theta=self.theta,
-        )
-
-    def target(self, tick: int) -> Target:
-        return self._target
-
-
 class BalanceController:
     """One of the Table 5 controllers (or the plain tracking selection) at one level."""
 
@@ -148,7 +114,7 @@ class BalanceController:
         self.limits = JointLimits(p.lower, p.upper, p.max_velocity, p.max_acceleration)
         self.gains = gains(self.level)
         self.model = TaskModel(self.kin)
-        self.motion = motion or NominalDoubleStance(self.kin)
+        self.motion = motion or motion_targets("double")
         self.dt = dt
         self.g = p.gravity
         self.last = TickRecord()
@@ -247,7 +213,7 @@ class FixedPosture:
 
     def __init__(self, kin: RobotKinematics | None = None, motion=None) -> None:
         self.kin = kin or RobotKinematics.default()
-        self.motion = motion or NominalDoubleStance(self.kin)
+        self.motion = motion or motion_targets("double")
         self.last = TickRecord()
         self.tick = 0
 

@@ -1,0 +1,118 @@
+"""Motion samples (gss.motions) turned into the controllers' task targets, for a whole episode.
+
+The reference motions give Euler-angle poses and their time derivatives in the platform frame;
+the task model works with rotation matrices and angular velocities, the swing foot relative to
+the torso in single stance and the second sole relative to the first in double stance. The
+conversion is done once, vectorised over every tick, so a controller tick only indexes arrays.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gss.control.adjustments import Target
+from gss.motions import STANCE, ReferenceMotion, make_motion
+from platform_sim.motion import euler_rates_to_angular_acceleration, euler_rates_to_angular_velocity
+from robot_io.contact import euler321_matrix
+
+LEGS = ("L", "R")
+
+
+def _twist(pose: np.ndarray, vel: np.ndarray, acc: np.ndarray):
+    """(linear, angular) velocity and acceleration (N,6) from Euler poses and their derivatives."""
+    ang, dang, ddang = pose[:, 3:], vel[:, 3:], acc[:, 3:]
+    v = np.concatenate([vel[:, :3], euler_rates_to_angular_velocity(ang, dang)], axis=1)
+    a = np.concatenate(
+        [acc[:, :3], euler_rates_to_angular_acceleration(ang, dang, ddang)], axis=1
+    )
+    return v, a
+
+
+class MotionTargets:
+    """Targets of every tick of a reference motion (held at the last one past its end)."""
+
+    def __init__(self, motion: ReferenceMotion) -> None:
+        self.motion = motion
+        arr = motion.arrays
+        self.n = len(arr.phase)
+        self.phase = arr.phase.astype(int)
+        self.ref = np.where(arr.reference == 0, "L", "R")
+        self.torso_rot = euler321_matrix(arr.torso_pose[:, 3:])
+        self.torso_pos = arr.torso_pose[:, :3]
+        self.torso_vel, self.torso_acc = _twist(arr.torso_pose, arr.torso_vel, arr.torso_acc)
+        self.sole_pos = {leg: arr.sole_pose[leg][:, :3] for leg in LEGS}
+        self.sole_rot = {leg: euler321_matrix(arr.sole_pose[leg][:, 3:]) for leg in LEGS}
+        self.foot_pos = arr.foot_pose[:, :3]
+        self.foot_rot = euler321_matrix(arr.foot_pose[:, 3:])
+        self.foot_vel, self.foot_acc = _twist(arr.foot_pose, arr.foot_vel, arr.foot_acc)
+        self.joints = arr.joints
+        self.com, self.com_vel, self.com_acc = arr.com, arr.com_vel, arr.com_acc
+        self.zmp = arr.zmp[:, :2]
+        self.ang, self.ang_rate = self._reference_momentum(arr)
+
+    def _reference_momentum(self, arr) -> tuple[np.ndarray, np.ndarray]:
+        """The motion's centroidal angular momentum per tick (zero for a motion at rest)."""
+        moving = np.abs(arr.joint_vel).max(axis=1) > 1e-9
+        ang = np.zeros((self.n, 3))
+        if moving.any():
+            import pinocchio as pin
+
+            from gss.control.task_model import PlatformKinematics, TaskModel
+            from robot_io.kinematics import RobotKinematics
+
+            model = TaskModel(RobotKinematics.default())
+            rest = PlatformKinematics.at_rest(model.g)
+            for k in np.flatnonzero(moving):
+                t = self.target(int(k), momentum=False)
+                st = model.update(arr.joints[k], arr.joint_vel[k], t.stance,
+                                  pin.SE3(t.ref_sole_rot, t.ref_sole_pos), rest)
+                ang[k] = st.ang_momentum
+        return ang, np.gradient(ang, arr.dt, axis=0)
+
+    def target(self, tick: int, momentum: bool = True) -> Target:
+        k = min(max(tick, 0), self.n - 1)
+        ref = str(self.ref[k])
+        other = "R" if ref == "L" else "L"
+        legs = STANCE[int(self.phase[k])]
+        double = len(legs) == 2
+        stance = (ref, other) if double else legs
+        ref_leg = stance[0]
+        ref_pos, ref_rot = self.sole_pos[ref_leg][k], self.sole_rot[ref_leg][k]
+        if double:
+            oth_pos, oth_rot = self.sole_pos[other][k], self.sole_rot[other][k]
+            swing_pos = ref_rot.T @ (oth_pos - ref_pos)
+            swing_rot = ref_rot.T @ oth_rot
+            swing_vel = swing_acc = np.zeros(6)  # both soles rest on the platform
+            centre = 0.5 * (ref_pos + oth_pos)
+        else:
+            swing_pos, swing_rot = self.foot_pos[k], self.foot_rot[k]
+            swing_vel, swing_acc = self.foot_vel[k], self.foot_acc[k]
+            centre = ref_pos
+        return Target(
+            stance=stance,
+            ref_sole_pos=ref_pos,
+            ref_sole_rot=ref_rot,
+            torso_pos=self.torso_pos[k],
+            torso_rot=self.torso_rot[k],
+            torso_vel=self.torso_vel[k],
+            torso_acc=self.torso_acc[k],
+            swing_pos=swing_pos,
+            swing_rot=swing_rot,
+            swing_vel=swing_vel,
+            swing_acc=swing_acc,
+            support_centre=centre,
+            theta=self.joints[k],
+            com_ref=self.com[k],
+            com_vel_ref=self.com_vel[k],
+            com_acc_ref=self.com_acc[k],
+            zmp_ref=self.zmp[k],
+            ang_momentum_ref=self.ang[k] if momentum else np.zeros(3),
+            ang_momentum_rate_ref=self.ang_rate[k] if momentum else np.zeros(3),
+        )
+
+
+def motion_targets(
+    name: str, rng: np.random.Generator | None = None, duration: float = 20.0
+) -> MotionTargets:
+    """Targets of the motion called `name` ("double", "single", "stepping")."""
+    return MotionTargets(make_motion(name, rng or np.random.default_rng(0), duration))

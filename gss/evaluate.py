@@ -1,0 +1,171 @@
+"""Success rates of controllers × motions × presets × impacts, the way Table 8 reports them.
+
+Every cell runs the same seeds (seed, seed + 1, …), so cells are paired comparisons. Each
+episode runs in a process of its own on all local cores; a cell a controller does not apply to
+(a foot family without a swing foot) is marked, not failed.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import multiprocessing as mp
+import os
+from collections.abc import Iterable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from itertools import product
+from pathlib import Path
+
+from scipy.stats import binomtest
+from tqdm import tqdm
+
+from gss.control.controllers import CONTROLLER_NAMES, MOTIONS, applies, parse_controller
+from gss.episode import EpisodeSpec, run_episode
+from platform_sim.presets import PRESETS, get_preset
+
+
+@dataclass(frozen=True)
+class Cell:
+    controller: str
+    motion: str
+    preset: str
+    impact: str | None
+
+    @property
+    def applies(self) -> bool:
+        return applies(self.controller, self.motion)
+
+
+def expand(value: str, allowed: Iterable[str], what: str) -> list[str]:
+    """'all' or a comma-separated list, checked against the allowed names."""
+    allowed = list(allowed)
+    if value.strip() == "all":
+        return allowed
+    names = [v.strip() for v in value.split(",") if v.strip()]
+    if not names:
+        raise ValueError(f"no {what} given")
+    for name in names:
+        if what == "controller":
+            parse_controller(name)
+        elif what == "preset":
+            get_preset(name)
+        elif name not in allowed:
+            raise ValueError(f"unknown {what} {name!r}; use one of {', '.join(allowed)} or all")
+    return names
+
+
+def wilson(successes: int, episodes: int) -> tuple[float, float]:
+    if episodes == 0:
+        return float("nan"), float("nan")
+    ci = binomtest(successes, episodes).proportion_ci(confidence_level=0.95, method="wilson")
+    return float(ci.low), float(ci.high)
+
+
+def _run_one(spec: EpisodeSpec) -> dict:
+    res = run_episode(spec)
+    return {
+        "controller": spec.controller, "motion": spec.motion, "preset": spec.preset,
+        "impact": spec.impact or "none", "seed": spec.seed, "success": res.success,
+        "failure_time": "" if res.success else round(float(res.failure_time), 3),
+        "failure_reason": res.failure_reason, "wall_s": round(res.wall_time, 3),
+    }
+
+
+def evaluate(
+    cells: list[Cell],
+    episodes: int,
+    seed: int,
+    duration: float,
+    out: Path,
+    workers: int | None = None,
+    sensor_noise: bool = True,
+) -> list[dict]:
+    """Run every applicable cell; write summary.json and episodes.csv to `out`."""
+    out.mkdir(parents=True, exist_ok=True)
+    specs = [
+        EpisodeSpec(c.preset, seed + i, duration, c.impact, sensor_noise, True, c.controller,
+                    c.motion)
+        for c in cells if c.applies for i in range(episodes)
+    ]
+    rows: list[dict] = []
+    workers = workers or os.cpu_count() or 1
+    ctx = mp.get_context("spawn")
+    with ProcessPoolExecutor(workers, mp_context=ctx, max_tasks_per_child=1) as pool, tqdm(
+        total=len(specs), unit="ep", desc="evaluate"
+    ) as bar:
+        futures = [pool.submit(_run_one, s) for s in specs]
+        for fut in as_completed(futures):
+            rows.append(fut.result())
+            bar.update(1)
+    rows.sort(key=lambda r: (r["controller"], r["motion"], r["preset"], r["impact"], r["seed"]))
+    with (out / "episodes.csv").open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]) if rows else ["seed"])
+        writer.writeheader()
+        writer.writerows(rows)
+    summary = []
+    for c in cells:
+        entry = {**asdict(c), "impact": c.impact or "none", "applies": c.applies}
+        if c.applies:
+            mine = [r for r in rows if (r["controller"], r["motion"], r["preset"], r["impact"])
+                    == (c.controller, c.motion, c.preset, c.impact or "none")]
+            k = sum(r["success"] for r in mine)
+            lo, hi = wilson(k, len(mine))
+            entry.update(episodes=len(mine), successes=k,
+                         success_rate=k / len(mine) if mine else float("nan"),
+                         ci95=[lo, hi])
+        else:
+            entry.update(episodes=0, successes=0, success_rate=None, ci95=None,
+                         note="does not apply: the foot families need a swing foot")
+        summary.append(entry)
+    (out / "summary.json").write_text(json.dumps(
+        {"episodes_per_cell": episodes, "seed": seed, "duration": duration, "cells": summary},
+        indent=2))
+    return summary
+
+
+def table8(summary: list[dict]) -> str:
+    """The paper's Table 8 layout: per motion, success without and with impact, per controller."""
+    lines = []
+    for preset in dict.fromkeys(e["preset"] for e in summary):
+        lines.append(f"\npreset {preset}")
+        lines.append(f"{'motion':10s}{'controller':12s}{'without impact':>26s}{'with impact':>26s}")
+        for motion in [m for m in MOTIONS if any(e["motion"] == m for e in summary)]:
+            best = {}
+            for ctrl in dict.fromkeys(e["controller"] for e in summary):
+                cells = {e["impact"]: e for e in summary if (e["preset"], e["motion"],
+                         e["controller"]) == (preset, motion, ctrl)}
+                if not cells:
+                    continue
+                txt = []
+                for imp in ("none", "platform", "push"):
+                    if imp == "none" or imp in cells:
+                        e = cells.get(imp)
+                        txt.append(_fmt(e))
+                        if e and e.get("success_rate") is not None:
+                            if e["success_rate"] > best.get(imp, (-1.0, ""))[0]:
+                                best[imp] = (e["success_rate"], ctrl)
+                with_imp = txt[1] if len(txt) > 1 else "-"
+                lines.append(f"{motion:10s}{ctrl:12s}{txt[0]:>26s}{with_imp:>26s}")
+            b = [f"{best[i][1]} {100 * best[i][0]:.0f}%" if i in best else "-"
+                 for i in ("none", next((i for i in best if i != "none"), "platform"))]
+            lines.append(f"{motion:10s}{'best (max)':12s}{b[0]:>26s}{b[1]:>26s}")
+    return "\n".join(lines)
+
+
+def _fmt(e: dict | None) -> str:
+    if e is None:
+        return "-"
+    if not e["applies"]:
+        return "n/a"
+    lo, hi = e["ci95"]
+    rate = 100 * e["success_rate"]
+    return f"{e['successes']}/{e['episodes']} {rate:.0f}% [{100 * lo:.0f}–{100 * hi:.0f}]"
+
+
+def all_cells(controllers: list[str], motions: list[str], presets: list[str],
+              impacts: list[str | None]) -> list[Cell]:
+    return [Cell(c, m, p, i) for c, m, p, i in product(controllers, motions, presets, impacts)]
+
+
+__all__ = ["CONTROLLER_NAMES", "PRESETS", "Cell", "all_cells", "evaluate", "expand", "table8"]

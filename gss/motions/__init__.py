@@ -1,0 +1,60 @@
+"""Reference motions (DESIGN §11): leg IK, the LIPM pattern generator, swing feet, motions."""
+
+from gss.motions.leg_ik import (
+    IKError,
+    LegGeometry,
+    LegSolution,
+    solve_leg,
+    torso_pose_for_com,
+    whole_body_ik,
+    whole_body_rates,
+)
+from gss.motions.lipm import CoMTrajectory, PreviewGains, preview_control, preview_gains
+from gss.motions.reference import (
+    DOUBLE,
+    LEFT,
+    MOTIONS,
+    RIGHT,
+    STANCE,
+    DoubleStance,
+    Footstep,
+    MotionArrays,
+    MotionSample,
+    ReferenceMotion,
+    SingleStance,
+    Stepping,
+    SteppingConfig,
+    make_motion,
+    nominal_stance,
+)
+from gss.motions.swing import SwingTrajectory
+
+__all__ = [
+    "DOUBLE",
+    "LEFT",
+    "MOTIONS",
+    "RIGHT",
+    "STANCE",
+    "CoMTrajectory",
+    "DoubleStance",
+    "Footstep",
+    "IKError",
+    "LegGeometry",
+    "LegSolution",
+    "MotionArrays",
+    "MotionSample",
+    "PreviewGains",
+    "ReferenceMotion",
+    "SingleStance",
+    "Stepping",
+    "SteppingConfig",
+    "SwingTrajectory",
+    "make_motion",
+    "nominal_stance",
+    "preview_control",
+    "preview_gains",
+    "solve_leg",
+    "torso_pose_for_com",
+    "whole_body_ik",
+    "whole_body_rates",
+]

@@ -1,0 +1,54 @@
+"""`gss evaluate`: cells, Wilson intervals, not-applicable cells, files written."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+
+from gss.cli import main
+from gss.evaluate import expand, wilson
+
+
+def test_wilson_interval_known_values():
+    lo, hi = wilson(8, 10)  # Wilson 95% for 8/10: 0.490 – 0.943
+    assert lo == pytest.approx(0.4902, abs=1e-3) and hi == pytest.approx(0.9433, abs=1e-3)
+
+
+def test_expand_checks_names():
+    assert expand("TC1, TB2", [], "controller") == ["TC1", "TB2"]
+    assert len(expand("all", ["a", "b"], "motion")) == 2
+    with pytest.raises(ValueError):
+        expand("XX9", [], "controller")
+    with pytest.raises(ValueError):
+        expand("nope", ["double"], "motion")
+
+
+def test_evaluate_writes_summary_csv_and_marks_cells_that_do_not_apply(tmp_path, capsys):
+    out = tmp_path / "ev"
+    rc = main(["evaluate", "--controller", "fixed,TB2,FB1", "--motion", "double",
+               "--preset", "table9-row4", "--episodes", "2", "--duration", "4",
+               "--workers", "2", "--no-noise", "--out", str(out)])
+    assert rc == 0
+    printed = capsys.readouterr().out
+    assert "best (max)" in printed and "n/a" in printed
+    summary = json.loads((out / "summary.json").read_text())["cells"]
+    by_ctrl = {c["controller"]: c for c in summary}
+    assert by_ctrl["FB1"]["applies"] is False and by_ctrl["FB1"]["episodes"] == 0
+    for name in ("fixed", "TB2"):
+        cell = by_ctrl[name]
+        assert cell["episodes"] == 2 and 0 <= cell["successes"] <= 2
+        lo, hi = cell["ci95"]
+        assert 0 <= lo <= cell["success_rate"] <= hi <= 1
+    rows = list(csv.DictReader((out / "episodes.csv").open()))
+    assert len(rows) == 4
+    assert {r["seed"] for r in rows} == {"1000", "1001"}  # the same seeds for every controller
+    fixed = [r for r in rows if r["controller"] == "fixed"]
+    # the stiff robot cannot hold a ±20° fast tilt for 4 s: a real failure, with its time
+    assert any(r["success"] == "False" and float(r["failure_time"]) > 0 for r in fixed)
+
+
+def test_evaluate_rejects_bad_arguments(tmp_path):
+    assert main(["evaluate", "--controller", "ZZ1", "--out", str(tmp_path)]) == 2
+    assert main(["evaluate", "--episodes", "0", "--out", str(tmp_path)]) == 2
