@@ -17,6 +17,7 @@ import numpy as np
 from gss.control.actions import N_ACTIONS
 from gss.control.controllers import applies, make_controller
 from gss.control.targets import MotionTargets
+from gss.estimation import N_VARIABLES, Estimator
 from gss.motions import make_motion
 from platform_sim.impacts import ImpactConfig
 from platform_sim.motion import generate_motion
@@ -36,6 +37,7 @@ class EpisodeSpec:
     stop_on_failure: bool = True
     controller: str = "fixed"  # TC1 … FB3, track1..3 or fixed (the stiff posture)
     motion: str = "double"
+    estimate: bool = True  # compute the 113 system variables x every tick (sensor data only)
 
     def validate(self) -> None:
         get_preset(self.preset)
@@ -138,6 +140,8 @@ def run_episode(
         "level": np.zeros((n + 1, N_ACTIONS), dtype=np.int8),
         "reward": np.zeros(n + 1),
     }
+    if spec.estimate:
+        rec["x"] = np.zeros((n + 1, N_VARIABLES))
     start = time.perf_counter()
     try:
         targets = MotionTargets(make_motion(spec.motion, rngs["plan"], spec.duration))
@@ -146,6 +150,9 @@ def run_episode(
         first = targets.target(0)
         reading = plant.reset(rngs["sensors"], platform_pose=traj.pose[0], posture=first.theta,
                               stance=first.stance)
+        estimator = Estimator(plant.kin, plant.config.control_dt) if spec.estimate else None
+        if estimator is not None:
+            estimator.reset(traj.at(0), first.stance)
         span = plant.params.upper - plant.params.lower
         k = 0
         while True:
@@ -160,6 +167,9 @@ def run_episode(
             rec["flip"][k] = truth.flip
             rec["support_margin"][k] = truth.support_margin
             rec["failed"][k] = truth.failed
+            if estimator is not None:
+                rec["x"][k] = estimator.update(reading, traj.pose[k], traj.vel[k], traj.acc[k],
+                                               plant.stance)
             theta_d = targets.target(k).theta
             rec["reward"][k] = reward(theta_d, reading.joint_pos, span, truth.failed)
             if k == n or (truth.failed and spec.stop_on_failure):

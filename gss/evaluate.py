@@ -85,7 +85,7 @@ def evaluate(
     out.mkdir(parents=True, exist_ok=True)
     specs = [
         EpisodeSpec(c.preset, seed + i, duration, c.impact, sensor_noise, True, c.controller,
-                    c.motion)
+                    c.motion, estimate=False)
         for c in cells if c.applies for i in range(episodes)
     ]
     rows: list[dict] = []

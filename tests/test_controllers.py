@@ -164,3 +164,67 @@ def test_controller_keeps_double_stance_20_s_on_static_platform(name):
             plant.step(theta, dtheta, Z6, Z6, Z6)
         assert not plant.truth.failed
         assert plant.truth.support_margin > 0.05
+
+
+# Which (controller, motion) pairs hold 20 s on a static platform. Known exceptions: the foot
+# families FC and FE in stepping use the swing foot's translation for the CoM or the inertial
+# force, so it does not land where the plan puts it and the robot falls within a few steps.
+KNOWN_FAILING = {("FC", "stepping"), ("FE", "stepping")}
+
+
+def _static_episode(name: str, motion: str, seconds: float = 20.0):
+    from gss.episode import EpisodeSpec, run_episode
+
+    return run_episode(EpisodeSpec("static", seed=0, duration=seconds, controller=name,
+                                   motion=motion, estimate=False))
+
+
+@pytest.mark.parametrize("motion", ["single", "stepping"])
+@pytest.mark.parametrize("family", ["TC", "FC", "TE", "FE", "TB", "FB"])
+def test_level2_controllers_keep_single_stance_and_stepping_on_static_platform(family, motion):
+    res = _static_episode(f"{family}2", motion)
+    if (family, motion) in KNOWN_FAILING:  # a known limitation: this fails loudly once fixed
+        assert not res.success
+        return
+    assert res.success, f"{family}2 {motion}: fell at {res.failure_time} ({res.failure_reason})"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("motion", ["double", "single", "stepping"])
+@pytest.mark.parametrize("name", CONTROLLER_NAMES)
+def test_every_controller_keeps_every_motion_it_applies_to(name, motion):
+    if not applies(name, motion):
+        pytest.skip("does not apply")
+    res = _static_episode(name, motion)
+    if (name[:2], motion) in KNOWN_FAILING:
+        assert not res.success
+    else:
+        assert res.success, f"{name} {motion}: fell at {res.failure_time}"
+
+
+@pytest.mark.parametrize("name", ["track2", "TB2"])
+def test_stepping_lands_each_foot_within_1_cm_of_the_plan(name):
+    from gss.control.targets import MotionTargets
+    from gss.motions import make_motion
+
+    with PybulletPlant(PlantConfig(sensor_noise=True)) as plant:
+        motion = make_motion("stepping", np.random.default_rng(3), 12.0)
+        targets = MotionTargets(motion)
+        ctrl = make_controller(name, plant.kin, targets)
+        first = targets.target(0)
+        plant.reset(3, posture=first.theta, stance=first.stance)
+        settle = 20  # 0.1 s after touchdown
+        landings = {fs.tick_land + settle: fs for fs in motion.footsteps}
+        errors = []
+        for k in range(round(12.0 / 0.005)):
+            stance = targets.target(k).stance
+            if set(stance) != set(plant.stance):
+                plant.set_stance(stance)
+            plant.step(*ctrl.command(Z6, Z6, Z6), Z6, Z6, Z6)
+            assert not plant.failed
+            if k in landings:
+                fs = landings[k]
+                sole = plant.truth.sole_pos[0 if fs.side == "L" else 1]
+                errors.append(np.linalg.norm(sole[:2] - fs.landing[:2]))
+        assert len(errors) >= 5
+        assert max(errors) < 0.01, f"landing errors (mm): {np.round(np.array(errors) * 1e3, 1)}"

@@ -126,9 +126,9 @@ class BalanceController:
         self.dtheta = np.zeros(12)
         self.ddtheta = np.zeros(12)
         self.tick = 0
-        # l_C: the CoM's distance from the support centre in the nominal posture.
         import pinocchio as pin
 
+        # l_C: the CoM's distance from the support centre in the nominal posture.
         state = self.model.update(
             self.theta,
             self.dtheta,
