@@ -12,6 +12,8 @@ def build_parser() -> argparse.ArgumentParser:
     from gss.commands import (
         emulate_cmd,
         evaluate_cmd,
+        launch_cmd,
+        node_cmd,
         platform_cmd,
         run_cmd,
         urdf_cmd,
@@ -23,7 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", required=True)
-    modules = (run_cmd, urdf_cmd, platform_cmd, emulate_cmd, evaluate_cmd)
+    modules = (run_cmd, urdf_cmd, platform_cmd, launch_cmd, node_cmd, emulate_cmd, evaluate_cmd)
     for module in modules:
         module.add_parser(sub)
     return parser

@@ -1,4 +1,4 @@
-"""`gss run`: the main job — one seeded standing episode on the moving platform."""
+"""`gss run`: one seeded episode in one process (plant, platform, controller; no bus)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,9 @@ from gss.episode import EpisodeSpec, run_standing_episode
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("run", help="run one seeded standing episode and write its result")
+    p = sub.add_parser("run", help="run one seeded episode in one process and write its result")
+    p.add_argument("--controller", default="fixed", help="TC1 … FB3, track1..3 or fixed")
+    p.add_argument("--motion", default="double", help="double, single or stepping")
     p.add_argument("--preset", default="table9-row1", help="platform preset (gss platform --list)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--duration", type=float, default=5.0, help="simulated seconds")
@@ -25,7 +27,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    spec = EpisodeSpec(args.preset, args.seed, args.duration, args.impact, not args.no_noise)
+    spec = EpisodeSpec(args.preset, args.seed, args.duration, args.impact, not args.no_noise,
+                       controller=args.controller, motion=args.motion)
     spec.validate()
     out = args.out or Path("recordings") / time.strftime("run-%Y%m%d-%H%M%S")
     with tqdm(total=round(spec.duration / 0.005), unit="tick", desc="episode", leave=False) as bar:
@@ -35,7 +38,8 @@ def _run(args: argparse.Namespace) -> int:
     verdict = (
         "stood" if s["success"] else f"FELL at {s['failure_time']:.3f} s ({s['failure_reason']})"
     )
-    print(f"episode  preset={s['preset']} seed={s['seed']} impact={s['impact'] or 'none'}")
+    print(f"episode  controller={s['controller']} motion={s['motion']} preset={s['preset']} "
+          f"seed={s['seed']} impact={s['impact'] or 'none'}")
     print(f"result   {verdict}")
     print(
         f"sim      {s['simulated_s']:.2f} s in {s['wall_s']:.2f} s wall "

@@ -1,0 +1,81 @@
+"""Co-simulation cost: lock-step ticks/s over Zenoh (4 processes) and in-process, and the
+late-command fraction of a real-time run at 200 Hz, side by side with bare plant stepping.
+
+Run: python benchmarks/cosim_bench.py [--duration 10] [--realtime 60] [--seed 0].
+Prints figures; asserts nothing (DESIGN section 16 budgets: Zenoh lock-step >= 800 ticks/s).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from gss.launch import LaunchResult, launch
+from gss.run_config import RunConfig
+from robot_io.pybullet_plant import PybulletPlant
+
+
+def bare_plant_ticks_per_s(seconds: float) -> float:
+    """The physics alone: the plant stepping the nominal posture on a still platform."""
+    with PybulletPlant() as plant:
+        plant.reset(np.random.default_rng(0))
+        z = np.zeros(6)
+        n = round(seconds / plant.config.control_dt)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            plant.step(plant.nominal_posture, None, z, z, z)
+        return n / (time.perf_counter() - t0)
+
+
+def run(out: Path, name: str, **values: object) -> LaunchResult:
+    cfg = RunConfig().with_values(run__out=str(out / name), **values)
+    result = launch(cfg)
+    if result.exit_code != 0:
+        raise SystemExit(f"{name}: launch failed: {result.messages} {result.summary}")
+    return result
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--duration", type=float, default=10.0, help="simulated s of lock-step runs")
+    ap.add_argument("--realtime", type=float, default=60.0, help="s of the real-time run")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--preset", default="table9-row1")
+    args = ap.parse_args()
+    episode = {"episode__seed": args.seed, "episode__preset": args.preset}
+
+    with tempfile.TemporaryDirectory(prefix="cosim-bench-") as tmp:
+        out = Path(tmp)
+        bare = bare_plant_ticks_per_s(min(args.duration, 5.0))
+        local = run(
+            out, "inprocess", run__bus="inprocess", episode__duration=args.duration, **episode
+        )
+        zenoh = run(out, "zenoh", run__bus="zenoh", episode__duration=args.duration, **episode)
+        rt = run(
+            out, "realtime", run__bus="zenoh", run__mode="realtime",
+            episode__duration=args.realtime, **episode,
+        )  # fmt: skip
+
+    late = rt.summary["late_commands"]
+    ticks = rt.summary["ticks"]
+    print(f"co-simulation, {args.duration:g} s simulated lock-step, preset {args.preset}")
+    print(f"{'':34s}{'ticks/s':>10s}{'wall s':>9s}{'start-up s':>12s}")
+    print(f"{'bare plant stepping (no bus)':34s}{bare:10.0f}")
+    for label, r in (("in-process bus, 4 nodes", local), ("Zenoh, 4 processes", zenoh)):
+        print(f"{label:34s}{r.ticks_per_s:10.0f}{r.wall_s:9.2f}{r.wall_s - r.run_s:12.2f}")
+    print(
+        f"{'real-time 200 Hz, Zenoh':34s}{rt.ticks_per_s:10.0f}{rt.wall_s:9.2f}"
+        f"{rt.wall_s - rt.run_s:12.2f}"
+    )
+    print(
+        f"real-time {args.realtime:g} s: {late} late commands of {ticks} ticks "
+        f"({100 * late / max(ticks, 1):.2f} %)"
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,99 @@
+"""`gss launch`: one co-simulation episode, four node processes over Zenoh (or one process)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from tqdm import tqdm
+
+from gss.run_config import BUSES, IMPACTS, MODES, load_config
+
+if TYPE_CHECKING:
+    from gss.launch import LaunchResult
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "launch",
+        help="run one co-simulation episode: platform, plant, stabilizer and recorder nodes",
+        description="Start the platform, plant, stabilizer and recorder nodes (separate processes "
+        "over Zenoh on 127.0.0.1, or one process with --bus inprocess), run one episode, and "
+        "write its recording. Options override the config file, which overrides the defaults.",
+    )
+    p.add_argument("--config", type=Path, default=None, help="run configuration (TOML)")
+    p.add_argument("--duration", type=float, default=None, help="simulated seconds")
+    p.add_argument("--seed", type=int, default=None, help="episode seed")
+    p.add_argument("--controller", default=None, help="TC1 … FB3, track1..3 or fixed (default)")
+    p.add_argument("--motion", default=None, help="double, single or stepping")
+    p.add_argument("--preset", default=None, help="platform preset (gss platform --list)")
+    p.add_argument("--impact", choices=IMPACTS, default=None, help="impact perturbations")
+    p.add_argument("--mode", choices=MODES, default=None, help="lockstep or realtime (200 Hz)")
+    p.add_argument("--bus", choices=BUSES, default=None, help="zenoh processes or inprocess")
+    p.add_argument("--out", type=Path, default=None, help="run folder (default recordings/run-…)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from gss.launch import install_interrupt_handlers, launch  # loads pybullet: only when used
+
+    cfg = load_config(args.config).with_values(
+        episode__duration=args.duration,
+        episode__seed=args.seed,
+        episode__controller=args.controller,
+        episode__motion=args.motion,
+        episode__preset=args.preset,
+        episode__impact=args.impact,
+        run__mode=args.mode,
+        run__bus=args.bus,
+        run__out=None if args.out is None else str(args.out),
+    )
+    install_interrupt_handlers()
+    bar = None
+    if not args.no_progress:
+        bar = tqdm(total=0, unit="tick", desc=f"{cfg.run.bus} {cfg.run.mode}", leave=False)
+
+    def progress(tick: int, n: int) -> None:
+        assert bar is not None
+        bar.total = n
+        bar.update(tick - bar.n)
+
+    try:
+        result = launch(cfg, progress if bar is not None else None)
+    finally:
+        if bar is not None:
+            bar.close()
+    print_report(result)
+    return result.exit_code
+
+
+def print_report(r: LaunchResult) -> None:
+    """The recording's path and a short summary; problems go to stderr as well."""
+    s = r.summary
+    for message in r.messages:
+        print(f"gss launch: {message}", file=sys.stderr)
+    if s.get("aborted"):
+        verdict = f"ABORTED ({s['aborted']})"
+    elif s.get("success") is False:
+        verdict = f"FELL at {s['failure_time']:.3f} s ({s['failure_reason']})"
+    elif s.get("success"):
+        verdict = "stood"
+    else:
+        verdict = "unknown"
+    sim = s.get("ticks", r.ticks) * 0.005
+    rate = f"{r.ticks_per_s:.0f} ticks/s" if r.run_s > 0 else "n/a ticks/s"
+    rejected = s.get("rejected", {})
+    print(f"recording {r.recording}")
+    print(f"result    {verdict}")
+    print(
+        f"ticks     {s.get('ticks', r.ticks)} ({sim:.2f} s simulated) in {r.wall_s:.2f} s wall, "
+        f"{rate} ({s.get('mode', '?')}, {s.get('bus', '?')})"
+    )
+    print(f"late      {s.get('late_commands', 0)} late commands")
+    print(
+        "rejected  "
+        + (", ".join(f"{k} {v}" for k, v in rejected.items()) if rejected else "none counted")
+    )

@@ -1,0 +1,125 @@
+"""`gss node <name>`: one co-simulation node in its own process, on a Zenoh session.
+
+The launcher starts these; the command line names the node, so ``ps`` shows which is which.
+A node leaves by itself when its parent or the launcher's liveliness token goes away (and on
+SIGTERM/SIGINT), so a killed launcher never leaves children behind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import logging
+import os
+import resource
+import signal
+import sys
+import time
+from pathlib import Path
+
+from gss.nodes import EXIT_STOPPED, LAUNCHER, NODE_NAMES, Node, Peers, make_node
+from gss.run_config import RunConfig, load_config
+
+POLL_S = 0.05
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "node",
+        help="run one co-simulation node over Zenoh (gss launch starts these)",
+        description="Run one node of the co-simulation on a Zenoh peer session on 127.0.0.1.",
+    )
+    p.add_argument("name", choices=NODE_NAMES, help="which node")
+    p.add_argument("--config", type=Path, default=None, help="run configuration (TOML)")
+    p.add_argument("--listen", action="append", default=None, help="e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--connect", action="append", default=[], help="a peer's endpoint (the hub)")
+    p.add_argument("--parent-pid", type=int, default=None, help="exit when this parent is gone")
+    p.add_argument(
+        "--launcher-token",
+        default=None,
+        help=f"exit when this liveliness token (e.g. {LAUNCHER}) goes",
+    )
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    cfg = load_config(args.config)
+    code = serve(args.name, cfg, args.listen, args.connect, args.parent_pid, args.launcher_token)
+    # Everything is written and the session is closed; skip the interpreter's teardown of
+    # pybullet and pinocchio (0.2-0.3 s), so a node is gone as soon as its work is done.
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
+def die_with_parent() -> None:
+    """Ask Linux to send SIGTERM when the parent dies (prctl PR_SET_PDEATHSIG); else no-op."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+
+
+def serve(
+    name: str,
+    cfg: RunConfig,
+    listen: list[str] | None,
+    connect: list[str],
+    parent_pid: int | None = None,
+    launcher_token: str | None = None,
+) -> int:
+    """Run node ``name`` until it is done or told to stop; returns its exit code."""
+    from gss.transport.zenoh_bus import ZenohBus
+
+    die_with_parent()
+    if parent_pid is not None and os.getppid() != parent_pid:
+        return EXIT_STOPPED  # the parent died before we could ask to follow it
+    zc = cfg.zenoh
+    with ZenohBus(listen=listen, connect=connect, lease_s=zc.lease, express=zc.express) as bus:
+        node = make_node(name, bus, cfg)
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, lambda s, f: node.stop(signal.Signals(s).name))
+        # The stabilizer and the platform serve the plant: without it they have nothing to do.
+        watched = {launcher_token, "plant" if name in ("platform", "stabilizer") else None}
+
+        def on_lost(peer: str) -> None:
+            if peer in watched:
+                node.stop(f"{peer} went away")
+
+        peers = Peers(bus, on_lost)
+        node.start()
+        t0 = time.monotonic()
+        try:
+            while not node.done.is_set():
+                node.poll(POLL_S)
+                if parent_pid is not None and os.getppid() != parent_pid:
+                    node.stop("parent died")
+                if not _started(node, peers) and time.monotonic() - t0 > cfg.run.start_timeout:
+                    node.stop("start-up timed out")
+        finally:
+            node.close()
+            peers.undeclare()
+    _report(node, time.monotonic() - t0)
+    return node.exit_code
+
+
+def _started(node: Node, peers: Peers) -> bool:
+    """Whether the episode got going from this node's point of view."""
+    return node.name == "plant" or peers.up("plant") or peers.was_lost("plant")
+
+
+def _report(node: Node, wall: float) -> None:
+    """One line on stderr (the node's log) saying how it ended."""
+    extra = ""
+    run_wall = getattr(node, "run_wall", 0.0)
+    if run_wall > 0:
+        extra = f", {node.tick} ticks in {run_wall:.2f} s ({node.tick / run_wall:.0f} ticks/s)"
+    why = f" ({node.reason})" if node.reason else ""
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    print(
+        f"{node.name}: exit {node.exit_code}{why}{extra}, rejected {node.rejected}, "
+        f"{wall:.1f} s wall, {usage.ru_utime + usage.ru_stime:.1f} s cpu",
+        file=sys.stderr,
+    )

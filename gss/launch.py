@@ -1,0 +1,366 @@
+"""Run one co-simulation episode: four node processes over Zenoh, or all four in this process.
+
+Over Zenoh the launcher is the hub: it listens on 127.0.0.1, holds the ``launcher`` liveliness
+token and starts each node as ``gss node <name> ...`` with its own loopback port and the hub on
+its command line (gossip then links the nodes directly). It watches the children by pid and
+stops everything within about a second of the episode's end, a node's death or Ctrl-C; children
+also leave by themselves when the launcher's token or their parent disappears.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from gss.nodes import (
+    CONTROL_DT,
+    EXIT_ABORTED,
+    EXIT_FAILED,
+    EXIT_OK,
+    EXIT_STOPPED,
+    FINAL_KEY,
+    LAUNCHER,
+    NODE_NAMES,
+    PLANT_STATUS_KEY,
+    make_node,
+)
+from gss.run_config import RunConfig, episode_ticks
+from gss.schema import Message
+from gss.transport.bus import Bus, TypedSubscriber
+
+log = logging.getLogger(__name__)
+
+START_ORDER = ("recorder", "plant", "stabilizer", "platform")  # the recorder hears everyone
+DEATH_GRACE_S = 0.5  # s the others get to stop by themselves after a node died
+TERM_GRACE_S = 0.35  # s between SIGTERM and SIGKILL
+END_GRACE_S = 3.0  # s the others get to finish after the plant ended the episode
+EXIT_INTERRUPTED = 130
+
+Progress = Callable[[int, int], None]
+
+
+@dataclass
+class LaunchResult:
+    """What a launch produced and how it ended."""
+
+    recording: Path
+    summary: dict[str, Any]
+    exit_code: int
+    wall_s: float
+    run_s: float  # s from the first tick to the last
+    ticks: int
+    messages: list[str] = field(default_factory=list)
+    dead_node: str | None = None
+
+    @property
+    def ticks_per_s(self) -> float:
+        return self.ticks / self.run_s if self.run_s > 0 else float("nan")
+
+
+def resolve_out(cfg: RunConfig) -> RunConfig:
+    """Fix the output folder now, so every node writes under the same run."""
+    if cfg.run.out:
+        return cfg
+    out = Path("recordings") / time.strftime("run-%Y%m%d-%H%M%S")
+    return replace(cfg, run=replace(cfg.run, out=str(out)))
+
+
+def launch(cfg: RunConfig, progress: Progress | None = None) -> LaunchResult:
+    """Run the episode ``cfg`` describes on the bus it names; the recording goes to run.out."""
+    cfg = resolve_out(cfg)
+    cfg.validate()
+    try:
+        Path(cfg.run.out).mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ValueError(f"cannot create the run folder {cfg.run.out}: {err}") from None
+    if cfg.run.bus == "inprocess":
+        return run_inprocess(cfg, progress)
+    return run_processes(cfg, progress)
+
+
+class _Watch:
+    """Follows the plant's status messages: progress and the ticks-per-second clock."""
+
+    def __init__(self, bus: Bus, progress: Progress | None, n: int) -> None:
+        self.progress, self.n = progress, n
+        self.tick = 0
+        self.first: tuple[int, float] | None = None
+        self.last: tuple[int, float] | None = None
+        self.final: Message | None = None
+        self._subs = [
+            TypedSubscriber(bus, PLANT_STATUS_KEY, self._on_status, name=LAUNCHER),
+            TypedSubscriber(bus, FINAL_KEY, self._on_final, name=LAUNCHER),
+        ]
+
+    def _on_status(self, msg: Message) -> None:
+        now = time.monotonic()
+        if msg.tick > 0 and self.first is None:
+            self.first = (msg.tick, now)
+        if msg.tick > 0:
+            self.last = (msg.tick, now)
+        self.tick = max(self.tick, msg.tick)
+
+    def _on_final(self, msg: Message) -> None:
+        self._on_status(msg)
+        self.final = msg
+
+    def update(self) -> None:
+        if self.progress is not None:
+            self.progress(self.tick, self.n)
+
+    def run_s(self) -> tuple[int, float]:
+        if self.first is None or self.last is None or self.last[0] == self.first[0]:
+            return self.tick, 0.0
+        ticks = self.last[0] - self.first[0]
+        return self.tick, (self.last[1] - self.first[1]) * self.tick / ticks
+
+    def close(self) -> None:
+        for sub in self._subs:
+            sub.undeclare()
+
+
+# -- one process --------------------------------------------------------------------------------
+def run_inprocess(cfg: RunConfig, progress: Progress | None = None) -> LaunchResult:
+    """The same four nodes on the synchronous in-process bus, in this thread."""
+    from gss.transport.inprocess import InProcessBus
+
+    t0 = time.monotonic()
+    bus = InProcessBus()
+    nodes: dict[str, Any] = {}
+    code, messages = EXIT_OK, []
+    try:
+        for name in START_ORDER:
+            nodes[name] = make_node(name, bus, cfg)
+        watch = _Watch(bus, progress, nodes["plant"].n)
+        for name in START_ORDER:
+            nodes[name].start()
+        plant, recorder = nodes["plant"], nodes["recorder"]
+        try:
+            while not all(node.done.is_set() for node in nodes.values()):
+                for node in nodes.values():
+                    if not node.done.is_set():
+                        node.poll(0.0)
+                if not plant.started or plant.done.is_set():
+                    time.sleep(0.001)  # waiting for the recorder's writer thread
+                elif plant.tick % 20 == 0:
+                    watch.update()
+        except KeyboardInterrupt:
+            recorder.stop("interrupted")
+            code = EXIT_INTERRUPTED
+            messages.append("interrupted")
+        watch.update()
+        if plant.exit_code == EXIT_ABORTED:
+            code = EXIT_FAILED
+            messages.append(f"plant aborted the episode: {plant.reason}")
+        run_s, ticks = plant.run_wall, plant.tick
+    finally:
+        for node in reversed(list(nodes.values())):
+            node.close()
+        bus.close()
+    summary = dict(nodes["recorder"].summary)
+    return LaunchResult(
+        nodes["recorder"].path, summary, code, time.monotonic() - t0, run_s, ticks, messages
+    )
+
+
+# -- four processes -----------------------------------------------------------------------------
+def node_argv(
+    name: str, config: Path, listen: list[str], connect: list[str], parent_pid: int
+) -> list[str]:
+    """The command line of one node process: ``... gss node <name> ...`` so ``ps`` tells them
+    apart."""
+    script = Path(sys.executable).with_name("gss")
+    head = [sys.executable, str(script)] if script.exists() else [sys.executable, "-m", "gss.cli"]
+    argv = [*head, "node", name, "--config", str(config), "--parent-pid", str(parent_pid)]
+    argv += ["--launcher-token", LAUNCHER]
+    for ep in listen:
+        argv += ["--listen", ep]
+    for ep in connect:
+        argv += ["--connect", ep]
+    return argv
+
+
+class Supervisor:
+    """The node processes this launcher started, by pid; stops them and reaps them."""
+
+    def __init__(self, log_dir: Path) -> None:
+        self.log_dir = log_dir
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.exited: dict[str, int] = {}
+
+    def spawn(self, name: str, argv: list[str]) -> subprocess.Popen:
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        with open(self.log_dir / f"{name}.log", "wb") as out:
+            proc = subprocess.Popen(
+                argv, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                env=env, start_new_session=True,  # Ctrl-C reaches the launcher, which decides
+            )  # fmt: skip
+        self.procs[name] = proc
+        return proc
+
+    def poll(self) -> list[str]:
+        """Names of the children that exited since the last call."""
+        new = []
+        for name, proc in self.procs.items():
+            if name not in self.exited and proc.poll() is not None:
+                self.exited[name] = proc.returncode
+                new.append(name)
+        return new
+
+    def running(self) -> list[str]:
+        self.poll()
+        return [n for n in self.procs if n not in self.exited]
+
+    def wait_all(self, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while self.running():
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.01)
+        return True
+
+    def signal(self, names: list[str], sig: int) -> None:
+        for name in names:
+            proc = self.procs[name]
+            if proc.poll() is None:
+                try:
+                    os.kill(proc.pid, sig)
+                except ProcessLookupError:
+                    pass
+
+    def stop_all(self, grace: float) -> None:
+        """Let the children finish for ``grace`` s, then SIGTERM, then SIGKILL; reap all."""
+        if not self.wait_all(grace):
+            self.signal(self.running(), signal.SIGTERM)
+            if not self.wait_all(TERM_GRACE_S):
+                self.signal(self.running(), signal.SIGKILL)
+        for name, proc in self.procs.items():
+            proc.wait()
+            self.exited.setdefault(name, proc.returncode)
+
+    def log_tail(self, name: str, lines: int = 8) -> str:
+        try:
+            text = (self.log_dir / f"{name}.log").read_text(errors="replace")
+        except OSError:
+            return ""
+        return "\n".join(text.strip().splitlines()[-lines:])
+
+
+def describe_exit(rc: int) -> str:
+    if rc < 0:
+        try:
+            return f"killed by {signal.Signals(-rc).name}"
+        except ValueError:
+            return f"killed by signal {-rc}"
+    return f"exit code {rc}"
+
+
+def run_processes(cfg: RunConfig, progress: Progress | None = None) -> LaunchResult:
+    """Four ``gss node`` processes over Zenoh on 127.0.0.1, supervised by pid."""
+    from gss.transport.zenoh_bus import ZenohBus, free_ports, loopback_endpoint
+
+    t0 = time.monotonic()
+    out = Path(cfg.run.out)
+    out.mkdir(parents=True, exist_ok=True)
+    config_path = out / "config.toml"
+    config_path.write_text(cfg.to_toml())
+    ports = free_ports(len(NODE_NAMES) + 1)
+    hub = loopback_endpoint(cfg.zenoh.hub_port or ports[-1])
+    messages: list[str] = []
+    code, dead = EXIT_OK, None
+    sup = Supervisor(out / "logs")
+    with ZenohBus(listen=[hub], lease_s=cfg.zenoh.lease) as bus:
+        bus.declare_liveliness(LAUNCHER)
+        watch = _Watch(bus, progress, episode_ticks(cfg.episode.duration, CONTROL_DT))
+        try:
+            for name, port in zip(START_ORDER, ports, strict=False):
+                argv = node_argv(name, config_path, [loopback_endpoint(port)], [hub], os.getpid())
+                sup.spawn(name, argv)
+            code, dead = _supervise(sup, watch, messages)
+        except KeyboardInterrupt:
+            code = EXIT_INTERRUPTED
+            messages.append("interrupted: stopping the nodes")
+            sup.signal([n for n in ("plant",) if n in sup.procs], signal.SIGTERM)  # ends cleanly
+            sup.stop_all(DEATH_GRACE_S)
+        finally:
+            if sup.running():
+                sup.stop_all(0.0)
+            watch.update()
+            watch.close()
+    ticks, run_s = watch.run_s()
+    summary = _read_summary(out, cfg, watch)
+    if summary.get("aborted") and code == EXIT_OK:
+        code = EXIT_FAILED
+    rec = out / f"episode_{cfg.episode.seed:06d}.npz"
+    return LaunchResult(rec, summary, code, time.monotonic() - t0, run_s, ticks, messages, dead)
+
+
+def _supervise(sup: Supervisor, watch: _Watch, messages: list[str]) -> tuple[int, str | None]:
+    """Wait for the episode's end or a node's death, then stop everything.
+
+    A node that exits with 0 or EXIT_STOPPED is not a death (the stabilizer and the platform
+    leave on the final message, maybe before the plant does); if it leaves early the plant sees
+    its token go and aborts, which ends the episode here.
+    """
+    while True:
+        sup.poll()
+        rc = sup.exited.get("plant")
+        if rc == EXIT_OK:
+            sup.stop_all(END_GRACE_S)
+            return _after_end(sup, messages), None
+        dead = [n for n, c in sup.exited.items() if c not in (EXIT_OK, EXIT_ABORTED, EXIT_STOPPED)]
+        if dead:
+            name = dead[0]
+            rc = sup.exited[name]
+            messages.append(f"node {name} (pid {sup.procs[name].pid}) died ({describe_exit(rc)})")
+            tail = sup.log_tail(name) if rc > 0 else ""
+            if tail:
+                messages.append(f"last lines of {name}'s log:\n{tail}")
+            sup.stop_all(DEATH_GRACE_S)
+            return EXIT_FAILED, name
+        if rc is not None:
+            # A node stopped from outside (SIGTERM) before the plant is why the plant aborted.
+            gone = [n for n, c in sup.exited.items() if n != "plant" and c == EXIT_STOPPED]
+            for name in gone:
+                messages.append(f"node {name} (pid {sup.procs[name].pid}) was stopped")
+            messages.append(f"plant stopped the episode ({describe_exit(rc)})")
+            sup.stop_all(DEATH_GRACE_S)
+            return EXIT_FAILED, gone[0] if gone else None
+        watch.update()
+        time.sleep(0.02)
+
+
+def _after_end(sup: Supervisor, messages: list[str]) -> int:
+    bad = {n: rc for n, rc in sup.exited.items() if rc not in (EXIT_OK, EXIT_STOPPED)}
+    for name, rc in bad.items():
+        messages.append(f"node {name} ended badly ({describe_exit(rc)})")
+    return EXIT_FAILED if bad else EXIT_OK
+
+
+def _read_summary(out: Path, cfg: RunConfig, watch: _Watch) -> dict[str, Any]:
+    import json
+
+    path = out / f"episode_{cfg.episode.seed:06d}.json"
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        ticks, _ = watch.run_s()
+        return {"success": None, "aborted": "no summary written (recorder died)", "ticks": ticks}
+
+
+def install_interrupt_handlers() -> None:
+    """Ctrl-C and SIGTERM raise KeyboardInterrupt in the launcher, which then stops its children
+    (SIGINT explicitly too: a shell's background job would otherwise inherit it ignored)."""
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.default_int_handler)

@@ -1,0 +1,86 @@
+"""The controllers the stabilizer node runs, behind the node's small `Controller` interface.
+
+The node hands over the sensor message of tick k and the platform state of tick k; the model-
+based controllers of gss.control (and the fixed posture) turn them into the command of tick k.
+The reference motion is rebuilt from the episode seed exactly as the one-process runner builds
+it (gss.episode), so both paths give the same commands.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+from gss.control.controllers import CONTROLLER_NAMES, parse_controller
+from gss.schema import Message
+
+
+class Controller(Protocol):
+    """Turns sensors(k) and platform(k) into the joint command of tick k."""
+
+    def reset(self, rng: np.random.Generator) -> None:
+        """Start an episode; ``rng`` is the episode's "controller" generator."""
+
+    def command(self, sensors: Message, platform: Message) -> tuple[np.ndarray, np.ndarray]:
+        """Joint position targets and velocity feed-forward, 12 values each (rad, rad/s)."""
+
+
+class ModelBasedController:
+    """A gss.control controller (TC1 … FB3, track1..3, fixed) following the episode's motion."""
+
+    def __init__(self, name: str, motion: str = "double", seed: int = 0,
+                 duration: float = 20.0) -> None:
+        from gss.control.controllers import make_controller as make
+        from gss.control.targets import MotionTargets
+        from gss.episode import episode_rngs
+        from gss.motions import make_motion
+
+        self.targets = MotionTargets(make_motion(motion, episode_rngs(seed)["plan"], duration))
+        self.inner = make(name, motion=self.targets)
+        self.name = name
+
+    def reset(self, rng: np.random.Generator) -> None:
+        self.inner.reset(rng)
+
+    def command(self, sensors: Message, platform: Message) -> tuple[np.ndarray, np.ndarray]:
+        return self.inner.command(platform["pose"], platform["vel"], platform["acc"])
+
+
+class FixedPosture:
+    """Hold the nominal standing posture whatever happens (a stiff robot; tests subclass it)."""
+
+    def __init__(self) -> None:
+        from robot_io.kinematics import RobotKinematics, standing_posture
+
+        self.posture = standing_posture(RobotKinematics.default())
+        self.posture.setflags(write=False)
+        self._zeros = np.zeros_like(self.posture)
+        self._zeros.setflags(write=False)
+
+    def reset(self, rng: np.random.Generator) -> None:
+        pass
+
+    def command(self, sensors: Message, platform: Message) -> tuple[np.ndarray, np.ndarray]:
+        return self.posture, self._zeros
+
+
+def controller_names() -> list[str]:
+    return [*CONTROLLER_NAMES, "track1", "track2", "track3", "fixed"]
+
+
+def check_controller(name: str) -> None:
+    """ValueError naming the valid controllers when `name` is not one."""
+    try:
+        parse_controller(name)
+    except ValueError:
+        raise ValueError(
+            f"unknown controller {name!r}; valid controllers: {', '.join(controller_names())}"
+        ) from None
+
+
+def make_controller(name: str, motion: str = "double", seed: int = 0,
+                    duration: float = 20.0) -> Controller:
+    """A new controller by name for one episode's motion."""
+    check_controller(name)
+    return ModelBasedController(name, motion, seed, duration)

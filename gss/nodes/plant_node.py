@@ -1,0 +1,318 @@
+"""The plant node: the pybullet robot, and the owner of simulation time.
+
+Each tick k it publishes sensors(k) and truth(k) (truth on its own key, for the recorder only).
+Lock-step: it steps only once command(k) and platform(k+1) have both arrived, and aborts on a
+time-out or a lost peer. Real-time: it steps every control dt of wall-clock time with the newest
+command and platform state, counting the ticks whose command was not there in time (late).
+
+Tick 0 is always a handshake: sensors(0) is repeated until both replies arrive, because a Zenoh
+route is only usable some time after the peer's token is visible. The push of platform(k) acts
+during tick k -> k+1, as in ``gss.episode.run_standing_episode``.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from gss.control.targets import MotionTargets
+from gss.episode import episode_rngs
+from gss.motions import make_motion
+from gss.nodes import (
+    CONTROL_DT,
+    EXIT_ABORTED,
+    EXIT_OK,
+    EXIT_STOPPED,
+    FINAL_KEY,
+    PLANT_STATUS_KEY,
+    Node,
+    Peers,
+    status_key,
+)
+from gss.run_config import RunConfig, episode_ticks
+from gss.schema import COMMAND, PLATFORM, SENSORS, TRUTH, Message, encode
+from gss.transport.bus import Bus
+from robot_io.pybullet_plant import GroundTruth, PlantConfig, PybulletPlant, SensorReading
+
+log = logging.getLogger(__name__)
+
+PEERS = ("platform", "stabilizer", "recorder")
+STATUS_EVERY = 20  # ticks between status messages (0.1 s of simulated time)
+RESEND_S = 0.1  # s between repeats of sensors(0) during the handshake
+LINGER_S = 1.0  # s to wait at the end for the recorder to confirm the final message
+
+
+@dataclass(frozen=True)
+class _Event:
+    """A non-message item in the plant's inbox: a lost peer or a stop request."""
+
+    kind: str
+    detail: str
+
+
+class PlantNode(Node):
+    name = "plant"
+
+    def __init__(self, bus: Bus, cfg: RunConfig, plant: PybulletPlant | None = None) -> None:
+        super().__init__(bus, cfg)
+        self.status_key = PLANT_STATUS_KEY
+        ep = cfg.episode
+        self._own_plant = plant is None
+        self.plant = plant or PybulletPlant(PlantConfig(sensor_noise=ep.sensor_noise))
+        self.dt = self.plant.config.control_dt
+        if self.dt != CONTROL_DT:
+            raise ValueError(f"plant control_dt {self.dt} s differs from the nodes' {CONTROL_DT} s")
+        self.n = episode_ticks(ep.duration, self.dt)
+        self.realtime = cfg.run.mode == "realtime"
+        self.late_commands = 0
+        self.late_platform = 0
+        self.run_wall = 0.0  # s from the first tick to the end
+        self._rng = episode_rngs(ep.seed)["sensors"]
+        # The plan's contact phases decide which soles form the support zone (ground truth only;
+        # built from the seed exactly as the stabilizer and gss.episode build it).
+        self.targets = MotionTargets(make_motion(ep.motion, episode_rngs(ep.seed)["plan"],
+                                                 ep.duration))
+        self._inbox: queue.SimpleQueue[Message | _Event] = queue.SimpleQueue()
+        self._cmd: Message | None = None  # newest command
+        self._plat: Message | None = None  # newest platform state
+        self._prev_plat: Message | None = None  # platform(k): its push acts during tick k
+        self._started = False
+        self._t_created = time.monotonic()
+        self._t_run = 0.0
+        self._sent: tuple[bytes, bytes] = (b"", b"")
+        self._resend_at = 0.0
+        self._recorder_ack = -1
+        self._sbuf = SENSORS.zeros()
+        self._tbuf = TRUTH.zeros()
+
+    # -- start-up ---------------------------------------------------------------------------
+    def start(self) -> None:
+        self.subscribe(COMMAND.key, self._inbox.put)
+        self.subscribe(PLATFORM.key, self._inbox.put)
+        self.subscribe(status_key("recorder"), self._on_recorder_status)
+        self.peers = Peers(self.bus, lambda name: self._inbox.put(_Event("lost", name)))
+        self._handles.append(self.peers)
+        super().start()
+
+    @property
+    def started(self) -> bool:
+        """Whether tick 0 has been published."""
+        return self._started
+
+    def stop(self, reason: str) -> None:
+        super().stop(reason)
+        self._inbox.put(_Event("stop", reason))  # SimpleQueue.put is reentrant: signal-safe
+
+    def poll(self, timeout: float) -> None:
+        if self.done.is_set():
+            return
+        if not self._started:
+            self._poll_start(timeout)
+        elif self.realtime:
+            self._tick_realtime()
+        else:
+            self._tick_lockstep()
+
+    def _poll_start(self, timeout: float) -> None:
+        if time.monotonic() >= self._next_status:
+            self.publish_status()
+        deadline = time.monotonic() + timeout
+        while (item := self._next(deadline)) is not None:
+            if not self._take(item, -1):
+                return
+        if self.peers.up(*PEERS) and self._plat is not None and self._plat.tick == 0:
+            self._begin()
+        elif time.monotonic() - self._t_created > self.cfg.run.start_timeout:
+            missing = self.peers.missing(*PEERS) + ([] if self._plat else ["platform(0)"])
+            self._end(EXIT_ABORTED, f"start-up timed out waiting for {', '.join(missing)}")
+
+    def _begin(self) -> None:
+        assert self._plat is not None
+        first = self.targets.target(0)
+        reading = self.plant.reset(self._rng, platform_pose=self._plat["pose"],
+                                   posture=first.theta, stance=first.stance)
+        self._prev_plat = self._plat
+        self._started = True
+        self._t_run = time.monotonic()
+        self._publish_tick(reading)
+        self.publish_status()
+
+    # -- one tick ---------------------------------------------------------------------------
+    def _tick_lockstep(self) -> None:
+        if self._collect(self.tick):
+            self._advance()
+
+    def _tick_realtime(self) -> None:
+        k = self.tick
+        if k == 0:  # the handshake; the wall clock starts once it is through
+            if not self._collect(0):
+                return
+            self._t_run = time.monotonic()
+        else:
+            deadline = self._t_run + k * self.dt
+            while (item := self._next(deadline)) is not None:
+                if not self._take(item, k):
+                    return
+            if not self.bus.threaded:
+                time.sleep(max(0.0, deadline - time.monotonic()))
+            assert self._cmd is not None and self._plat is not None
+            self.late_commands += self._cmd.tick != k
+            self.late_platform += self._plat.tick != k + 1
+        self._advance()
+
+    def _advance(self) -> None:
+        truth = self.plant.truth
+        assert truth is not None and self._cmd is not None and self._plat is not None
+        if self.tick >= self.n or (truth.failed and self.cfg.episode.stop_on_failure):
+            self._end(EXIT_OK, "")
+            return
+        assert self._prev_plat is not None
+        stance = self.targets.target(self.tick).stance
+        if set(stance) != set(self.plant.stance):  # lift-off or touchdown in the plan
+            self.plant.set_stance(stance)
+        cmd, plat = self._cmd, self._plat
+        reading = self.plant.step(
+            cmd["joint_pos"],
+            cmd["joint_vel"],
+            plat["pose"],
+            plat["vel"],
+            plat["acc"],
+            self._prev_plat["push"],
+        )
+        self._prev_plat = plat
+        self.tick = self.plant.tick
+        self._publish_tick(reading)
+        if self.tick % STATUS_EVERY == 0:
+            self.publish_status()
+
+    def _collect(self, k: int) -> bool:
+        """Wait for command(k) and platform(k+1); False once the episode was ended."""
+        limit = self.cfg.run.start_timeout if k == 0 else self.cfg.run.step_timeout
+        deadline = time.monotonic() + limit
+        while not self._replied(k):
+            wait_until = min(deadline, self._resend_at) if k == 0 else deadline
+            item = self._next(wait_until)
+            if item is not None:
+                if not self._take(item, k):
+                    return False
+                continue
+            now = time.monotonic()
+            if not self.bus.threaded:  # nothing can arrive while we wait
+                self._end(EXIT_ABORTED, f"nobody sent {', '.join(self._awaited(k))}")
+                return False
+            if now >= deadline:
+                self._end(EXIT_ABORTED, f"no {', '.join(self._awaited(k))} after {limit:g} s")
+                return False
+            if k == 0 and now >= self._resend_at:
+                for key, payload in zip((SENSORS.key, TRUTH.key), self._sent, strict=True):
+                    self.bus.publish(key, payload)
+                self._resend_at = now + RESEND_S
+        return True
+
+    def _replied(self, k: int) -> bool:
+        return (
+            self._cmd is not None
+            and self._cmd.tick == k
+            and self._plat is not None
+            and self._plat.tick == k + 1
+        )
+
+    def _awaited(self, k: int) -> list[str]:
+        out = []
+        if self._cmd is None or self._cmd.tick != k:
+            out.append(f"command({k})")
+        if self._plat is None or self._plat.tick != k + 1:
+            out.append(f"platform({k + 1})")
+        return out
+
+    def _next(self, deadline: float) -> Message | _Event | None:
+        try:
+            if not self.bus.threaded:
+                return self._inbox.get_nowait()
+            return self._inbox.get(timeout=max(0.0, deadline - time.monotonic()))
+        except queue.Empty:
+            return None
+
+    def _take(self, item: Message | _Event, k: int) -> bool:
+        """Keep the newest reply of each kind (never one from the future); False = ended."""
+        if isinstance(item, _Event):
+            if item.kind == "stop":
+                self._end(EXIT_STOPPED, item.detail)
+                return False
+            if item.detail in PEERS:
+                self._end(EXIT_ABORTED, f"{item.detail} lost at tick {self.tick}")
+                return False
+            return True
+        if item.spec is COMMAND:
+            if (self._cmd is None or item.tick > self._cmd.tick) and item.tick <= max(k, 0):
+                self._cmd = item
+        elif (self._plat is None or item.tick > self._plat.tick) and item.tick <= k + 1:
+            self._plat = item
+        return True
+
+    def _publish_tick(self, reading: SensorReading) -> None:
+        """Sensors first, so the replies are under way while the truth is packed."""
+        truth = self.plant.truth
+        assert truth is not None
+        sensors = encode(SENSORS, reading.tick, reading.sim_time, fill_sensors(self._sbuf, reading))
+        self.bus.publish(SENSORS.key, sensors)
+        truth_payload = encode(TRUTH, truth.tick, truth.sim_time, fill_truth(self._tbuf, truth))
+        self.bus.publish(TRUTH.key, truth_payload)
+        self._sent = (sensors, truth_payload)
+        self._resend_at = time.monotonic() + RESEND_S
+
+    # -- the end ----------------------------------------------------------------------------
+    def status_values(self) -> dict[str, float]:
+        return {"late_commands": self.late_commands, "ticks": self.tick, "rejected": self.rejected}
+
+    def _on_recorder_status(self, msg: Message) -> None:
+        self._recorder_ack = max(self._recorder_ack, msg.tick)
+
+    def _end(self, code: int, reason: str) -> None:
+        """Publish the final counters, let the recorder confirm them, and finish."""
+        if self.done.is_set():
+            return
+        self.run_wall = time.monotonic() - self._t_run if self._started else 0.0
+        self.publish_status()
+        self.publish_status(FINAL_KEY)
+        if code != EXIT_OK:
+            log.warning("plant: episode aborted: %s", reason)
+        if self.bus.threaded and self.peers.up("recorder"):
+            # The recorder answers with tick = final tick + 1 once it has the final message.
+            deadline = time.monotonic() + LINGER_S
+            while self._recorder_ack <= self.tick and self.peers.up("recorder"):
+                if time.monotonic() > deadline:
+                    break
+                time.sleep(0.005)
+        self.finish(code, reason)
+
+    def finish(self, code: int = EXIT_OK, reason: str = "") -> None:
+        self.exit_code, self.reason = code, reason  # the final status is out already (_end)
+        self.done.set()
+
+    def close(self) -> None:
+        super().close()
+        if self._own_plant:
+            self.plant.close()
+
+
+def fill_sensors(buf: np.ndarray, r: SensorReading) -> np.ndarray:
+    """The sensors message data of a reading, in schema order."""
+    s = SENSORS.slices
+    buf[s["joint_pos"]] = r.joint_pos
+    buf[s["gyro"]] = r.gyro
+    buf[s["accel"]] = r.accel
+    buf[s["ft_left"]] = r.ft[0]
+    buf[s["ft_right"]] = r.ft[1]
+    return buf
+
+
+def fill_truth(buf: np.ndarray, t: GroundTruth) -> np.ndarray:
+    """The truth message data of the plant's ground truth, in schema order."""
+    for name, sl in TRUTH.slices.items():
+        buf[sl] = getattr(t, name)
+    return buf

@@ -1,0 +1,80 @@
+"""The platform node: answers the plant's sensors(k) with the platform state of tick k+1.
+
+The whole seeded trajectory is generated at start-up (episode_rngs(seed)["platform"], control
+dt), so answering is a table look-up and the motion is the same on every bus. Before the first
+sensors message it repeats platform(0) (the plant resets the robot on that pose), so a route that
+is still forming at start-up loses nothing.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from gss.episode import episode_rngs
+from gss.nodes import CONTROL_DT, FINAL_KEY, Node
+from gss.run_config import RunConfig
+from gss.schema import PLATFORM, SENSORS, Message, encode
+from gss.transport.bus import Bus
+from platform_sim.impacts import ImpactConfig
+from platform_sim.motion import PlatformTrajectory, generate_motion
+
+REPEAT_S = 0.05  # s between repeats of platform(0) until the plant starts
+
+
+def platform_rows(traj: PlatformTrajectory) -> np.ndarray:
+    """(N, PLATFORM.size) message data in the schema's field order, one row per tick."""
+    rows = np.hstack([traj.pose, traj.vel, traj.acc, traj.impact[:, None], traj.push])
+    assert rows.shape[1] == PLATFORM.size
+    return rows
+
+
+def make_trajectory(cfg: RunConfig) -> PlatformTrajectory:
+    ep = cfg.episode
+    impacts = None if ep.impact == "none" else ImpactConfig(kind=ep.impact)
+    rng = episode_rngs(ep.seed)["platform"]
+    return generate_motion(ep.preset, rng, ep.duration, CONTROL_DT, impacts)
+
+
+class PlatformNode(Node):
+    """Publishes platform(k+1) for each sensors(k); after the last sample it holds that sample."""
+
+    name = "platform"
+
+    def __init__(self, bus: Bus, cfg: RunConfig) -> None:
+        super().__init__(bus, cfg)
+        self.trajectory = make_trajectory(cfg)
+        self._rows = platform_rows(self.trajectory)
+        self._last = -1  # last sensors tick answered
+        self._next_repeat = 0.0
+
+    def start(self) -> None:
+        self.subscribe(SENSORS.key, self._on_sensors)
+        self.subscribe(FINAL_KEY, self._on_final)
+        super().start()
+        self._publish_state(0)
+
+    def _publish_state(self, k: int) -> None:
+        row = self._rows[min(k, len(self._rows) - 1)]
+        self.bus.publish(PLATFORM.key, encode(PLATFORM, k, k * CONTROL_DT, row))
+
+    def _on_sensors(self, msg: Message) -> None:
+        if msg.tick < self._last or self.done.is_set():
+            return  # a stale repeat
+        if msg.tick > self._last:
+            self._last = self.tick = msg.tick
+            self.handled += 1
+        self._publish_state(msg.tick + 1)  # a repeated sensors(k) gets the same answer again
+
+    def _on_final(self, msg: Message) -> None:
+        self.finish()
+
+    def poll(self, timeout: float) -> None:
+        if self._last < 0 and not self.done.is_set():
+            now = time.monotonic()
+            if now >= self._next_repeat:
+                self._next_repeat = now + REPEAT_S
+                self._publish_state(0)
+            timeout = min(timeout, REPEAT_S)
+        super().poll(timeout)

@@ -1,0 +1,387 @@
+"""The recorder node: every message on the bus into one episode file, without stalling anyone.
+
+The bus callback only enqueues (key, payload): Zenoh delivers a session's samples on one thread,
+so a slow subscriber would stall the whole session. A writer thread decodes, counts rejects and
+hands rows to an ``EpisodeWriter`` that is flushed every ``flush_interval`` seconds, so a killed
+run leaves a readable file up to its last second. The writer is an interface so the npz file can
+become a rerun ``.rrd`` later without touching the node.
+
+The recorder declares its liveliness token only once it has heard the plant, the platform and
+the stabilizer: its single ``**`` subscription is then known to all three, and as the plant does
+not start before it sees that token, nothing of the episode is missed.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import queue
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from gss.nodes import (
+    CONTROL_DT,
+    EXIT_FAILED,
+    EXIT_OK,
+    EXIT_STOPPED,
+    FINAL_KEY,
+    PLANT_STATUS_KEY,
+    Node,
+    Peers,
+)
+from gss.run_config import RunConfig, episode_ticks
+from gss.schema import (
+    COMMAND,
+    PLATFORM,
+    SENSORS,
+    STATUS,
+    TRUTH,
+    SchemaError,
+    decode,
+    spec_for_key,
+)
+from gss.transport.bus import Bus, Handle
+from robot_io.pybullet_plant import FAILURE_REASONS
+
+log = logging.getLogger(__name__)
+
+LOCKSTEP_KEYS = frozenset((SENSORS.key, TRUTH.key, COMMAND.key, PLATFORM.key))
+SENDERS = {
+    SENSORS.key: "plant",
+    TRUTH.key: "plant",
+    PLANT_STATUS_KEY: "plant",
+    COMMAND.key: "stabilizer",
+    PLATFORM.key: "platform",
+}
+HEAR_FROM = ("plant", "platform", "stabilizer")
+END_GRACE_S = 0.5  # s to wait after the final message for the peers' last messages
+SEP = "#"  # between key and array name in the npz; never part of a key
+
+
+# -- the file -------------------------------------------------------------------------------
+class EpisodeWriter(Protocol):
+    """Where the recorder's rows go; one per episode."""
+
+    def write(self, key: str, tick: int, sim_time: float, values: np.ndarray) -> None:
+        """One message: its key, header and data (the schema's columns for that key)."""
+
+    def flush(self, summary: dict[str, Any] | None = None) -> None:
+        """Make everything written so far durable; ``summary`` is provisional."""
+
+    def close(self, summary: dict[str, Any]) -> None:
+        """Flush and write the episode's summary."""
+
+
+class _Stream:
+    def __init__(self, columns: list[str]) -> None:
+        self.columns = np.array(columns)
+        self.ticks: list[int] = []
+        self.times: list[float] = []
+        self.rows: list[np.ndarray] = []
+        self.done = (np.zeros(0, np.uint64), np.zeros(0), np.zeros((0, len(columns))))
+
+    def consolidate(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if self.rows:
+            new = (np.array(self.ticks, np.uint64), np.array(self.times), np.stack(self.rows))
+            self.done = tuple(  # type: ignore[assignment]
+                np.concatenate((old, add)) for old, add in zip(self.done, new, strict=True)
+            )
+            self.ticks, self.times, self.rows = [], [], []
+        return self.done
+
+
+class NpzEpisodeWriter:
+    """``<episode>.npz`` with ``<key>#ticks``, ``#sim_time``, ``#data`` and ``#columns`` per key,
+    rewritten atomically on each flush, plus ``<episode>.json`` with the summary."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.summary_path = self.path.with_suffix(".json")
+        self._streams: dict[str, _Stream] = {}
+
+    def write(self, key: str, tick: int, sim_time: float, values: np.ndarray) -> None:
+        stream = self._streams.get(key)
+        if stream is None:
+            spec = spec_for_key(key)
+            names = spec.names() if spec else [str(i) for i in range(len(values))]
+            stream = self._streams[key] = _Stream(names)
+        stream.ticks.append(tick)
+        stream.times.append(sim_time)
+        stream.rows.append(values)
+
+    def flush(self, summary: dict[str, Any] | None = None) -> None:
+        arrays: dict[str, np.ndarray] = {}
+        for key, stream in self._streams.items():
+            ticks, times, data = stream.consolidate()
+            arrays[f"{key}{SEP}ticks"] = ticks
+            arrays[f"{key}{SEP}sim_time"] = times
+            arrays[f"{key}{SEP}data"] = data
+            arrays[f"{key}{SEP}columns"] = stream.columns
+        _atomic_write(self.path, lambda f: np.savez(f, **arrays))
+        if summary is not None:
+            text = json.dumps(summary, indent=2).encode()
+            _atomic_write(self.summary_path, lambda f: f.write(text))
+
+    def close(self, summary: dict[str, Any]) -> None:
+        self.flush(summary)
+
+
+def _atomic_write(path: Path, write: Any) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "wb") as f:
+        write(f)
+    os.replace(tmp, path)
+
+
+@dataclass
+class Stream:
+    """One key of a recording."""
+
+    ticks: np.ndarray
+    sim_time: np.ndarray
+    data: np.ndarray
+    columns: list[str]
+
+    def column(self, name: str) -> np.ndarray:
+        return self.data[:, self.columns.index(name)]
+
+    def field(self, name: str) -> np.ndarray:
+        """All columns of a schema field, e.g. ``joint_pos`` -> (N, 12)."""
+        idx = [i for i, c in enumerate(self.columns) if c == name or c.startswith(f"{name}.")]
+        return self.data[:, idx]
+
+
+def load_recording(path: str | Path) -> dict[str, Stream]:
+    """Read an episode file written by ``NpzEpisodeWriter`` (no pickles)."""
+    with np.load(path, allow_pickle=False) as f:
+        keys = sorted({name.rsplit(SEP, 1)[0] for name in f.files})
+        return {
+            k: Stream(
+                f[f"{k}{SEP}ticks"],
+                f[f"{k}{SEP}sim_time"],
+                f[f"{k}{SEP}data"],
+                [str(c) for c in f[f"{k}{SEP}columns"]],
+            )
+            for k in keys
+        }
+
+
+def episode_name(cfg: RunConfig) -> str:
+    return f"episode_{cfg.episode.seed:06d}"
+
+
+def recording_path(cfg: RunConfig) -> Path:
+    return Path(cfg.run.out or "recordings/unnamed") / f"{episode_name(cfg)}.npz"
+
+
+# -- the node -------------------------------------------------------------------------------
+class RecorderNode(Node):
+    name = "recorder"
+
+    def __init__(self, bus: Bus, cfg: RunConfig, writer: EpisodeWriter | None = None) -> None:
+        super().__init__(bus, cfg)
+        self.path = recording_path(cfg)
+        self.writer = writer or NpzEpisodeWriter(self.path)
+        self.n = episode_ticks(cfg.episode.duration, CONTROL_DT)
+        self.counts: Counter[str] = Counter()
+        self.rejects: Counter[str] = Counter()
+        self.duplicates = 0
+        self.heard: set[str] = set()
+        self.status: dict[str, tuple[int, dict[str, float]]] = {}
+        self.final: tuple[int, dict[str, float]] | None = None
+        self.summary: dict[str, Any] = {}
+        self.failure: tuple[float, int] | None = None
+        self._q: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
+        self._last_tick: dict[str, int] = {}
+        self._lock = threading.Lock()
+        self._closed = threading.Event()
+        self._final_at = 0.0
+        self._plant_lost_at = 0.0
+        self._acked = False
+        self._token: Handle | None = None
+        self._lost_before_final: list[str] | None = None
+        self.write_failed = False  # the file could not be written
+        self._thread = threading.Thread(target=self._drain, name="recorder-writer", daemon=True)
+
+    def start(self) -> None:
+        self._handles.append(self.bus.subscribe("**", self._enqueue))
+        self.peers = Peers(self.bus)
+        self._handles.append(self.peers)
+        self._thread.start()
+        self.publish_status()  # no token yet: see poll
+
+    def _enqueue(self, key: str, payload: bytes) -> None:
+        self._q.put((key, payload))
+
+    @property
+    def rejected(self) -> int:
+        return sum(self.rejects.values())
+
+    def status_values(self) -> dict[str, float]:
+        written = float(sum(self.counts.values()))
+        return {"late_commands": 0.0, "ticks": written, "rejected": self.rejected}
+
+    def poll(self, timeout: float) -> None:
+        with self._lock:
+            heard = self.heard.issuperset(HEAR_FROM)
+            final = self.final
+        if heard and self._token is None:
+            self._token = self.bus.declare_liveliness(self.name)
+            self._handles.append(self._token)
+        if final is not None:
+            self.tick = final[0] + 1  # tells the plant the final message is in
+            if not self._acked:
+                self._acked = True
+                self.publish_status()
+        self._status_if_due()
+        if self._closed.is_set():
+            self.publish_status()
+            self.exit_code = EXIT_STOPPED if self._stop_reason else EXIT_OK
+            if self.write_failed:
+                self.exit_code, self.reason = EXIT_FAILED, "could not write the recording"
+
+            self.done.set()
+        elif self.bus.threaded and timeout > 0:
+            self._closed.wait(timeout)
+
+    def close(self) -> None:
+        self.stop("closed")
+        self._thread.join(timeout=5.0)
+        super().close()
+
+    # -- the writer thread ------------------------------------------------------------------
+    def _drain(self) -> None:
+        interval = self.cfg.run.flush_interval
+        next_flush = time.monotonic() + interval
+        try:
+            while True:
+                try:
+                    self._handle(*self._q.get(timeout=0.02))
+                except queue.Empty:
+                    pass
+                now = time.monotonic()
+                if now >= next_flush:
+                    self.writer.flush(self._summary(provisional=True))
+                    next_flush = now + interval
+                if self._should_close(now):
+                    break
+            while True:  # whatever is queued still goes in
+                try:
+                    self._handle(*self._q.get_nowait())
+                except queue.Empty:
+                    break
+        except Exception:
+            self.write_failed = True
+            log.exception("recorder: writer thread failed")
+        finally:
+            self.summary = self._summary(provisional=False)
+            try:
+                self.writer.close(self.summary)
+            except Exception:
+                self.write_failed = True
+                log.exception("recorder: could not close %s", self.path)
+            finally:
+                self._closed.set()
+
+    def _handle(self, key: str, payload: bytes) -> None:
+        try:
+            msg = decode(payload, spec_for_key(key) or key)
+        except SchemaError as err:
+            self.rejects[err.reason] += 1
+            if self.rejects[err.reason] == 1:
+                log.error("recorder: rejected payload on %s: %s (further ones counted)", key, err)
+            return
+        if key in LOCKSTEP_KEYS:
+            if msg.tick <= self._last_tick.get(key, -1):
+                self.duplicates += 1  # a start-up repeat
+                return
+            self._last_tick[key] = msg.tick
+        self.writer.write(key, msg.tick, msg.sim_time, msg.data)
+        self.counts[key] += 1
+        sender = SENDERS.get(key)
+        if key == TRUTH.key and self.failure is None and msg["failed"][0]:
+            self.failure = (msg.sim_time, int(msg["failure_code"][0]))
+        elif msg.spec is STATUS:
+            is_plant = key in (PLANT_STATUS_KEY, FINAL_KEY)
+            sender = "plant" if is_plant else key.rsplit("/", 1)[1]
+            values = {n: float(msg.data[sl][0]) for n, sl in STATUS.slices.items()}
+            self.status[sender] = (msg.tick, values)
+            if key == FINAL_KEY:
+                self._final_at = time.monotonic()
+                self._lost_before_final = list(self.peers.lost)
+                with self._lock:
+                    self.final = (msg.tick, values)
+        if sender is not None and sender not in self.heard:
+            with self._lock:
+                self.heard.add(sender)
+
+    def _should_close(self, now: float) -> bool:
+        if self._stop_reason is not None:
+            return True
+        if self.final is not None:
+            final_tick = self.final[0]
+            waiting = [
+                n
+                for n in ("stabilizer", "platform")
+                if not self.peers.was_lost(n) and self.status.get(n, (-1,))[0] < final_tick
+            ]
+            return not waiting or now - self._final_at > END_GRACE_S
+        if self.peers.was_lost("plant"):
+            if not self._plant_lost_at:
+                self._plant_lost_at = now
+            return now - self._plant_lost_at > END_GRACE_S
+        return False
+
+    def _summary(self, provisional: bool) -> dict[str, Any]:
+        ep, run = self.cfg.episode, self.cfg.run
+        final = self.final
+        plant = final[1] if final else self.status.get("plant", (0, {}))[1]
+        ticks = final[0] if final else max(self._last_tick.get(SENSORS.key, 0), 0)
+        failed = self.failure is not None
+        aborted = None
+        if not provisional and not failed and not (final and ticks >= self.n):
+            lost = self.peers.lost if self._lost_before_final is None else self._lost_before_final
+            lost = [n for n in lost if n in HEAR_FROM]
+            if lost:
+                aborted = f"{lost[0]} lost"
+            elif self._stop_reason and self._stop_reason != "closed":
+                aborted = f"recorder stopped: {self._stop_reason}"
+            else:
+                aborted = "stopped before the end"
+            aborted += f" at tick {ticks}"
+        rejected = {
+            n: int(v[1]["rejected"]) for n, v in sorted(self.status.items()) if n in HEAR_FROM
+        }
+        rejected["recorder"] = self.rejected
+        return {
+            "episode": episode_name(self.cfg),
+            "provisional": provisional,
+            "seed": ep.seed,
+            "preset": ep.preset,
+            "controller": ep.controller,
+            "motion": ep.motion,
+            "impact": ep.impact,
+            "mode": run.mode,
+            "bus": run.bus,
+            "duration": ep.duration,
+            "success": False if failed else (None if provisional or aborted else True),
+            "failure_time": self.failure[0] if failed else None,
+            "failure_reason": FAILURE_REASONS[self.failure[1]] if failed else "",
+            "aborted": aborted,
+            "ticks": ticks,
+            "sim_time": ticks * CONTROL_DT,
+            "late_commands": int(plant.get("late_commands", 0)),
+            "rejected": rejected,
+            "rejected_by_reason": dict(self.rejects),
+            "duplicates": self.duplicates,
+            "messages": dict(sorted(self.counts.items())),
+            "config": self.cfg.as_dict(),
+        }

@@ -1,0 +1,87 @@
+"""The stabilizer node: runs a controller on sensors(k) and platform(k), publishes command(k).
+
+It sees only ``robot/sensors`` and ``platform/state``, never ``robot/truth``. platform(k) left
+the platform before the plant could publish sensors(k), but routes differ, so a sensors message
+whose platform state has not arrived yet waits for it. The controller runs once per tick: when the
+plant repeats sensors(k) (it does at tick 0 while routes form), the cached command(k) is sent
+again, so the controller's state and random draws do not depend on the transport.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from gss.episode import episode_rngs
+from gss.nodes import FINAL_KEY, Node
+from gss.nodes.controllers import Controller, make_controller
+from gss.run_config import RunConfig
+from gss.schema import COMMAND, PLATFORM, SENSORS, Message, SchemaError, encode
+from gss.transport.bus import Bus
+
+log = logging.getLogger(__name__)
+
+
+class StabilizerNode(Node):
+    name = "stabilizer"
+
+    def __init__(self, bus: Bus, cfg: RunConfig, controller: Controller | None = None) -> None:
+        super().__init__(bus, cfg)
+        ep = cfg.episode
+        self.controller = controller or make_controller(ep.controller, ep.motion, ep.seed,
+                                                        ep.duration)
+        self._platform: dict[int, Message] = {}
+        self._waiting: Message | None = None
+        self.controller.reset(episode_rngs(cfg.episode.seed)["controller"])
+        self.bad_commands = 0
+        self._last = -1
+        self._cached = b""
+        self._buf = COMMAND.zeros()
+        self._pos = COMMAND.slices["joint_pos"]
+        self._vel = COMMAND.slices["joint_vel"]
+
+    def start(self) -> None:
+        self.subscribe(SENSORS.key, self._on_sensors)
+        self.subscribe(PLATFORM.key, self._on_platform)
+        self.subscribe(FINAL_KEY, self._on_final)
+        super().start()
+
+    def _on_sensors(self, msg: Message) -> None:
+        if self.done.is_set() or msg.tick < self._last:
+            return
+        if msg.tick == self._last:
+            if self._cached:
+                self.bus.publish(COMMAND.key, self._cached)
+            return
+        platform = self._platform.get(msg.tick)
+        if platform is None:
+            self._waiting = msg
+            return
+        self._last = self.tick = msg.tick
+        self.handled += 1
+        for old in [t for t in self._platform if t < msg.tick]:
+            del self._platform[old]
+        pos, vel = self.controller.command(msg, platform)
+        self._buf[self._pos] = pos
+        self._buf[self._vel] = np.zeros(12) if vel is None else vel
+        try:
+            self._cached = encode(COMMAND, msg.tick, msg.sim_time, self._buf)
+        except SchemaError as err:  # a NaN command never leaves the process
+            self.bad_commands += 1
+            self._cached = b""
+            log.error("stabilizer: command of tick %d not sent: %s", msg.tick, err)
+            return
+        self.bus.publish(COMMAND.key, self._cached)
+
+    def _on_platform(self, msg: Message) -> None:
+        if msg.tick < self._last or msg.tick in self._platform:
+            return
+        self._platform[msg.tick] = msg
+        waiting = self._waiting
+        if waiting is not None and waiting.tick == msg.tick:
+            self._waiting = None
+            self._on_sensors(waiting)
+
+    def _on_final(self, msg: Message) -> None:
+        self.finish()

@@ -1,0 +1,279 @@
+"""The co-simulation nodes on the in-process bus: same physics as gss run, lock-step protocol,
+aborts, rejects, real-time pacing and the recorder's file."""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from gss import schema
+from gss.episode import EpisodeSpec, run_episode
+from gss.launch import launch
+from gss.nodes import EXIT_ABORTED, EXIT_OK
+from gss.nodes.controllers import FixedPosture, ModelBasedController, make_controller
+from gss.nodes.plant_node import PlantNode
+from gss.nodes.platform_node import PlatformNode
+from gss.nodes.recorder_node import NpzEpisodeWriter, RecorderNode, load_recording
+from gss.nodes.stabilizer_node import StabilizerNode
+from gss.run_config import RunConfig
+from gss.schema import COMMAND, HEADER, PLATFORM, SENSORS, STATUS, TRUTH, decode, encode
+from gss.transport.inprocess import InProcessBus
+from robot_io.pybullet_plant import PybulletPlant
+
+
+def _cfg(tmp_path, **values) -> RunConfig:
+    base = {"run__bus": "inprocess", "run__out": str(tmp_path), "episode__duration": 1.0}
+    return RunConfig().with_values(**{**base, **values})
+
+
+def _streams(result) -> dict:
+    return load_recording(result.recording)
+
+
+def _one_process_sensors(seed: int, duration: float, impact: str, controller: str,
+                         motion: str = "double") -> np.ndarray:
+    """The same episode through gss.episode's one-process runner: no bus, no nodes."""
+    res = run_episode(EpisodeSpec("table9-row1", seed, duration, impact, controller=controller,
+                                  motion=motion, estimate=False))
+    sig = res.signals
+    return np.concatenate([sig["joint_pos"], sig["gyro"], sig["accel"],
+                           sig["ft"].reshape(len(sig["ft"]), 12)], axis=1)
+
+
+@pytest.mark.parametrize("controller, motion", [("fixed", "double"), ("TB2", "stepping")])
+def test_same_physics_as_the_one_process_runner(tmp_path, controller, motion):
+    """The four nodes reproduce gss.episode's one-process episode bit for bit."""
+    cfg = _cfg(tmp_path, episode__seed=5, episode__impact="push", episode__duration=1.5,
+               episode__controller=controller, episode__motion=motion)
+    result = launch(cfg)
+    assert result.exit_code == 0 and result.summary["success"] is True
+    sensors = _streams(result)[SENSORS.key]
+    ref = _one_process_sensors(5, 1.5, "push", controller, motion)
+    assert sensors.data.tobytes() == ref.tobytes()
+    assert np.array_equal(sensors.sim_time, np.arange(301) * 0.005)
+
+
+def test_recording_has_every_tick_with_schema_columns(tmp_path):
+    result = launch(_cfg(tmp_path, episode__seed=2))
+    n = 200
+    rec = _streams(result)
+    for spec, ticks in (
+        (SENSORS, np.arange(n + 1)),
+        (TRUTH, np.arange(n + 1)),
+        (COMMAND, np.arange(n + 1)),
+        (PLATFORM, np.arange(n + 2)),  # platform(k+1) answers sensors(k), also for k = n
+    ):
+        stream = rec[spec.key]
+        assert stream.columns == spec.names()
+        assert np.array_equal(stream.ticks, ticks), spec.key
+        assert np.array_equal(stream.sim_time, ticks * 0.005)
+        assert stream.data.shape == (ticks.size, spec.size)
+    np.testing.assert_allclose(rec[COMMAND.key].field("joint_pos")[0], FixedPosture().posture,
+                               atol=1e-12)
+    summary = json.loads(result.recording.with_suffix(".json").read_text())
+    assert summary["ticks"] == n and summary["success"] is True and summary["aborted"] is None
+    assert summary["seed"] == 2 and summary["controller"] == "fixed"
+    assert summary["preset"] == "table9-row1" and summary["late_commands"] == 0
+    assert summary["config"]["episode"]["seed"] == 2
+    assert set(summary["rejected"]) == {"plant", "platform", "stabilizer", "recorder"}
+    assert result.ticks == n
+
+
+def test_a_fall_ends_the_episode_with_failure_time_and_reason(tmp_path):
+    class Collapse(FixedPosture):
+        """Straighten one leg and fold the other: the robot tips over."""
+
+        def command(self, sensors, platform):
+            pos = self.posture.copy()
+            pos[:6] = 0.0
+            pos[9] = 2.0
+            return pos, self._zeros
+
+    bus = InProcessBus()
+    cfg = _cfg(tmp_path, episode__duration=6.0)
+    nodes = _nodes(bus, cfg, controller=Collapse())
+    _run(nodes)
+    summary = nodes["recorder"].summary
+    assert summary["success"] is False and summary["aborted"] is None
+    assert 0 < summary["failure_time"] < 6.0 and summary["failure_reason"]
+    assert summary["ticks"] == round(summary["failure_time"] / 0.005)
+    assert nodes["plant"].exit_code == EXIT_OK
+
+
+def _nodes(bus, cfg, controller=None, skip=()) -> dict:
+    nodes = {"recorder": RecorderNode(bus, cfg), "plant": PlantNode(bus, cfg)}
+    if "stabilizer" not in skip:
+        nodes["stabilizer"] = StabilizerNode(bus, cfg, controller)
+    nodes["platform"] = PlatformNode(bus, cfg)
+    for node in nodes.values():
+        node.start()
+    return nodes
+
+
+def _run(nodes, timeout=60.0) -> None:
+    deadline = time.monotonic() + timeout
+    try:
+        while not all(n.done.is_set() for n in nodes.values()):
+            assert time.monotonic() < deadline, "episode did not end"
+            for n in nodes.values():
+                n.poll(0.0)
+            time.sleep(0.0005)
+    finally:
+        for n in reversed(list(nodes.values())):
+            n.close()
+
+
+def test_a_missing_peer_aborts_the_start(tmp_path):
+    cfg = _cfg(tmp_path).with_values(run__start_timeout=0.3)
+    nodes = _nodes(InProcessBus(), cfg, skip=("stabilizer",))
+    _run(nodes)
+    plant = nodes["plant"]
+    assert plant.exit_code == EXIT_ABORTED and "stabilizer" in plant.reason
+    assert not plant.started
+    assert nodes["recorder"].summary["success"] is None
+
+
+def test_a_missing_reply_aborts_the_lock_step(tmp_path):
+    """A NaN command is never sent; the plant then aborts instead of stepping without it."""
+
+    class NanAt50(FixedPosture):
+        def command(self, sensors, platform):
+            pos = self.posture.copy()
+            if sensors.tick == 50:
+                pos[0] = np.nan
+            return pos, self._zeros
+
+    nodes = _nodes(InProcessBus(), _cfg(tmp_path), controller=NanAt50())
+    _run(nodes)
+    plant = nodes["plant"]
+    assert plant.exit_code == EXIT_ABORTED and "command(50)" in plant.reason
+    assert plant.tick == 50 and nodes["stabilizer"].bad_commands == 1
+    summary = nodes["recorder"].summary
+    assert summary["aborted"] and summary["success"] is None and summary["ticks"] == 50
+    assert load_recording(nodes["recorder"].path)[COMMAND.key].ticks[-1] == 49
+
+
+def _malformed(spec) -> list[bytes]:
+    good = encode(spec, 3, 0.015, spec.zeros())
+    nan = HEADER.pack(schema.MAGIC, schema.SCHEMA_VERSION, spec.type_id, 0, 3, 0.015)
+    other = SENSORS if spec is not SENSORS else COMMAND
+    return [
+        b"",
+        b"\x80\x04\x95 not a pickle",
+        b"XX" + good[2:],
+        good[:-8],
+        encode(other, 3, 0.015, other.zeros()),
+        nan + np.full(spec.size, np.nan).tobytes() if spec.finite_required else good[:5],
+    ]
+
+
+def test_malformed_messages_are_rejected_and_change_nothing(tmp_path):
+    clean = launch(_cfg(tmp_path / "clean"))
+    bus = InProcessBus()
+    cfg = _cfg(tmp_path / "dirty")
+    nodes = _nodes(bus, cfg)
+    topics = (SENSORS.key, COMMAND.key, PLATFORM.key, TRUTH.key, STATUS.key)
+    bad = {key: _malformed(schema.spec_for_key(key)) for key in topics}
+
+    def inject(msg):  # between the plant's sensors and the replies, every 25 ticks
+        if msg.tick % 25 == 0:
+            for key, payloads in bad.items():
+                for payload in payloads:
+                    bus.publish(key, payload)
+
+    from gss.transport.bus import TypedSubscriber
+
+    TypedSubscriber(bus, SENSORS, inject)
+    _run(nodes)
+    summary = nodes["recorder"].summary
+    rounds = 201 // 25 + 1
+    assert summary["success"] is True and summary["ticks"] == 200
+    assert summary["rejected"]["plant"] == 2 * 6 * rounds  # command and platform topics
+    assert summary["rejected"]["stabilizer"] == 2 * 6 * rounds  # sensors and platform topics
+    assert summary["rejected"]["platform"] == 6 * rounds
+    assert summary["rejected"]["recorder"] == 5 * 6 * rounds
+    a, b = load_recording(clean.recording), load_recording(nodes["recorder"].path)
+    for key in (SENSORS.key, COMMAND.key, PLATFORM.key, TRUTH.key):
+        assert np.array_equal(a[key].data, b[key].data) and np.array_equal(
+            a[key].ticks, b[key].ticks
+        )
+
+
+def test_realtime_in_process_keeps_the_wall_clock(tmp_path):
+    cfg = _cfg(tmp_path, run__mode="realtime", episode__duration=0.5)
+    t0 = time.monotonic()
+    result = launch(cfg)
+    wall = time.monotonic() - t0
+    assert result.summary["success"] is True and result.summary["late_commands"] == 0
+    assert result.summary["mode"] == "realtime"
+    assert 0.45 < result.run_s < 0.7 and wall < 5.0
+
+
+def test_the_writer_is_an_interface(tmp_path):
+    class Memory:
+        def __init__(self):
+            self.rows, self.flushes, self.summary = [], 0, None
+
+        def write(self, key, tick, sim_time, values):
+            self.rows.append((key, tick, sim_time, np.array(values)))
+
+        def flush(self, summary=None):
+            self.flushes += 1
+
+        def close(self, summary):
+            self.summary = summary
+
+    bus = InProcessBus()
+    cfg = _cfg(tmp_path, episode__duration=0.2)
+    writer = Memory()
+    nodes = {"recorder": RecorderNode(bus, cfg, writer), "plant": PlantNode(bus, cfg)}
+    nodes["stabilizer"] = StabilizerNode(bus, cfg)
+    nodes["platform"] = PlatformNode(bus, cfg)
+    for node in nodes.values():
+        node.start()
+    _run(nodes)
+    sensors = [r for r in writer.rows if r[0] == SENSORS.key]
+    assert [r[1] for r in sensors] == list(range(41))
+    assert writer.summary["success"] is True and not (tmp_path / "episode_000000.npz").exists()
+
+
+def test_npz_writer_is_readable_after_every_flush(tmp_path):
+    path = tmp_path / "e.npz"
+    w = NpzEpisodeWriter(path)
+    for k in range(3):
+        w.write(COMMAND.key, k, k * 0.005, np.full(COMMAND.size, float(k)))
+    w.flush({"provisional": True})
+    assert load_recording(path)[COMMAND.key].ticks.tolist() == [0, 1, 2]
+    w.write(COMMAND.key, 3, 0.015, np.full(COMMAND.size, 3.0))
+    w.write("sim/status/plant", 3, 0.015, np.zeros(STATUS.size))
+    w.close({"provisional": False})
+    rec = load_recording(path)
+    assert rec[COMMAND.key].data[:, 0].tolist() == [0, 1, 2, 3]
+    assert rec["sim/status/plant"].columns == STATUS.names()
+    assert json.loads(path.with_suffix(".json").read_text()) == {"provisional": False}
+
+
+def test_controller_registry():
+    fixed = make_controller("fixed")
+    with pytest.raises(ValueError, match="unknown controller 'nope'.*fixed"):
+        make_controller("nope")
+    with PybulletPlant() as plant:
+        assert np.array_equal(FixedPosture().posture, plant.nominal_posture)
+        z = PLATFORM.zeros()
+        msg = decode(encode(PLATFORM, 0, 0.0, z))
+        np.testing.assert_allclose(fixed.command(None, msg)[0], plant.nominal_posture, atol=1e-12)
+    assert isinstance(make_controller("TB2", "stepping", seed=1, duration=2.0),
+                      ModelBasedController)
+
+
+def test_in_process_same_seed_twice_is_identical(tmp_path):
+    cfg = _cfg(tmp_path / "a", episode__seed=9, episode__impact="platform")
+    a = launch(cfg)
+    b = launch(replace(cfg, run=replace(cfg.run, out=str(tmp_path / "b"))))
+    ra, rb = load_recording(a.recording), load_recording(b.recording)
+    for key in (SENSORS.key, COMMAND.key):
+        assert ra[key].data.tobytes() == rb[key].data.tobytes()

@@ -1,0 +1,134 @@
+"""Run configuration, the `gss launch` / `gss node` command lines and process supervision."""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from gss.cli import build_parser, main
+from gss.launch import Supervisor, describe_exit, node_argv
+from gss.run_config import RunConfig, config_from_dict, load_config
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_default_toml_is_the_dataclass_defaults():
+    assert load_config(ROOT / "configs" / "default.toml") == RunConfig()
+    assert load_config(None) == RunConfig()
+
+
+def test_toml_round_trip(tmp_path):
+    cfg = RunConfig().with_values(
+        episode__seed=12,
+        episode__impact="push",
+        episode__preset="sim-tilt",
+        run__mode="realtime",
+        run__out='odd "dir"\\x',
+        zenoh__hub_port=7447,
+    )
+    path = tmp_path / "c.toml"
+    path.write_text(cfg.to_toml())
+    assert load_config(path) == cfg
+
+
+def test_partial_file_keeps_the_other_defaults(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text("[episode]\nseed = 3\nduration = 2\n")
+    cfg = load_config(path)
+    assert cfg.episode.seed == 3 and cfg.episode.duration == 2
+    assert cfg.run == RunConfig().run and cfg.episode.preset == "table9-row1"
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ("[episode]\nsede = 3\n", "episode.sede"),
+        ("[episod]\nseed = 3\n", "[episod]"),
+        ("[episode]\nseed = 'three'\n", "episode.seed"),
+        ("[episode]\nduration = -1.0\n", "episode.duration"),
+        ("[episode]\nsensor_noise = 1\n", "episode.sensor_noise"),
+        ("[episode]\ncontroller = 'pid'\n", "episode.controller"),
+        ("[episode]\npreset = 'nowhere'\n", "episode.preset"),
+        ("[episode]\nmotion = 'hopping'\n", "unknown value 'hopping'"),
+        ("[episode]\ncontroller = 'FB2'\n", "does not apply to the double motion"),
+        ("[episode]\nimpact = 'earthquake'\n", "episode.impact"),
+        ("[run]\nmode = 'fast'\n", "run.mode"),
+        ("[run]\nstep_timeout = 0\n", "run.step_timeout"),
+        ("[zenoh]\nhub_port = 70000\n", "zenoh.hub_port"),
+        ("episode = 3\n", "episode"),
+        ("[episode\nseed = 3\n", "not valid TOML"),
+    ],
+)
+def test_bad_config_file_is_a_clear_error_with_exit_code_2(tmp_path, capsys, text, needle):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ValueError, match="bad.toml"):
+        load_config(path)
+    assert main(["launch", "--config", str(path), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "gss launch: error:" in err and needle in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--controller", "nope"], "unknown controller 'nope'"),
+        (["--preset", "nowhere"], "unknown platform preset 'nowhere'"),
+        (["--motion", "hopping"], "unknown value 'hopping'"),
+        (["--motion", "hopping"], "episode.motion"),
+        (["--duration", "0"], "episode.duration"),
+        (["--config", "/nonexistent/run.toml"], "No such file"),
+    ],
+)
+def test_bad_options_are_clear_errors_with_exit_code_2(capsys, tmp_path, args, needle):
+    code = main(["launch", "--bus", "inprocess", "--out", str(tmp_path), "--no-progress", *args])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert needle in err and "Traceback" not in err
+    assert not list(tmp_path.iterdir())  # nothing ran
+
+
+def test_argparse_choices_exit_2(capsys):
+    for argv in (["launch", "--mode", "turbo"], ["launch", "--bus", "mqtt"], ["node", "oracle"]):
+        with pytest.raises(SystemExit) as info:
+            build_parser().parse_args(argv)
+        assert info.value.code == 2
+
+
+def test_overrides_and_unknown_override():
+    cfg = RunConfig().with_values(episode__seed=4, run__bus=None)
+    assert cfg.episode.seed == 4 and cfg.run.bus == "zenoh"
+    with pytest.raises(ValueError, match="episode.colour"):
+        RunConfig().with_values(episode__colour="red")
+    with pytest.raises(ValueError, match="unknown section"):
+        config_from_dict({"plant": {}})
+
+
+def test_node_command_line_names_the_node():
+    argv = node_argv(
+        "stabilizer", Path("/r/config.toml"), ["tcp/127.0.0.1:1"], ["tcp/127.0.0.1:2"], 42
+    )
+    line = " ".join(argv)
+    assert "gss node stabilizer" in line or "gss.cli node stabilizer" in line
+    assert "--listen tcp/127.0.0.1:1" in line and "--connect tcp/127.0.0.1:2" in line
+    assert "--parent-pid 42" in line and "--launcher-token launcher" in line
+    args = build_parser().parse_args(argv[argv.index("node") :])
+    assert args.name == "stabilizer" and args.parent_pid == 42
+
+
+def test_supervisor_kills_a_child_that_ignores_sigterm(tmp_path):
+    stubborn = "import signal, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); time.sleep(60)"
+    sup = Supervisor(tmp_path / "logs")
+    proc = sup.spawn("plant", [sys.executable, "-c", stubborn])
+    time.sleep(0.3)  # let it install the handler
+    t0 = time.monotonic()
+    sup.stop_all(0.1)
+    assert time.monotonic() - t0 < 1.0
+    assert proc.returncode == -signal.SIGKILL and sup.exited["plant"] == -signal.SIGKILL
+    assert describe_exit(proc.returncode) == "killed by SIGKILL"
+    assert describe_exit(3) == "exit code 3"
+    assert sup.running() == []

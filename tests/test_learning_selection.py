@@ -1,0 +1,48 @@
+"""Action selection (Eq. 16–17) against exhaustive search."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gss.control.control_law import mutual_influence
+from gss.learning.selection import exhaustive, objective, select_actions
+
+
+@pytest.mark.parametrize("m,n,cond_max", [(7, 3, 200.0), (8, 4, 1e3), (10, 4, np.inf)])
+def test_matches_exhaustive(m, n, cond_max):
+    for seed in range(150):
+        rng = np.random.default_rng(seed)
+        b = rng.normal(size=(m, n))
+        if seed % 3 == 0:  # a near-duplicate row makes some subsets ill-conditioned
+            b[1] = b[0] * 1.001 + 1e-3 * rng.normal(size=n)
+        v = rng.normal(size=m)
+        omega = rng.uniform(0.0, 2.0)
+        got = select_actions(v, b, n, omega, cond_max=cond_max, starts=m)
+        ref = exhaustive(v, b, n, omega, cond_max=cond_max)
+        assert got.feasible == ref.feasible
+        assert got.objective == pytest.approx(ref.objective, abs=1e-9), seed
+
+
+def test_full_size_feasible_and_respects_unsupported():
+    rng = np.random.default_rng(3)
+    b = rng.normal(size=(35, 12))
+    v = rng.normal(size=35)
+    v[[0, 5, 9]] = -np.inf  # no data support
+    ch = select_actions(v, b, 12, omega=0.5)
+    assert len(ch.selected) == 12 and len(set(ch.selected)) == 12
+    assert ch.feasible and ch.cond <= 1e4
+    assert not set(ch.selected) & {0, 5, 9}
+    clean = np.where(np.isfinite(v), v, v[np.isfinite(v)].min() - 1e6)
+    assert ch.objective == pytest.approx(
+        objective(clean, mutual_influence(b), ch.selected, 0.5), rel=1e-12
+    )
+
+
+def test_singular_rows_avoided():
+    rng = np.random.default_rng(0)
+    b = rng.normal(size=(6, 3))
+    b[1] = b[0]  # identical rows: any selection holding both is singular
+    v = np.array([10.0, 10.0, 0.0, 0.0, 0.0, 0.0])
+    ch = select_actions(v, b, 3, omega=0.0)
+    assert not {0, 1} <= set(ch.selected) and ch.feasible

@@ -1,0 +1,141 @@
+"""Value learning (Eq. 18, 20–21) on a Markov chain with known discounted values."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gss.learning.bases import GaussianBases
+from gss.learning.values import (
+    FAIL_REWARD,
+    action_values,
+    discount,
+    discounted_returns,
+    episode_transitions,
+    evaluate,
+    fit_pairs,
+    indicator_from_levels,
+    learn_values,
+    reward_shares,
+)
+
+N = 10
+P_RIGHT = 0.6
+
+
+def _chain(rng, per_state=2000):
+    """Random walk on 0..N-1 (reflect at 0); stepping into N-1 is a failure (−100, terminal)."""
+    s = np.repeat(np.arange(N - 1), per_state)
+    step = np.where(rng.random(len(s)) < P_RIGHT, 1, -1)
+    sn = np.maximum(s + step, 0)
+    term = sn == N - 1
+    r = np.where(term, FAIL_REWARD, 1.0)
+    return s, sn, r, term
+
+
+def _analytic(s, sn, r, term, gamma, empirical):
+    """V = (I − γ P_nt)⁻¹ R̄ for the true chain or for the empirical one from the samples."""
+    n = N - 1
+    if empirical:
+        p = np.zeros((n, N))
+        np.add.at(p, (s, sn), 1.0)
+        rbar = np.bincount(s, weights=r, minlength=n) / np.bincount(s, minlength=n)
+        p /= p.sum(axis=1, keepdims=True)
+    else:
+        p = np.zeros((n, N))
+        for i in range(n):
+            p[i, i + 1] += P_RIGHT
+            p[i, max(i - 1, 0)] += 1 - P_RIGHT
+        rbar = p[:, N - 1] * FAIL_REWARD + (1 - p[:, N - 1]) * 1.0
+    return np.linalg.solve(np.eye(n) - gamma * p[:, :n], rbar)
+
+
+def test_chain_values_tabular_exact():
+    """Features = the bare state coordinate: one basis per state, neighbours 10 widths apart
+    (affiliation e^-50), so soft aggregation is tabular and V must equal the empirical chain's
+    solution up to the stopping rule: |ΔQ| < 1e-5 → error ≤ 1e-5·γ/(1−γ) ≈ 1e-4."""
+    rng = np.random.default_rng(0)
+    s, sn, r, term = _chain(rng)
+    gamma = discount(0.05)  # ≈ 0.905: a short horizon keeps the chain's values well spread
+    x, xn = s[:, None].astype(float), sn[:, None].astype(float)
+    bases = GaussianBases([0.1], threshold=0.3).fit(x)
+    assert len(bases) == N - 1
+    q, mass, it, ok = learn_values(x, xn, r, term, bases, gamma)
+    assert ok
+    v, sup = evaluate(q, bases, np.arange(N - 1, dtype=float)[:, None])
+    assert sup.all()
+    np.testing.assert_allclose(v, _analytic(s, sn, r, term, gamma, True), atol=2e-4)
+
+
+def test_chain_values_match_analytic():
+    """Jittered coordinate (several bases per state, each seeing a subsample): compare with
+    the true chain within sampling error: 2000 samples per state give transition
+    frequencies ±1.1 % (1σ); values span ~80, so 3 % of the range is well above 2σ."""
+    rng = np.random.default_rng(0)
+    s, sn, r, term = _chain(rng)
+    gamma = discount(0.05)
+    jit = rng.uniform(-0.1, 0.1, (2, len(s)))
+    x, xn = (s + jit[0])[:, None], (sn + jit[1])[:, None]
+    bases = GaussianBases([0.1], threshold=0.3).fit(x)
+    q, mass, it, ok = learn_values(x, xn, r, term, bases, gamma)
+    assert ok and it < 20_000
+    v, sup = evaluate(q, bases, np.arange(N - 1, dtype=float)[:, None])
+    assert sup.all()
+    true = _analytic(s, sn, r, term, gamma, False)
+    np.testing.assert_allclose(v, true, atol=0.03 * np.ptp(true))
+
+
+def test_terminal_not_bootstrapped():
+    x = np.zeros((100, 1))
+    bases = GaussianBases([0.1]).fit(x)
+    q, *_ = learn_values(x, x, np.full(100, FAIL_REWARD), np.ones(100, bool), bases, 0.99)
+    np.testing.assert_allclose(q, FAIL_REWARD)  # no γV(x') = γ(−100) term added
+
+
+def test_discount_from_horizon():
+    assert discount() == pytest.approx(np.exp(-0.01))
+    assert discount(0.5) == pytest.approx(0.99005, abs=1e-5)
+
+
+def test_reward_shares_eq21():
+    rng = np.random.default_rng(0)
+    b = rng.normal(size=(5, 4, 12))
+    dd = rng.normal(size=(5, 12))
+    ind = indicator_from_levels(np.array([[1, 1, 0, 1]] * 5), np.array([[1, 3, 2, 0]] * 5))
+    w = reward_shares(b, dd, ind)
+    np.testing.assert_allclose(w.sum(axis=(1, 2)), 1.0)
+    assert np.all(w[ind == 0] == 0)
+    proj = np.abs(np.einsum("nmj,nj->nm", b, dd)) / np.linalg.norm(b, axis=2)
+    np.testing.assert_allclose(w[:, 0, 0] / w[:, 1, 2], proj[:, 0] / proj[:, 1])
+
+
+def test_action_values_masking():
+    v = np.array([[1.0, 5.0, 2.0], [3.0, 0.0, 9.0]])
+    sup = np.array([[True, False, True], [False, False, False]])
+    va, k = action_values(v, sup)
+    assert va[0] == 2.0 and k[0] == 2
+    assert va[1] == -np.inf and k[1] == -1
+
+
+def test_episode_helpers():
+    t, nxt, term = episode_transitions(5, failed=True)
+    assert list(t) == [0, 1, 2, 3, 4] and list(nxt) == [1, 2, 3, 4, 4] and term[-1]
+    t, nxt, term = episode_transitions(5, failed=False)
+    assert len(t) == 4 and not term.any()
+    g = discounted_returns(np.array([1.0, 1.0, 1.0, 2.0, 2.0]), np.array([0, 0, 0, 1, 1]), 0.5)
+    np.testing.assert_allclose(g, [1.75, 1.5, 1.0, 3.0, 2.0])
+
+
+def test_fit_pairs_end_to_end():
+    rng = np.random.default_rng(1)
+    n, m = 3000, 2
+    x = rng.normal(size=(n, 5))
+    xn = x + 0.01 * rng.normal(size=(n, 5))
+    active = np.ones((n, m))
+    level = rng.integers(1, 4, (n, m))
+    ind = indicator_from_levels(active, level)
+    shares = ind / ind.sum(axis=(1, 2), keepdims=True)
+    r = 1.0 - 0.1 * x[:, 0] ** 2
+    out = fit_pairs(x, xn, r, np.zeros(n, bool), ind, shares, [[0, 1], [2]], np.full(5, 0.5), 0.9)
+    assert all(p is not None and p.converged for row in out for p in row)
+    assert out[0][0].q.shape == (len(out[0][0].bases),)
