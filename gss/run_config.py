@@ -40,6 +40,7 @@ class RunOptions:
 
     mode: str = "lockstep"
     bus: str = "zenoh"
+    plant: str = "pybullet"  # or "serial:/dev/ttyX[?platform=/dev/ttyY]" (real robot, emulator)
     out: str = ""  # "" = recordings/run-<date>-<time>
     step_timeout: float = 2.0  # s a lock-step tick may wait for its two replies
     start_timeout: float = 30.0  # s for every node to come up
@@ -117,6 +118,8 @@ class RunConfig:
         _check_choice("episode.impact", ep.impact, IMPACTS)
         _check_choice("run.mode", run.mode, MODES)
         _check_choice("run.bus", run.bus, BUSES)
+        if run.plant != "pybullet" and not run.plant.startswith("serial:"):
+            raise ValueError(f"run.plant: {run.plant!r} is neither 'pybullet' nor 'serial:PORT'")
         for key in ("step_timeout", "start_timeout", "status_interval", "flush_interval"):
             _check_positive(f"run.{key}", getattr(run, key))
         if not 0 <= zc.hub_port < 65536:

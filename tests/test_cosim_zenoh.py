@@ -266,23 +266,14 @@ def test_malformed_messages_on_every_topic_are_rejected_and_counted(launcher, tm
 
 
 def test_realtime_run_reports_late_commands(launcher):
-    run = launcher("--mode", "realtime", "--duration", "2.5")
+    run = launcher("--mode", "realtime", "--duration", "10")
     t0 = time.monotonic()
     assert run.wait() == 0, run.stderr
     summary = run.summary()
-    assert summary["mode"] == "realtime" and summary["ticks"] == 500
-    assert isinstance(summary["late_commands"], int) and 0 <= summary["late_commands"] <= 500
+    assert summary["mode"] == "realtime" and summary["ticks"] == 2000
+    assert isinstance(summary["late_commands"], int) and 0 <= summary["late_commands"] <= 2000
     assert f"{summary['late_commands']} late commands" in run.stdout
-    assert time.monotonic() - t0 > 2.5
-    print(f"real-time 2.5 s: {summary['late_commands']} late commands of 500")
-
-
-@pytest.mark.slow
-def test_realtime_ten_seconds(launcher):
-    run = launcher("--mode", "realtime", "--duration", "10")
-    assert run.wait(timeout=120) == 0, run.stderr
-    summary = run.summary()
-    assert summary["ticks"] == 2000 and f"{summary['late_commands']} late" in run.stdout
+    assert time.monotonic() - t0 > 10.0  # paced by the wall clock, not as fast as possible
     print(f"real-time 10 s: {summary['late_commands']} late commands of 2000")
 
 
@@ -322,4 +313,7 @@ def test_a_frozen_node_aborts_the_lock_step_and_is_killed(launcher):
     print(f"plant aborted {time.monotonic() - t0:.2f} s after the platform froze")
     assert run.wait(timeout=5) == 1
     assert not _running(platform)  # the launcher killed it by pid
-    assert "platform" in run.summary()["aborted"]
+    # The plant names the node it lost; the launcher passes the plant's last log lines on. (The
+    # recorder's own summary may only know "stopped before the end" when it is stopped first.)
+    assert "platform" in (run.summary()["aborted"] or "") + run.stderr
+    assert run.summary()["aborted"]

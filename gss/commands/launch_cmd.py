@@ -32,6 +32,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--impact", choices=IMPACTS, default=None, help="impact perturbations")
     p.add_argument("--mode", choices=MODES, default=None, help="lockstep or realtime (200 Hz)")
     p.add_argument("--bus", choices=BUSES, default=None, help="zenoh processes or inprocess")
+    p.add_argument("--plant", default=None,
+                   help="pybullet (default) or serial:PORT: a robot (or gss emulate) on a serial "
+                   "link")
     p.add_argument("--out", type=Path, default=None, help="run folder (default recordings/run-…)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_run)
@@ -49,6 +52,7 @@ def _run(args: argparse.Namespace) -> int:
         episode__impact=args.impact,
         run__mode=args.mode,
         run__bus=args.bus,
+        run__plant=args.plant,
         run__out=None if args.out is None else str(args.out),
     )
     install_interrupt_handlers()

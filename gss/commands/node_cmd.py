@@ -43,8 +43,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from robot_io.serial_plant import SerialPlantError
+
     cfg = load_config(args.config)
-    code = serve(args.name, cfg, args.listen, args.connect, args.parent_pid, args.launcher_token)
+    try:
+        code = serve(args.name, cfg, args.listen, args.connect, args.parent_pid,
+                     args.launcher_token)
+    except SerialPlantError as err:  # no robot on the port: say so, no traceback
+        print(f"gss node {args.name}: {err}", file=sys.stderr)
+        code = 1
     # Everything is written and the session is closed; skip the interpreter's teardown of
     # pybullet and pinocchio (0.2-0.3 s), so a node is gone as soon as its work is done.
     logging.shutdown()

@@ -36,7 +36,9 @@ from gss.nodes import (
 from gss.run_config import RunConfig, episode_ticks
 from gss.schema import COMMAND, PLATFORM, SENSORS, TRUTH, Message, encode
 from gss.transport.bus import Bus
+from robot_io.plants import make_plant
 from robot_io.pybullet_plant import GroundTruth, PlantConfig, PybulletPlant, SensorReading
+from robot_io.serial_plant import SerialPlantError
 
 log = logging.getLogger(__name__)
 
@@ -62,7 +64,7 @@ class PlantNode(Node):
         self.status_key = PLANT_STATUS_KEY
         ep = cfg.episode
         self._own_plant = plant is None
-        self.plant = plant or PybulletPlant(PlantConfig(sensor_noise=ep.sensor_noise))
+        self.plant = plant or make_plant(cfg.run.plant, PlantConfig(sensor_noise=ep.sensor_noise))
         self.dt = self.plant.config.control_dt
         if self.dt != CONTROL_DT:
             raise ValueError(f"plant control_dt {self.dt} s differs from the nodes' {CONTROL_DT} s")
@@ -133,8 +135,12 @@ class PlantNode(Node):
     def _begin(self) -> None:
         assert self._plat is not None
         first = self.targets.target(0)
-        reading = self.plant.reset(self._rng, platform_pose=self._plat["pose"],
-                                   posture=first.theta, stance=first.stance)
+        try:
+            reading = self.plant.reset(self._rng, platform_pose=self._plat["pose"],
+                                       posture=first.theta, stance=first.stance)
+        except SerialPlantError as err:  # the robot on the serial link refused or is gone
+            self._end(EXIT_ABORTED, str(err))
+            return
         self._prev_plat = self._plat
         self._started = True
         self._t_run = time.monotonic()
@@ -165,24 +171,28 @@ class PlantNode(Node):
         self._advance()
 
     def _advance(self) -> None:
-        truth = self.plant.truth
-        assert truth is not None and self._cmd is not None and self._plat is not None
+        truth = self._truth()
+        assert self._cmd is not None and self._plat is not None
         if self.tick >= self.n or (truth.failed and self.cfg.episode.stop_on_failure):
             self._end(EXIT_OK, "")
             return
         assert self._prev_plat is not None
         stance = self.targets.target(self.tick).stance
-        if set(stance) != set(self.plant.stance):  # lift-off or touchdown in the plan
-            self.plant.set_stance(stance)
+        if hasattr(self.plant, "set_stance") and set(stance) != set(self.plant.stance):
+            self.plant.set_stance(stance)  # lift-off or touchdown in the plan
         cmd, plat = self._cmd, self._plat
-        reading = self.plant.step(
-            cmd["joint_pos"],
-            cmd["joint_vel"],
-            plat["pose"],
-            plat["vel"],
-            plat["acc"],
-            self._prev_plat["push"],
-        )
+        try:
+            reading = self.plant.step(
+                cmd["joint_pos"],
+                cmd["joint_vel"],
+                plat["pose"],
+                plat["vel"],
+                plat["acc"],
+                self._prev_plat["push"],
+            )
+        except SerialPlantError as err:  # disconnect, silence or a device fault: stop cleanly
+            self._end(EXIT_ABORTED, str(err))
+            return
         self._prev_plat = plat
         self.tick = self.plant.tick
         self._publish_tick(reading)
@@ -254,10 +264,17 @@ class PlantNode(Node):
             self._plat = item
         return True
 
+    def _truth(self) -> GroundTruth:
+        """The simulator's ground truth, or for real hardware what the device reports (its
+        fall verdict; every physical quantity NaN: there is no ground truth to publish)."""
+        truth = self.plant.truth
+        if truth is not None:
+            return truth
+        return device_truth(self.plant)
+
     def _publish_tick(self, reading: SensorReading) -> None:
         """Sensors first, so the replies are under way while the truth is packed."""
-        truth = self.plant.truth
-        assert truth is not None
+        truth = self._truth()
         sensors = encode(SENSORS, reading.tick, reading.sim_time, fill_sensors(self._sbuf, reading))
         self.bus.publish(SENSORS.key, sensors)
         truth_payload = encode(TRUTH, truth.tick, truth.sim_time, fill_truth(self._tbuf, truth))
@@ -309,6 +326,21 @@ def fill_sensors(buf: np.ndarray, r: SensorReading) -> np.ndarray:
     buf[s["ft_left"]] = r.ft[0]
     buf[s["ft_right"]] = r.ft[1]
     return buf
+
+
+def device_truth(plant) -> GroundTruth:
+    """A truth record for a plant without ground truth: only the failure verdict is known."""
+    def nan(n: int) -> np.ndarray:
+        return np.full(n, np.nan)
+
+    return GroundTruth(
+        tick=plant.tick, sim_time=plant.tick * plant.config.control_dt, base_pos=nan(3),
+        base_quat=nan(4), base_lin_vel=nan(3), base_ang_vel=nan(3), joint_pos=nan(12),
+        joint_vel=nan(12), joint_torque=nan(12), com=nan(3), com_vel=nan(3), zmp=nan(3),
+        normal_force=float("nan"), flip=nan(2), support_margin=float("nan"),
+        failed=bool(plant.failed), failure_code=int(plant.failure_code),
+        failure_time=float(plant.failure_time),
+    )
 
 
 def fill_truth(buf: np.ndarray, t: GroundTruth) -> np.ndarray:
