@@ -58,8 +58,10 @@ class JointLimits:
     amax: np.ndarray
 
 
-def _pd(err_pos: np.ndarray, err_vel: np.ndarray, acc_ff: np.ndarray, g: LevelGains):
-    return g.kp * err_pos + g.kd * err_vel + acc_ff
+def _pose_pd(pos_d, rot_d, vel_d, acc_d, pos, rot, vel, g: LevelGains) -> np.ndarray:
+    """PD on a pose (Eq. 3–4): position error, rotation-vector error, twist error, feed-forward."""
+    err = np.concatenate([pos_d - pos, rotation_error(rot_d, rot)])
+    return g.kp * err + g.kd * (vel_d - vel) + acc_d
 
 
 def adjustments(
@@ -84,32 +86,19 @@ def adjustments(
         + limit_compensation(dtheta, -limits.vmax, limits.vmax, k2, e2)
         + limit_compensation(ddtheta, -limits.amax, limits.amax, k3, e3)
     )
-    # Eq. 3: torso tracks the motion sample (relative to the stance foot).
-    q[TORSO[:3]] = _pd(
-        target.torso_pos - state.torso_pos,
-        target.torso_vel[:3] - state.torso_vel[:3],
-        target.torso_acc[:3],
-        g,
-    )
-    q[TORSO[3:]] = _pd(
-        rotation_error(target.torso_rot, state.torso_rot),
-        target.torso_vel[3:] - state.torso_vel[3:],
-        target.torso_acc[3:],
-        g,
-    )
-    # Eq. 4: swing foot tracks the motion sample.
-    q[SWING[:3]] = _pd(
-        target.swing_pos - state.swing_pos,
-        target.swing_vel[:3] - state.swing_vel[:3],
-        target.swing_acc[:3],
-        g,
-    )
-    q[SWING[3:]] = _pd(
-        rotation_error(target.swing_rot, state.swing_rot),
-        target.swing_vel[3:] - state.swing_vel[3:],
-        target.swing_acc[3:],
-        g,
-    )
+    # Eq. 3–4: torso (relative to the stance foot) and swing foot track the motion sample. The
+    # sample's torso attitude is read in world axes (upright means upright in the world, as a
+    # person stands on a tilted floor): relative to the platform that is R_Pᵀ R_d. Measured
+    # here: keeping the torso square to the platform instead forces the legs to straighten
+    # (singular AB) beyond ≈ 13° of tilt; upright, TC2 held Table 9 row 4 in 3/3 seeds, not 2/3.
+    # Seen from the platform that attitude turns back against the platform's own rotation.
+    torso_rot_d = platform.rot.T @ target.torso_rot
+    torso_vel_d = target.torso_vel - np.concatenate([np.zeros(3), platform.omega])
+    torso_acc_d = target.torso_acc - np.concatenate([np.zeros(3), platform.alpha])
+    q[TORSO] = _pose_pd(target.torso_pos, torso_rot_d, torso_vel_d, torso_acc_d,
+                        state.torso_pos, state.torso_rot, state.torso_vel, g)
+    q[SWING] = _pose_pd(target.swing_pos, target.swing_rot, target.swing_vel, target.swing_acc,
+                        state.swing_pos, state.swing_rot, state.swing_vel, g)
     # Eq. 5: CoM held vertically above the support point, at height l_C, in world axes; the
     # target's (inertial) velocity is that of the support point (DESIGN §19). The support point
     # is the motion's CoM ground point: the support centre when the motion stands still, the
