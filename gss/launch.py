@@ -334,6 +334,9 @@ def _supervise(sup: Supervisor, watch: _Watch, messages: list[str]) -> tuple[int
             for name in gone:
                 messages.append(f"node {name} (pid {sup.procs[name].pid}) was stopped")
             messages.append(f"plant stopped the episode ({describe_exit(rc)})")
+            tail = sup.log_tail("plant")  # it names the peer it lost or the time-out it hit
+            if tail:
+                messages.append(f"last lines of plant's log:\n{tail}")
             sup.stop_all(DEATH_GRACE_S)
             return EXIT_FAILED, gone[0] if gone else None
         watch.update()

@@ -83,7 +83,7 @@ class Launcher:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             self.scan()
-            for pid in self.seen:
+            for pid in list(self.seen):
                 argv = _cmdline(pid)
                 if "node" in argv and argv[argv.index("node") + 1 :][:1] == [name]:
                     return pid
@@ -313,7 +313,8 @@ def test_a_frozen_node_aborts_the_lock_step_and_is_killed(launcher):
     print(f"plant aborted {time.monotonic() - t0:.2f} s after the platform froze")
     assert run.wait(timeout=5) == 1
     assert not _running(platform)  # the launcher killed it by pid
-    # The plant names the node it lost; the launcher passes the plant's last log lines on. (The
-    # recorder's own summary may only know "stopped before the end" when it is stopped first.)
-    assert "platform" in (run.summary()["aborted"] or "") + run.stderr
+    # The plant names the node it lost and the launcher passes the plant's last log lines on.
+    # (The recorder can only infer the cause: the nodes the launcher stops afterwards may leave
+    # before the frozen one's lease runs out.)
+    assert "platform lost" in run.stderr
     assert run.summary()["aborted"]

@@ -350,6 +350,8 @@ class RecorderNode(Node):
         if not provisional and not failed and not (final and ticks >= self.n):
             lost = self.peers.lost if self._lost_before_final is None else self._lost_before_final
             lost = [n for n in lost if n in HEAR_FROM]
+            if not lost:  # the loss can reach us just after the plant's final message
+                lost = [n for n in self.peers.lost if n in HEAR_FROM]
             if lost:
                 aborted = f"{lost[0]} lost"
             elif self._stop_reason and self._stop_reason != "closed":
