@@ -147,10 +147,18 @@ def table8(summary: list[dict]) -> str:
                                 best[imp] = (e["success_rate"], ctrl)
                 with_imp = txt[1] if len(txt) > 1 else "-"
                 lines.append(f"{motion:10s}{ctrl:12s}{txt[0]:>26s}{with_imp:>26s}")
-            b = [f"{best[i][1]} {100 * best[i][0]:.0f}%" if i in best else "-"
+            b = [_best(best.get(i))
                  for i in ("none", next((i for i in best if i != "none"), "platform"))]
             lines.append(f"{motion:10s}{'best (max)':12s}{b[0]:>26s}{b[1]:>26s}")
     return "\n".join(lines)
+
+
+def _best(entry: tuple[float, str] | None) -> str:
+    """The best controller of a column; no name when every controller failed every episode."""
+    if entry is None:
+        return "-"
+    rate, name = entry
+    return f"{name} {100 * rate:.0f}%" if rate > 0 else "none (0%)"
 
 
 def _fmt(e: dict | None) -> str:

@@ -105,7 +105,8 @@ def euler_rates_to_angular_velocity(angles: np.ndarray, rates: np.ndarray) -> np
     th, ps = angles[..., 1], angles[..., 2]
     d1, d2, d3 = rates[..., 0], rates[..., 1], rates[..., 2]
     cth, sth, cps, sps = np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
-    return np.stack((d1 * cps * cth - d2 * sps, d1 * sps * cth + d2 * cps, d3 - d1 * sth), axis=-1)
+    w = np.array((d1 * cps * cth - d2 * sps, d1 * sps * cth + d2 * cps, d3 - d1 * sth))
+    return w if w.ndim == 1 else np.moveaxis(w, 0, -1)  # one array call: cheap per tick
 
 
 def euler_rates_to_angular_acceleration(
@@ -121,14 +122,14 @@ def euler_rates_to_angular_acceleration(
     d1, d2, d3 = rates[..., 0], rates[..., 1], rates[..., 2]
     cth, sth, cps, sps = np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
     e_qdd = euler_rates_to_angular_velocity(angles, accelerations)
-    edot_qd = np.stack(
+    edot_qd = np.array(
         (
             -d1 * (sps * d3 * cth + cps * sth * d2) - d2 * cps * d3,
             d1 * (cps * d3 * cth - sps * sth * d2) - d2 * sps * d3,
             -d1 * cth * d2,
-        ),
-        axis=-1,
+        )
     )
+    edot_qd = edot_qd if edot_qd.ndim == 1 else np.moveaxis(edot_qd, 0, -1)
     return e_qdd + edot_qd
 
 

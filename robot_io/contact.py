@@ -102,7 +102,8 @@ def euler321_matrix(angles: np.ndarray) -> np.ndarray:
         [s3 * c2, s3 * s2 * s1 + c3 * c1, s3 * s2 * c1 - c3 * s1],
         [-s2, c2 * s1, c2 * c1],
     ]
-    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+    m = np.array(rows)  # (3, 3, ...): one array call, cheaper than nested np.stack
+    return m if m.ndim == 2 else np.moveaxis(m, (0, 1), (-2, -1))
 
 
 def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
