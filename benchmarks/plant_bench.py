@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pybullet as pb
 
-from gss.episode import EpisodeSpec, run_standing_episode
+from gss.episode import EpisodeSpec, run_episode
 from robot_io.pybullet_plant import PlantConfig, PybulletPlant
 
 
@@ -41,8 +41,10 @@ def main() -> None:
     sim_s = args.seconds
 
     # 1. A plant episode (fixed posture on a moving platform, sensor noise on).
-    res = run_standing_episode(EpisodeSpec("table9-row1", seed=0, duration=sim_s))
+    res = run_episode(EpisodeSpec("table9-row1", seed=0, duration=sim_s, estimate=False))
     episode_per_s = res.wall_time / (res.ticks * 0.005)
+    res_x = run_episode(EpisodeSpec("table9-row1", seed=0, duration=sim_s, estimate=True))
+    with_estimator_per_s = res_x.wall_time / (res_x.ticks * 0.005)
 
     # 2. Bare pybullet stepping of the same world with the same physics step and solver.
     plant = PybulletPlant()
@@ -78,6 +80,7 @@ def main() -> None:
     print(f"{'plant episode (sensors, truth, noise)':38s}{episode_per_s:16.3f}")
     print(f"{'bare pybullet stepping':38s}{bare_per_s:16.3f}")
     print(f"{'ratio plant / bare':38s}{episode_per_s / bare_per_s:16.2f}")
+    print(f"{'episode with the 113-variable estimator':38s}{with_estimator_per_s:16.3f}")
     print(f"\nreal-time factor of the plant: {1 / episode_per_s:.1f}x")
     print(f"\n{'part of one 5 ms control tick':38s}{'µs':>10s}")
     for name, sec in parts.items():
