@@ -29,10 +29,11 @@ from robot_io.robot_model import load_params
 # Both impact kinds are sized to the robot's weight; the robot parameter file owns it.
 ROBOT_WEIGHT_N = load_params().weight
 IMPACT_WEIGHT_FRACTION = 0.47  # Section 5.1: impacts of 0.47 x the robot's weight
-# Calibrated on the plant (tests/test_plant_physics.py): a 11.25°/s roll or pitch rate pulse with
-# a 20 ms ramp changes the contact force on the standing robot by a median 0.47-0.5 x weight
-# (roll ≈ 0.52, pitch ≈ 0.45 over 8 impacts each); 10°/s gave ≈ 0.3, 12°/s ≈ 0.6.
-CALIBRATED_RATE_STEP = float(np.deg2rad(11.25))
+# Calibrated on the plant (tests/test_plant_physics.py), robot in its nominal 1 rad crouch: a
+# 11.75°/s roll or pitch rate pulse with a 20 ms ramp changes the contact force on the standing
+# robot by a median 0.47 x weight over 8 impacts (roll 0.44–0.49, pitch 0.43–0.82); 11.25°/s
+# gave a median 0.38 and 12.25°/s 0.54. (At the earlier 0.7 rad posture 11.25°/s gave 0.47.)
+CALIBRATED_RATE_STEP = float(np.deg2rad(11.75))
 TWO_PI = 2.0 * np.pi
 _BATCH = 32  # draws per batch; fixed, so a longer run extends a shorter one with the same seed
 
