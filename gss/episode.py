@@ -99,15 +99,6 @@ def reward(theta_d: np.ndarray, theta: np.ndarray, span: np.ndarray, failed: boo
     return float(np.mean(1.0 - np.abs(theta_d - theta) / span))
 
 
-def run_standing_episode(
-    spec: EpisodeSpec,
-    plant: PybulletPlant | None = None,
-    on_tick: Callable[[int, int], None] | None = None,
-) -> EpisodeResult:
-    """Run `spec` (by default the fixed-posture controller); `on_tick(k, n)` reports progress."""
-    return run_episode(spec, plant, on_tick)
-
-
 def run_episode(
     spec: EpisodeSpec,
     plant: PybulletPlant | None = None,
@@ -170,11 +161,12 @@ def run_episode(
             if estimator is not None:
                 rec["x"][k] = estimator.update(reading, traj.pose[k], traj.vel[k], traj.acc[k],
                                                plant.stance)
-            theta_d = targets.target(k).theta
+            target = targets.target(k)
+            theta_d = target.theta
             rec["reward"][k] = reward(theta_d, reading.joint_pos, span, truth.failed)
             if k == n or (truth.failed and spec.stop_on_failure):
                 break
-            stance = targets.target(k).stance
+            stance = target.stance
             if set(stance) != set(plant.stance):  # lift-off or touchdown in the plan
                 plant.set_stance(stance)
             cmd_pos, cmd_vel = controller.command(traj.pose[k], traj.vel[k], traj.acc[k])

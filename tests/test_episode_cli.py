@@ -12,13 +12,13 @@ import pybullet as pb
 import pytest
 
 from gss.cli import main
-from gss.episode import EpisodeSpec, run_standing_episode
+from gss.episode import EpisodeSpec, run_episode
 
 
 def test_same_seed_same_episode_other_seed_differs():
-    a = run_standing_episode(EpisodeSpec("table9-row2", seed=4, duration=1.0))
-    b = run_standing_episode(EpisodeSpec("table9-row2", seed=4, duration=1.0))
-    c = run_standing_episode(EpisodeSpec("table9-row2", seed=5, duration=1.0))
+    a = run_episode(EpisodeSpec("table9-row2", seed=4, duration=1.0))
+    b = run_episode(EpisodeSpec("table9-row2", seed=4, duration=1.0))
+    c = run_episode(EpisodeSpec("table9-row2", seed=5, duration=1.0))
     for key in ("joint_pos", "gyro", "ft", "platform_pose", "com"):
         np.testing.assert_array_equal(a.signals[key], b.signals[key])
     assert not np.array_equal(a.signals["platform_pose"], c.signals["platform_pose"])

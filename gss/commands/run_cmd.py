@@ -8,7 +8,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from gss.episode import EpisodeSpec, run_standing_episode
+from gss.episode import EpisodeSpec, run_episode
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -32,7 +32,7 @@ def _run(args: argparse.Namespace) -> int:
     spec.validate()
     out = args.out or Path("recordings") / time.strftime("run-%Y%m%d-%H%M%S")
     with tqdm(total=round(spec.duration / 0.005), unit="tick", desc="episode", leave=False) as bar:
-        result = run_standing_episode(spec, on_tick=lambda k, n: bar.update(1))
+        result = run_episode(spec, on_tick=lambda k, n: bar.update(1))
     path = result.save(out)
     s = result.summary()
     verdict = (

@@ -16,6 +16,7 @@ import re
 from dataclasses import dataclass, field
 
 import numpy as np
+import pinocchio as pin
 
 from gss.control.actions import (
     COM,
@@ -126,8 +127,6 @@ class BalanceController:
         self.dtheta = np.zeros(12)
         self.ddtheta = np.zeros(12)
         self.tick = 0
-        import pinocchio as pin
-
         # l_C: the CoM's distance from the support centre in the nominal posture.
         state = self.model.update(
             self.theta,
@@ -145,8 +144,6 @@ class BalanceController:
         platform_acc: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray]:
         """One control tick: joint position and velocity commands for the servos."""
-        import pinocchio as pin
-
         target = self.motion.target(self.tick)
         platform = PlatformKinematics.from_state(platform_pose, platform_vel, platform_acc, self.g)
         state = self.model.update(

@@ -7,7 +7,7 @@ command and platform state, counting the ticks whose command was not there in ti
 
 Tick 0 is always a handshake: sensors(0) is repeated until both replies arrive, because a Zenoh
 route is only usable some time after the peer's token is visible. The push of platform(k) acts
-during tick k -> k+1, as in ``gss.episode.run_standing_episode``.
+during tick k -> k+1, as in ``gss.episode.run_episode``.
 """
 
 from __future__ import annotations
