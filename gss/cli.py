@@ -10,13 +10,19 @@ import sys
 def build_parser() -> argparse.ArgumentParser:
     # Each subcommand module exposes add_parser(subparsers), which sets `func` on its parser.
     from gss.commands import (
+        check_mapping_cmd,
+        dataset_cmd,
         emulate_cmd,
         evaluate_cmd,
+        generate_cmd,
         launch_cmd,
         node_cmd,
         platform_cmd,
+        replay_cmd,
         run_cmd,
+        train_cmd,
         urdf_cmd,
+        view_cmd,
     )
 
     parser = argparse.ArgumentParser(
@@ -25,7 +31,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", required=True)
-    modules = (run_cmd, urdf_cmd, platform_cmd, launch_cmd, node_cmd, emulate_cmd, evaluate_cmd)
+    modules = (run_cmd, urdf_cmd, platform_cmd, launch_cmd, node_cmd, emulate_cmd, evaluate_cmd,
+               generate_cmd, train_cmd, check_mapping_cmd, dataset_cmd, view_cmd, replay_cmd)
     for module in modules:
         module.add_parser(sub)
     return parser

@@ -6,7 +6,6 @@ one loop, every tick recorded. The co-simulation nodes run the same steps over a
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -15,8 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from gss.control.actions import N_ACTIONS
-from gss.control.controllers import applies, make_controller
-from gss.control.targets import MotionTargets
+from gss.control.controllers import applies, make_controller, parse_controller
+from gss.control.targets import MotionTargets, stance_code
 from gss.estimation import N_VARIABLES, Estimator
 from gss.motions import make_motion
 from platform_sim.impacts import ImpactConfig
@@ -46,6 +45,8 @@ class EpisodeSpec:
                              "stance (the foot families need a swing foot)")
         if not (np.isfinite(self.duration) and self.duration > 0):
             raise ValueError(f"duration must be a positive number of seconds, got {self.duration}")
+        if parse_controller(self.controller)[0] == "gss" and not self.estimate:
+            raise ValueError("the learned stabilizer needs the estimator (estimate=True)")
         if self.impact not in (None, "platform", "push"):
             raise ValueError(f"impact must be 'platform' or 'push', got {self.impact!r}")
 
@@ -84,12 +85,13 @@ class EpisodeResult:
         }
 
     def save(self, out_dir: Path) -> Path:
-        """Write `<out>/episode_<seed>.npz` (every tick) and a JSON summary beside it."""
+        """Write `<out>/episode_<seed>.rrd` (every tick, the recorder node's layout: schema
+        messages, 3D scene, viewer blueprint) and then its JSON summary beside it."""
+        from gss.recording.rrd_writer import write_signals
+
         out_dir.mkdir(parents=True, exist_ok=True)
-        path = out_dir / f"episode_{self.spec.seed:06d}.npz"
-        np.savez_compressed(path, **self.signals)
-        path.with_suffix(".json").write_text(json.dumps(self.summary(), indent=2))
-        return path
+        path = out_dir / f"episode_{self.spec.seed:06d}.rrd"
+        return write_signals(path, self.signals, self.summary())
 
 
 def reward(theta_d: np.ndarray, theta: np.ndarray, span: np.ndarray, failed: bool) -> float:
@@ -103,8 +105,13 @@ def run_episode(
     spec: EpisodeSpec,
     plant: PybulletPlant | None = None,
     on_tick: Callable[[int, int], None] | None = None,
+    on_control: Callable[[int, object], None] | None = None,
 ) -> EpisodeResult:
-    """Run one episode of `spec.controller` on `spec.motion`; `on_tick(k, n)` reports progress."""
+    """Run one episode of `spec.controller` on `spec.motion`; `on_tick(k, n)` reports progress.
+
+    `on_control(k, controller)` sees the controller right after its tick-k command (studies read
+    its task model there, e.g. the analytic B to check the learned mapping against).
+    """
     spec.validate()
     own_plant = plant is None
     plant = plant or PybulletPlant(PlantConfig(sensor_noise=spec.sensor_noise))
@@ -129,6 +136,9 @@ def run_episode(
         "ddtheta": np.zeros((n + 1, 12)),
         "active": np.zeros((n + 1, N_ACTIONS), dtype=np.int8),
         "level": np.zeros((n + 1, N_ACTIONS), dtype=np.int8),
+        "q": np.zeros((n + 1, N_ACTIONS)),
+        "theta_d": np.zeros((n + 1, 12)),
+        "stance": np.zeros(n + 1, dtype=np.int8),
         "reward": np.zeros(n + 1),
     }
     if spec.estimate:
@@ -163,17 +173,22 @@ def run_episode(
                                                plant.stance)
             target = targets.target(k)
             theta_d = target.theta
+            rec["theta_d"][k] = theta_d
+            rec["stance"][k] = stance_code(target.stance)
             rec["reward"][k] = reward(theta_d, reading.joint_pos, span, truth.failed)
             if k == n or (truth.failed and spec.stop_on_failure):
                 break
             stance = target.stance
             if set(stance) != set(plant.stance):  # lift-off or touchdown in the plan
                 plant.set_stance(stance)
-            cmd_pos, cmd_vel = controller.command(traj.pose[k], traj.vel[k], traj.acc[k])
+            x_k = rec["x"][k] if estimator is not None else None
+            cmd_pos, cmd_vel = controller.command(traj.pose[k], traj.vel[k], traj.acc[k], x_k)
+            if on_control is not None:
+                on_control(k, controller)
             last = controller.last
             rec["command_pos"][k], rec["command_vel"][k] = cmd_pos, cmd_vel
-            rec["ddtheta"][k], rec["active"][k], rec["level"][k] = (
-                last.ddtheta, last.active, last.level)
+            rec["ddtheta"][k], rec["active"][k], rec["level"][k], rec["q"][k] = (
+                last.ddtheta, last.active, last.level, last.q)
             reading = plant.step(
                 cmd_pos, cmd_vel, traj.pose[k + 1], traj.vel[k + 1], traj.acc[k + 1], traj.push[k]
             )

@@ -85,7 +85,7 @@ def evaluate(
     out.mkdir(parents=True, exist_ok=True)
     specs = [
         EpisodeSpec(c.preset, seed + i, duration, c.impact, sensor_noise, True, c.controller,
-                    c.motion, estimate=False)
+                    c.motion, estimate=parse_controller(c.controller)[0] == "gss")
         for c in cells if c.applies for i in range(episodes)
     ]
     rows: list[dict] = []
@@ -118,14 +118,42 @@ def evaluate(
             entry.update(episodes=0, successes=0, success_rate=None, ci95=None,
                          note="does not apply: the foot families need a swing foot")
         summary.append(entry)
+    oracle = oracle_cells(rows)
     (out / "summary.json").write_text(json.dumps(
-        {"episodes_per_cell": episodes, "seed": seed, "duration": duration, "cells": summary},
-        indent=2))
+        {"episodes_per_cell": episodes, "seed": seed, "duration": duration, "cells": summary,
+         "oracle": oracle}, indent=2))
     return summary
 
 
-def table8(summary: list[dict]) -> str:
-    """The paper's Table 8 layout: per motion, success without and with impact, per controller."""
+def oracle_cells(rows: list[dict]) -> list[dict]:
+    """Per motion, preset and impact: seeds that *some* Table 5 controller survived.
+
+    The ceiling a switcher among those controllers could reach (DESIGN §20); only where at
+    least two of them ran on the same seeds.
+    """
+    groups: dict[tuple, dict[int, list[bool]]] = {}
+    for r in rows:
+        if r["controller"] in CONTROLLER_NAMES:
+            key = (r["motion"], r["preset"], r["impact"])
+            groups.setdefault(key, {}).setdefault(r["seed"], []).append(bool(r["success"]))
+    out = []
+    for (motion, preset, impact), seeds in groups.items():
+        if min(len(v) for v in seeds.values()) < 2:
+            continue
+        k = sum(any(v) for v in seeds.values())
+        lo, hi = wilson(k, len(seeds))
+        out.append({"motion": motion, "preset": preset, "impact": impact,
+                    "episodes": len(seeds), "successes": k, "success_rate": k / len(seeds),
+                    "ci95": [lo, hi], "controllers": max(len(v) for v in seeds.values())})
+    return out
+
+
+def table8(summary: list[dict], oracle: list[dict] | None = None) -> str:
+    """The paper's Table 8 layout: per motion, success without and with impact, per controller.
+
+    "best (max)" is over the Table 5 controllers only (the paper's "model-based (max)");
+    "oracle" counts seeds that any of them survived.
+    """
     lines = []
     for preset in dict.fromkeys(e["preset"] for e in summary):
         lines.append(f"\npreset {preset}")
@@ -142,7 +170,8 @@ def table8(summary: list[dict]) -> str:
                     if imp == "none" or imp in cells:
                         e = cells.get(imp)
                         txt.append(_fmt(e))
-                        if e and e.get("success_rate") is not None:
+                        if (e and e.get("success_rate") is not None
+                                and ctrl in CONTROLLER_NAMES):
                             if e["success_rate"] > best.get(imp, (-1.0, ""))[0]:
                                 best[imp] = (e["success_rate"], ctrl)
                 with_imp = txt[1] if len(txt) > 1 else "-"
@@ -150,6 +179,12 @@ def table8(summary: list[dict]) -> str:
             b = [_best(best.get(i))
                  for i in ("none", next((i for i in best if i != "none"), "platform"))]
             lines.append(f"{motion:10s}{'best (max)':12s}{b[0]:>26s}{b[1]:>26s}")
+            orc = {o["impact"]: o for o in oracle or [] if (o["preset"], o["motion"])
+                   == (preset, motion)}
+            if orc:
+                o = [_fmt({**orc[i], "applies": True}) if i in orc else "-"
+                     for i in ("none", next((i for i in orc if i != "none"), "platform"))]
+                lines.append(f"{motion:10s}{'oracle':12s}{o[0]:>26s}{o[1]:>26s}")
     return "\n".join(lines)
 
 

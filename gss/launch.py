@@ -16,7 +16,8 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -33,6 +34,7 @@ from gss.nodes import (
     PLANT_STATUS_KEY,
     make_node,
 )
+from gss.recording.layout import VIEWER_ENV
 from gss.run_config import RunConfig, episode_ticks
 from gss.schema import Message
 from gss.transport.bus import Bus, TypedSubscriber
@@ -74,17 +76,40 @@ def resolve_out(cfg: RunConfig) -> RunConfig:
     return replace(cfg, run=replace(cfg.run, out=str(out)))
 
 
-def launch(cfg: RunConfig, progress: Progress | None = None) -> LaunchResult:
-    """Run the episode ``cfg`` describes on the bus it names; the recording goes to run.out."""
+def launch(
+    cfg: RunConfig, progress: Progress | None = None, viewer_url: str | None = None
+) -> LaunchResult:
+    """Run the episode ``cfg`` describes on the bus it names; the recording goes to run.out.
+
+    With ``viewer_url`` (a rerun viewer's gRPC URL) the recorder also streams the recording
+    there while it runs, with the same layout as the file.
+    """
     cfg = resolve_out(cfg)
     cfg.validate()
     try:
         Path(cfg.run.out).mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise ValueError(f"cannot create the run folder {cfg.run.out}: {err}") from None
-    if cfg.run.bus == "inprocess":
-        return run_inprocess(cfg, progress)
-    return run_processes(cfg, progress)
+    with _viewer_env(viewer_url):
+        if cfg.run.bus == "inprocess":
+            return run_inprocess(cfg, progress)
+        return run_processes(cfg, progress)
+
+
+@contextmanager
+def _viewer_env(url: str | None) -> Iterator[None]:
+    """The recorder (in this process or a child) reads the live viewer's URL from VIEWER_ENV."""
+    old = os.environ.get(VIEWER_ENV)
+    if url:
+        os.environ[VIEWER_ENV] = url
+    try:
+        yield
+    finally:
+        if url:
+            if old is None:
+                os.environ.pop(VIEWER_ENV, None)
+            else:
+                os.environ[VIEWER_ENV] = old
 
 
 class _Watch:
@@ -301,7 +326,7 @@ def run_processes(cfg: RunConfig, progress: Progress | None = None) -> LaunchRes
     summary = _read_summary(out, cfg, watch)
     if summary.get("aborted") and code == EXIT_OK:
         code = EXIT_FAILED
-    rec = out / f"episode_{cfg.episode.seed:06d}.npz"
+    rec = out / f"episode_{cfg.episode.seed:06d}.rrd"  # recorder_node.recording_path
     return LaunchResult(rec, summary, code, time.monotonic() - t0, run_s, ticks, messages, dead)
 
 

@@ -23,9 +23,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gss.control.actions import ACTION_NAMES
+from gss.estimation.system_variables import VARIABLE_NAMES
 from robot_io.robot_model import JOINT_NAMES
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 MAGIC = b"GS"
 HEADER = struct.Struct("<2sHHHQd")
 HEADER_SIZE = HEADER.size
@@ -193,9 +194,20 @@ _TABLE: tuple[MessageSpec, ...] = (
     MessageSpec(
         5,
         "gss/stabilizer",
-        (Field("active", 35, ACTIONS), Field("level", 35, ACTIONS)),
-        finite_required=True,
-        doc="Which actions the stabilizer selected and the formula level of each.",
+        (
+            Field("active", 35, ACTIONS),
+            Field("level", 35, ACTIONS),
+            Field("ddtheta", 12, JOINTS),
+            Field("q", 35, ACTIONS),
+            Field("theta_d", 12, JOINTS),
+            Field("stance", 1),
+            Field("x", len(VARIABLE_NAMES), VARIABLE_NAMES),
+        ),
+        finite_required=False,
+        doc="One tick of the stabilizer: the selected actions and the formula level of each "
+        "(I), the joint accelerations (Δθ̈), the adjustments q, the motion's joint targets "
+        "θ^d, the stance (gss.control.targets.STANCES) and the 113 system variables x it "
+        "estimated; with the sensors, the transition data.",
     ),
     MessageSpec(
         6,

@@ -238,7 +238,7 @@ def test_the_writer_is_an_interface(tmp_path):
     _run(nodes)
     sensors = [r for r in writer.rows if r[0] == SENSORS.key]
     assert [r[1] for r in sensors] == list(range(41))
-    assert writer.summary["success"] is True and not (tmp_path / "episode_000000.npz").exists()
+    assert writer.summary["success"] is True and not list(tmp_path.glob("episode_000000.*"))
 
 
 def test_npz_writer_is_readable_after_every_flush(tmp_path):
@@ -265,7 +265,12 @@ def test_controller_registry():
         assert np.array_equal(FixedPosture().posture, plant.nominal_posture)
         z = PLATFORM.zeros()
         msg = decode(encode(PLATFORM, 0, 0.0, z))
-        np.testing.assert_allclose(fixed.command(None, msg)[0], plant.nominal_posture, atol=1e-12)
+        r = plant.reset(np.random.default_rng(0))
+        data = np.concatenate([r.joint_pos, r.gyro, r.accel, r.ft[0], r.ft[1]])
+        sensors = decode(encode(SENSORS, 0, 0.0, data))
+        np.testing.assert_allclose(fixed.command(sensors, msg)[0], plant.nominal_posture,
+                                   atol=1e-12)
+        assert np.all(np.isfinite(fixed.record))  # the transition data of the tick
     assert isinstance(make_controller("TB2", "stepping", seed=1, duration=2.0),
                       ModelBasedController)
 

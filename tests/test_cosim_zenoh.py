@@ -21,6 +21,7 @@ import pytest
 
 from gss import schema
 from gss.launch import launch
+from gss.learning.model import default_model_path
 from gss.nodes import NODE_NAMES
 from gss.nodes.recorder_node import load_recording
 from gss.run_config import RunConfig
@@ -105,7 +106,7 @@ class Launcher:
         return json.loads(next(self.out.glob("episode_*.json")).read_text())
 
     def recording(self) -> dict:
-        return load_recording(next(self.out.glob("episode_*.npz")))
+        return load_recording(next(self.out.glob("episode_*.rrd")))
 
 
 @pytest.fixture
@@ -171,7 +172,7 @@ def _wait_until(predicate, timeout: float, what: str) -> None:
 
 def _recorded_ticks(out: Path) -> int:
     try:
-        return int(load_recording(out / "episode_000000.npz")[SENSORS.key].ticks.size)
+        return int(load_recording(out / "episode_000000.rrd")[SENSORS.key].ticks.size)
     except (OSError, KeyError, ValueError):
         return 0
 
@@ -318,3 +319,19 @@ def test_a_frozen_node_aborts_the_lock_step_and_is_killed(launcher):
     # before the frozen one's lease runs out.)
     assert "platform lost" in run.stderr
     assert run.summary()["aborted"]
+
+
+@pytest.mark.skipif(not default_model_path().exists(), reason="no embedded model")
+def test_learned_stabilizer_runs_20s_over_zenoh(launcher):
+    """The embedded model in the stabilizer process, 4000 lock-step ticks, actions recorded."""
+    run = launcher("--controller", "gss", "--seed", "3", "--duration", "20",
+                   "--preset", "table9-row1")
+    assert run.wait(timeout=300) == 0, run.stderr
+    summary = run.summary()
+    assert summary["success"] is True and summary["ticks"] == 4000
+    rec = run.recording()
+    stab = rec[schema.STABILIZER.key]
+    assert np.array_equal(stab.ticks, rec[SENSORS.key].ticks)  # one per sensor tick, 0..4000
+    active = stab.field("active")
+    assert np.all(active.sum(axis=1) == 12)  # twelve actions selected every tick
+    assert np.all(np.isfinite(stab.field("x")))

@@ -13,6 +13,7 @@ import pytest
 
 from gss.cli import main
 from gss.episode import EpisodeSpec, run_episode
+from gss.recording import read_episode
 
 
 def test_same_seed_same_episode_other_seed_differs():
@@ -36,7 +37,7 @@ def test_gss_run_writes_result_and_prints_summary(tmp_path):
     assert "result   stood" in proc.stdout
     summary = json.loads((out / "episode_000002.json").read_text())
     assert summary["success"] is True and summary["ticks"] == 200
-    data = np.load(out / "episode_000002.npz")
+    _, data = read_episode(out / "episode_000002.rrd")
     assert data["joint_pos"].shape == (201, 12)
     assert data["ft"].shape == (201, 2, 6)
     # Both feet carry the robot's weight between them.

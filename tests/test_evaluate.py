@@ -52,3 +52,18 @@ def test_evaluate_writes_summary_csv_and_marks_cells_that_do_not_apply(tmp_path,
 def test_evaluate_rejects_bad_arguments(tmp_path):
     assert main(["evaluate", "--controller", "ZZ1", "--out", str(tmp_path)]) == 2
     assert main(["evaluate", "--episodes", "0", "--out", str(tmp_path)]) == 2
+
+
+def test_oracle_counts_seeds_some_controller_survived():
+    from gss.evaluate import oracle_cells
+
+    def row(ctrl, seed, ok):
+        return {"controller": ctrl, "motion": "double", "preset": "p", "impact": "none",
+                "seed": seed, "success": ok}
+
+    rows = [row("TC1", 1, True), row("TB2", 1, False), row("TC1", 2, False), row("TB2", 2, True),
+            row("TC1", 3, False), row("TB2", 3, False), row("gss", 3, True)]
+    (o,) = oracle_cells(rows)
+    assert (o["episodes"], o["successes"], o["controllers"]) == (3, 2, 2)  # gss is not counted
+    assert o["ci95"][0] < 2 / 3 < o["ci95"][1]
+    assert oracle_cells([row("TC1", 1, True)]) == []  # one controller: no oracle

@@ -40,7 +40,7 @@ def _launch(out: Path, *extra: str) -> dict:
             "--duration", "5", "--no-progress", "--out", str(out), *extra]
     proc = subprocess.run(args, capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    rec = next(out.glob("episode_*.npz"))
+    rec = next(out.glob("episode_*.rrd"))
     assert f"recording {rec}" in proc.stdout
     return json.loads(rec.with_suffix(".json").read_text())
 

@@ -64,5 +64,13 @@ def test_bank_matches_per_function():
     probe = x[7]
     raw = bank.raw(probe)
     full1 = g1.affiliations(probe[[0, 3]][None], top=len(g1)).toarray().ravel()
-    np.testing.assert_allclose(raw[: len(g1)], full1, atol=1e-12)
+    near = full1 > 1e-3  # far bases are screened out (affiliation < 1e-4 → 0)
+    np.testing.assert_allclose(raw[: len(g1)][near], full1[near], rtol=1e-9)
+    np.testing.assert_allclose(raw[: len(g1)], full1, atol=1.1e-4)
+    lone = probe.copy()
+    lone[0] = x[:, 0].max() + 1.0  # beyond most bases of g1 along one variable
+    exact = g1.affiliations(lone[[0, 3]][None], top=len(g1)).toarray().ravel()
+    screened = bank.raw(lone)[: len(g1)]
+    assert np.count_nonzero(screened) < np.count_nonzero(exact)  # the screen skipped some
+    np.testing.assert_allclose(screened, exact, atol=1.1e-4)
     assert bank.group_sum(raw).shape == (2,)

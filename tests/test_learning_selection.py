@@ -46,3 +46,17 @@ def test_singular_rows_avoided():
     v = np.array([10.0, 10.0, 0.0, 0.0, 0.0, 0.0])
     ch = select_actions(v, b, 3, omega=0.0)
     assert not {0, 1} <= set(ch.selected) and ch.feasible
+
+
+@pytest.mark.parametrize("m,n", [(7, 4), (9, 5)])
+def test_required_actions_match_exhaustive(m, n):
+    """With required actions (the double-stance foot constraint) greedy+swaps = enumeration."""
+    rng = np.random.default_rng(7)
+    for _ in range(40):
+        v = rng.normal(size=m)
+        b = rng.normal(size=(m, n))
+        req = rng.choice(m, 2, replace=False)
+        got = select_actions(v, b, n, omega=0.3, starts=m, required=req)
+        ref = exhaustive(v, b, n, omega=0.3, required=req)
+        assert set(req) <= set(got.selected)
+        assert got.objective == pytest.approx(ref.objective, abs=1e-9)

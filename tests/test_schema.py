@@ -32,7 +32,8 @@ EXPECTED_SIZES = {
     "robot/truth": [("base_pos", 3), ("base_quat", 4), ("base_lin_vel", 3), ("base_ang_vel", 3),
                     ("joint_pos", 12), ("joint_vel", 12), ("com", 3), ("com_vel", 3),
                     ("zmp", 3), ("flip", 2), ("failed", 1), ("failure_code", 1)],
-    "gss/stabilizer": [("active", 35), ("level", 35)],
+    "gss/stabilizer": [("active", 35), ("level", 35), ("ddtheta", 12), ("q", 35),
+                       ("theta_d", 12), ("stance", 1), ("x", 113)],
     "sim/status": [("late_commands", 1), ("ticks", 1), ("rejected", 1)],
 }  # fmt: skip
 
@@ -66,7 +67,8 @@ def test_names_slices_and_columns():
     assert schema.TRUTH.names()[3:7] == [f"base_quat.{c}" for c in "xyzw"]
     assert schema.PLATFORM.names()[3:6] == ["pose.roll", "pose.pitch", "pose.yaw"]
     assert schema.STABILIZER.names()[0] == "active.joint_L_hip_yaw"
-    assert schema.STABILIZER.names()[-1] == "level.zmp_y"
+    assert schema.STABILIZER.names()[69] == "level.zmp_y"
+    assert schema.STABILIZER.names()[-113].startswith("x.")
     for spec in MESSAGES.values():
         assert len(set(spec.names())) == spec.size
         assert spec.payload_size == HEADER.size + 8 * spec.size

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 from gss.control.controllers import CONTROLLER_NAMES, MOTIONS
@@ -12,7 +13,8 @@ from platform_sim.presets import PRESETS
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("evaluate", help="seeded success-rate study of the balance controllers")
-    p.add_argument("--controller", default="all", help="TC1..FB3, track1..3, fixed; list or all")
+    p.add_argument("--controller", default="all",
+                   help="TC1..FB3, track1..3, fixed, gss or gss:MODEL.npz; list or all")
     p.add_argument("--motion", default="double", help="double, single, stepping; list or all")
     p.add_argument("--preset", default="sim-tilt", help="platform presets; list or all")
     p.add_argument("--impact", action="store_true",
@@ -39,6 +41,7 @@ def _run(args: argparse.Namespace) -> int:
     cells = all_cells(controllers, motions, presets, impacts)
     summary = evaluate(cells, args.episodes, args.seed, args.duration, args.out, args.workers,
                        not args.no_noise)
-    print(table8(summary))
+    oracle = json.loads((args.out / "summary.json").read_text())["oracle"]
+    print(table8(summary, oracle))
     print(f"\nwrote {args.out / 'summary.json'} and {args.out / 'episodes.csv'}")
     return 0

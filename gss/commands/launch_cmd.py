@@ -37,7 +37,33 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "link")
     p.add_argument("--out", type=Path, default=None, help="run folder (default recordings/run-…)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    view = p.add_mutually_exclusive_group()
+    view.add_argument("--view", action="store_true",
+                      help="stream the run live to a rerun viewer started on this machine")
+    view.add_argument("--connect", default=None, metavar="URL",
+                      help="stream the run live to a running rerun viewer (a port or a "
+                      "rerun+http://HOST:PORT/proxy URL)")
+    p.add_argument("--viewer-port", type=int, default=None,
+                   help="port of the viewer --view starts (default 9876)")
     p.set_defaults(func=_run)
+
+
+def viewer_url(args: argparse.Namespace) -> str | None:
+    """The live viewer's URL: --connect's, or that of the viewer --view starts now."""
+    from gss.recording import viewer
+
+    if args.connect:
+        return viewer.grpc_url(int(args.connect)) if args.connect.isdigit() else args.connect
+    if not args.view:
+        return None
+    port = args.viewer_port or viewer.DEFAULT_PORT
+    proc = viewer.spawn(viewer.live_command(port))
+    print(f"viewer    pid {proc.pid} on port {port}", file=sys.stderr)
+    url = viewer.grpc_url(port)
+    if not viewer.wait_reachable(url):
+        print(f"gss launch: the viewer is not listening on {url}; recording without live view",
+              file=sys.stderr)
+    return url
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -55,6 +81,7 @@ def _run(args: argparse.Namespace) -> int:
         run__plant=args.plant,
         run__out=None if args.out is None else str(args.out),
     )
+    url = viewer_url(args)
     install_interrupt_handlers()
     bar = None
     if not args.no_progress:
@@ -66,7 +93,7 @@ def _run(args: argparse.Namespace) -> int:
         bar.update(tick - bar.n)
 
     try:
-        result = launch(cfg, progress if bar is not None else None)
+        result = launch(cfg, progress if bar is not None else None, viewer_url=url)
     finally:
         if bar is not None:
             bar.close()

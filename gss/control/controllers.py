@@ -62,15 +62,22 @@ def selection(family: str) -> np.ndarray:
         raise ValueError(f"unknown controller family {family!r}") from None
 
 
+# The global self-stabilizer: "gss" (embedded model) or "gss:PATH", optionally with options
+# "?selection=families&mapping=learned&omega=0.2" (see gss.learning.stabilizer).
+LEARNED = "gss"
+SWITCH = "switch"  # random switches between the Table 5 controllers (data generation)
+
+
 def parse_controller(name: str) -> tuple[str, int]:
-    """'TB2' → ('TB', 2); also 'track1'..'track3' (tracking selection only) and 'fixed'."""
-    if name == "fixed":
-        return "fixed", 0
+    """'TB2' → ('TB', 2); also 'track1'..'track3' (tracking selection only), 'fixed',
+    'switch' (random switching, for data) and 'gss' / 'gss:MODEL.npz' (the learned stabilizer)."""
+    if name in ("fixed", SWITCH, LEARNED) or name.startswith((LEARNED + ":", LEARNED + "?")):
+        return name.split(":", 1)[0].split("?", 1)[0], 0
     m = re.fullmatch(r"(TC|FC|TE|FE|TB|FB|track)([123])", name)
     if not m:
         raise ValueError(
             f"unknown controller {name!r}; use one of {', '.join(CONTROLLER_NAMES)}, "
-            "track1..3 or fixed"
+            "track1..3, fixed, switch, gss or gss:MODEL.npz"
         )
     return m.group(1), int(m.group(2))
 
@@ -137,13 +144,42 @@ class BalanceController:
         )
         self.com_height = float(np.linalg.norm(state.com - target.support_centre))
 
+    def switch(self, name: str) -> None:
+        """Continue the episode as another Table 5 controller (family and level), mid-motion.
+
+        The commanded posture and rates carry over, so the switch is bumpless; data generation
+        uses it to give switched behaviour support (DESIGN §20).
+        """
+        family, level = parse_controller(name)
+        if family == "fixed":
+            raise ValueError("cannot switch to the fixed posture")
+        self.name, self.family, self.level = name, family, level
+        self.gains = gains(level)
+
     def command(
         self,
         platform_pose: np.ndarray,
         platform_vel: np.ndarray,
         platform_acc: np.ndarray,
+        x: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """One control tick: joint position and velocity commands for the servos."""
+        """One control tick: joint position and velocity commands for the servos.
+
+        The model-based controllers act on their own commanded state and the platform's; `x`
+        (the estimated system variables) is accepted so every controller has one signature.
+        """
+        self.last_x = x
+        target, platform, state = self.task_state(platform_pose, platform_vel, platform_acc)
+        q = self.adjust(state, target, platform, self.gains)
+        family = self.family
+        if family in FOOT_FAMILIES and len(target.stance) == 2:
+            family = _TORSO_COUNTERPART[family]
+        base = selection(family)
+        self.apply(base, np.full(N_ACTIONS, self.level), q, state.B, state.offset)
+        return self.theta.copy(), self.dtheta.copy()
+
+    def task_state(self, platform_pose, platform_vel, platform_acc):
+        """This tick's motion target, platform kinematics and task model (B, offsets)."""
         target = self.motion.target(self.tick)
         platform = PlatformKinematics.from_state(platform_pose, platform_vel, platform_acc, self.g)
         state = self.model.update(
@@ -153,21 +189,35 @@ class BalanceController:
             pin.SE3(target.ref_sole_rot, target.ref_sole_pos),
             platform,
         )
-        q = adjustments(
+        self.state = state
+        return target, platform, state
+
+    def adjust(self, state, target, platform, level_gains) -> np.ndarray:
+        """q (35,): every action's formula (Eq. 1–7) at one parameter level."""
+        return adjustments(
             state,
             target,
             platform,
-            self.gains,
+            level_gains,
             self.limits,
             self.theta,
             self.dtheta,
             self.ddtheta,
             self.com_height,
         )
-        family = self.family
-        if family in FOOT_FAMILIES and len(target.stance) == 2:
-            family = _TORSO_COUNTERPART[family]
-        base = selection(family)
+
+    def apply(
+        self,
+        base: np.ndarray,
+        levels: np.ndarray,
+        q: np.ndarray,
+        b: np.ndarray,
+        offset: np.ndarray,
+    ) -> None:
+        """Joint-limit swaps (Eq. 15), the control law (Eq. 14) and integration; fills `last`.
+
+        levels (35,): the formula level each action would use; q its adjustment at that level.
+        """
         near = joints_near_limits(
             self.theta,
             self.dtheta,
@@ -178,19 +228,18 @@ class BalanceController:
             self.limits.amax,
             self.gains.eps_joint,
         )
-        chosen = replace_for_limits(base, state.B, near) if near.any() else base
-        sol = solve(state.B, chosen, q, state.offset)
+        chosen = replace_for_limits(base, b, near) if near.any() else base
+        sol = solve(b, chosen, q, offset)
         self._integrate(sol.ddtheta)
         rec = self.last
         rec.active = np.zeros(N_ACTIONS)
         rec.active[chosen] = 1.0
-        rec.level = rec.active * self.level
+        rec.level = rec.active * levels
         rec.ddtheta = self.ddtheta.copy()
         rec.q = q
         rec.cond, rec.rejected = sol.cond, sol.rejected
-        rec.limit_swaps = int(np.count_nonzero(chosen != base))
+        rec.limit_swaps = int(np.count_nonzero(~np.isin(chosen, base)))
         self.tick += 1
-        return self.theta.copy(), self.dtheta.copy()
 
     def _integrate(self, ddtheta: np.ndarray) -> None:
         lim, dt = self.limits, self.dt
@@ -217,15 +266,25 @@ class FixedPosture:
     def reset(self, rng: np.random.Generator | None = None) -> None:
         self.tick = 0
 
-    def command(self, platform_pose, platform_vel, platform_acc):
+    def command(self, platform_pose, platform_vel, platform_acc, x=None):
         theta = np.array(self.motion.target(self.tick).theta, dtype=float)
         self.tick += 1
         return theta, np.zeros(len(JOINT_NAMES))
 
 
 def make_controller(name: str, kin: RobotKinematics | None = None, motion=None):
-    """A controller by name: TC1 … FB3, track1..3, or fixed."""
+    """A controller by name: TC1 … FB3, track1..3, fixed, switch, gss or gss:MODEL.npz."""
     family, _ = parse_controller(name)
     if family == "fixed":
         return FixedPosture(kin, motion)
+    motion = motion or motion_targets("double")
+    if family == SWITCH:
+        from gss.control.switching import SwitchingController
+
+        return SwitchingController(motion.motion.name, kin, motion)
+    if family == LEARNED:
+        from gss.learning.stabilizer import GlobalStabilizer, parse_learned
+
+        path, options = parse_learned(name)
+        return GlobalStabilizer(path, kin, motion, **options)
     return BalanceController(name, kin, motion)

@@ -16,6 +16,17 @@ from platform_sim.motion import euler_rates_to_angular_acceleration, euler_rates
 from robot_io.contact import euler321_matrix
 
 LEGS = ("L", "R")
+# Stance configurations as one number per tick (recorded, and keys of the learned mappings: B
+# differs with the constraint): reference leg first.
+STANCES: tuple[tuple[str, ...], ...] = (("L", "R"), ("R", "L"), ("L",), ("R",))
+
+
+def stance_code(stance: tuple[str, ...]) -> int:
+    """0: double on L, 1: double on R, 2: single L, 3: single R."""
+    try:
+        return STANCES.index(tuple(stance))
+    except ValueError:
+        raise ValueError(f"unknown stance {stance!r}") from None
 
 
 def _twist(pose: np.ndarray, vel: np.ndarray, acc: np.ndarray):

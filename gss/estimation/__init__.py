@@ -2,12 +2,11 @@
 
 `Estimator` turns sensor readings and the platform state into the vector x whose layout
 `system_variables` defines once for the stabilizer, the recordings and the datasets.
+The filters load lazily, so the schema can name the variables without importing pinocchio.
 """
 
-from gss.estimation.attitude import AttitudeFilter
-from gss.estimation.com_filter import LipmFilter
-from gss.estimation.differentiator import Differentiator
-from gss.estimation.estimator import Estimator, EstimatorConfig
+from importlib import import_module
+
 from gss.estimation.system_variables import (
     CATEGORIES,
     GROUPS,
@@ -38,3 +37,17 @@ __all__ = [
     "index",
     "indices",
 ]
+
+_LAZY = {
+    "AttitudeFilter": "gss.estimation.attitude",
+    "LipmFilter": "gss.estimation.com_filter",
+    "Differentiator": "gss.estimation.differentiator",
+    "Estimator": "gss.estimation.estimator",
+    "EstimatorConfig": "gss.estimation.estimator",
+}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        return getattr(import_module(_LAZY[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -271,6 +271,9 @@ def normalize_rows(m: sp.csr_matrix) -> sp.csr_matrix:
     return sp.csr_matrix(sp.diags(inv) @ m)
 
 
+SKIP_D2 = 18.4  # squared Mahalanobis distance beyond which a basis' affiliation (< 1e-4) is 0
+
+
 class BasisBank:
     """Several functions' bases packed into one padded array for the per-tick fast path.
 
@@ -300,16 +303,66 @@ class BasisBank:
             self.prec_chol[a:b, :d, :d] = bases.prec_chol
         self.starts = self.offsets[:-1]
 
+    @classmethod
+    def from_arrays(
+        cls, gather: np.ndarray, means: np.ndarray, prec_chol: np.ndarray, offsets: np.ndarray,
+        n_vars: int,
+    ) -> BasisBank:
+        """Rebuild a packed bank from `to_arrays()` (the model file); no training code needed."""
+        self = cls.__new__(cls)
+        self.gather = np.asarray(gather, dtype=np.int64)
+        self.means = np.asarray(means, dtype=float)
+        self.prec_chol = np.asarray(prec_chol, dtype=float)
+        self.offsets = np.asarray(offsets, dtype=np.int64)
+        self.n_vars = int(n_vars)
+        total = int(self.offsets[-1])
+        if (self.gather.shape[0] != total or self.means.shape != self.gather.shape
+                or self.prec_chol.shape != (*self.gather.shape, self.gather.shape[1])
+                or np.any(np.diff(self.offsets) <= 0)
+                or self.gather.min(initial=0) < 0 or self.gather.max(initial=0) > self.n_vars):
+            raise ValueError("inconsistent basis bank arrays")
+        self.starts = self.offsets[:-1]
+        return self
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        return {"gather": self.gather, "means": self.means, "prec_chol": self.prec_chol,
+                "offsets": self.offsets}
+
     @property
     def n_groups(self) -> int:
         return len(self.starts)
 
+    @property
+    def sizes(self) -> np.ndarray:
+        return np.diff(self.offsets)
+
+    def _prepare(self) -> None:
+        # Where Mahalanobis d² ≤ R², every |s_i − μ_i| ≤ R √Σ_ii: an axis-aligned box per basis
+        # that skips far bases without their d×d product (padded dims have s − μ = 0 always).
+        d = self.gather.shape[1]
+        pad = (self.gather == self.n_vars).astype(float)
+        prec = np.einsum("bij,bkj->bik", self.prec_chol, self.prec_chol)
+        cov_diag = np.diagonal(np.linalg.inv(prec + pad[:, :, None] * np.eye(d)), axis1=1, axis2=2)
+        self._half = (np.sqrt(SKIP_D2 * cov_diag) * (1 - pad) + pad).astype(np.float32)
+        self._means32 = self.means.astype(np.float32)
+
     def raw(self, x: np.ndarray) -> np.ndarray:
-        """Raw affiliations (total_bases,) of one system-variable vector x."""
-        xe = np.append(x, 0.0)
-        diff = xe[self.gather] - self.means
-        y = np.einsum("bi,bij->bj", diff, self.prec_chol)
-        return np.exp(-0.5 * np.einsum("bj,bj->b", y, y))
+        """Raw affiliations (total_bases,) of one system-variable vector x.
+
+        Bases outside their box (affiliation < e^−SKIP_D2/2 ≈ 1e-4) are 0; the box test runs in
+        float32 over all bases, the exact form in float64 only on the rest.
+        """
+        if not hasattr(self, "_half"):
+            self._prepare()
+        xe = np.append(np.asarray(x, dtype=float), 0.0)
+        diff = xe.astype(np.float32)[self.gather] - self._means32
+        near = np.flatnonzero((np.abs(diff) <= self._half).all(axis=1))
+        out = np.zeros(len(self.gather))
+        if len(near):
+            dd = xe[self.gather[near]] - self.means[near]
+            y = np.einsum("bi,bij->bj", dd, self.prec_chol[near])
+            out[near] = np.exp(-0.5 * np.einsum("bj,bj->b", y, y))
+        return out
 
     def group_sum(self, v: np.ndarray) -> np.ndarray:
         """Σ over each group's rows of v (total,) or (total, k)."""

@@ -57,33 +57,41 @@ def select_actions(
     cond_max: float = COND_MAX,
     max_swaps: int = 200,
     starts: int = 1,
+    required: np.ndarray | None = None,
 ) -> Choice:
     """Greedy + pairwise-swap solution of Eq. 17 for values v (m,) and mapping rows b (m, 12).
 
     `starts` > 1 repeats the search with each of the best `starts` single actions forced first
     and keeps the best result: the quadratic term makes single-swap local optima common
     (≈ 8 % of random 3-of-7 cases from one start); starts = m matched exhaustive search.
+    `required` actions are always in the selection (a stance constraint) and never swapped out.
     """
     v = _clean_values(v)
     m = len(v)
     if n > m:
         raise ValueError(f"cannot choose {n} of {m} actions")
+    req = np.zeros(m, dtype=bool)
+    if required is not None:
+        req[np.asarray(required, dtype=int)] = True
+    if req.sum() > n:
+        raise ValueError(f"{int(req.sum())} required actions do not fit in {n}")
     c = mutual_influence(b)
     diag = np.diag(c)
-    firsts = [None] + [int(j) for j in np.argsort(-(v - omega * diag))[: max(0, starts - 1)]]
+    order = [int(j) for j in np.argsort(-(v - omega * diag)) if not req[j]]
+    firsts = [None] + order[: max(0, starts - 1)]
     best: Choice | None = None
     for first in firsts:
-        ch = _search(v, b, c, diag, n, omega, cond_max, max_swaps, first)
+        ch = _search(v, b, c, diag, n, omega, cond_max, max_swaps, first, req)
         if best is None or (ch.feasible, ch.objective) > (best.feasible, best.objective + 1e-12):
             best = ch
     assert best is not None
     return best
 
 
-def _search(v, b, c, diag, n, omega, cond_max, max_swaps, first) -> Choice:
+def _search(v, b, c, diag, n, omega, cond_max, max_swaps, first, req) -> Choice:
     m = len(v)
-    chosen = np.zeros(m, dtype=bool)
-    cs = np.zeros(m)  # (C s)_i for the current selection
+    chosen = req.copy()
+    cs = c[:, req].sum(axis=1)  # (C s)_i for the current selection
     if first is not None:
         chosen[first] = True
         cs += c[:, first]
@@ -105,8 +113,8 @@ def _search(v, b, c, diag, n, omega, cond_max, max_swaps, first) -> Choice:
             chosen[j] = True
             cs += c[:, j]
     for _ in range(max_swaps):
-        sel, out = np.flatnonzero(chosen), np.flatnonzero(~chosen)
-        if len(out) == 0:
+        sel, out = np.flatnonzero(chosen & ~req), np.flatnonzero(~chosen)
+        if len(out) == 0 or len(sel) == 0:
             break
         # ΔE for swapping i ∈ S out and j ∉ S in, all pairs at once
         d = (
@@ -129,7 +137,7 @@ def _search(v, b, c, diag, n, omega, cond_max, max_swaps, first) -> Choice:
                 break
             a, bb = divmod(int(flat), len(out))
             i, j = sel[a], out[bb]
-            trial = np.append(sel[sel != i], j)
+            trial = np.append(np.flatnonzero(chosen & (np.arange(m) != i)), j)
             if _cond(b[trial]) <= cond_max:
                 chosen[i], chosen[j] = False, True
                 cs += c[:, j] - c[:, i]
@@ -143,12 +151,15 @@ def _search(v, b, c, diag, n, omega, cond_max, max_swaps, first) -> Choice:
 
 
 def exhaustive(
-    v: np.ndarray, b: np.ndarray, n: int, omega: float = 1.0, cond_max: float = COND_MAX
+    v: np.ndarray, b: np.ndarray, n: int, omega: float = 1.0, cond_max: float = COND_MAX,
+    required: np.ndarray | None = None,
 ) -> Choice:
     """Best feasible selection by enumerating all C(m, n) subsets (small cases only)."""
     v = _clean_values(v)
     c = mutual_influence(b)
     combos = np.array(list(combinations(range(len(v)), n)))
+    if required is not None:
+        combos = combos[np.isin(combos, required).sum(axis=1) == len(np.unique(required))]
     if len(combos) > 2_000_000:
         raise ValueError("too many subsets for exhaustive search")
     s = np.zeros((len(combos), len(v)))

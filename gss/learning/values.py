@@ -183,12 +183,17 @@ def fit_pairs(
     gamma: float,
     threshold: float = 0.3,
     top: int = 4,
+    max_bases: int = 50_000,
+    rng: np.random.Generator | None = None,
 ) -> list[list[PairValue | None]]:
     """Grow bases and learn V_jk for every (action j, formula k) from transitions of x (113).
 
     indicator, shares: (n, m, K); features[j]: the variables of action j (shared by its levels,
     as in Table 7); scale: (113,) per-variable basis width. Pairs with no data get None.
+    Bases grow over the pair's samples in a random order (`rng`), so a basis cap is shared
+    fairly by all the episodes instead of going to the first files read.
     """
+    rng = rng or np.random.default_rng(0)
     n, m, kk = indicator.shape
     out: list[list[PairValue | None]] = [[None] * kk for _ in range(m)]
     r_jk = reward[:, None, None] * shares
@@ -199,7 +204,8 @@ def fit_pairs(
             if len(rows) == 0:
                 continue
             s, sn = x[rows][:, feat], x_next[rows][:, feat]
-            bases = GaussianBases(scale[feat], threshold=threshold).fit(s)
+            bases = GaussianBases(scale[feat], threshold=threshold, max_bases=max_bases)
+            bases.fit(s[rng.permutation(len(s))])
             q, mass, it, ok = learn_values(
                 s, sn, r_jk[rows, j, k], terminal[rows], bases, gamma, top=top
             )

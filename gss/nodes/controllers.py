@@ -13,7 +13,8 @@ from typing import Protocol
 import numpy as np
 
 from gss.control.controllers import CONTROLLER_NAMES, parse_controller
-from gss.schema import Message
+from gss.control.targets import stance_code
+from gss.schema import STABILIZER, Message
 
 
 class Controller(Protocol):
@@ -27,24 +28,56 @@ class Controller(Protocol):
 
 
 class ModelBasedController:
-    """A gss.control controller (TC1 … FB3, track1..3, fixed) following the episode's motion."""
+    """A gss.control controller (TC1 … FB3, track1..3, fixed, switch, gss) on the episode's motion.
+
+    It also runs the estimator on the sensor messages, exactly as the one-process runner does
+    (same stance sequence), so the learned stabilizer gets x and every tick's transition data
+    (`record`) can be published for the recordings.
+    """
 
     def __init__(self, name: str, motion: str = "double", seed: int = 0,
                  duration: float = 20.0) -> None:
         from gss.control.controllers import make_controller as make
         from gss.control.targets import MotionTargets
         from gss.episode import episode_rngs
+        from gss.estimation import Estimator
         from gss.motions import make_motion
 
         self.targets = MotionTargets(make_motion(motion, episode_rngs(seed)["plan"], duration))
         self.inner = make(name, motion=self.targets)
         self.name = name
+        self.estimator = Estimator(self.inner.kin)
+        self.record = np.zeros(STABILIZER.size)
+        self._stance = self.targets.target(0).stance
+        self._started = False
 
     def reset(self, rng: np.random.Generator) -> None:
         self.inner.reset(rng)
+        self._stance = self.targets.target(0).stance
+        self._started = False
 
     def command(self, sensors: Message, platform: Message) -> tuple[np.ndarray, np.ndarray]:
-        return self.inner.command(platform["pose"], platform["vel"], platform["acc"])
+        from robot_io.pybullet_plant import SensorReading
+
+        pose, vel, acc = platform["pose"], platform["vel"], platform["acc"]
+        if not self._started:
+            self.estimator.reset((pose, vel, acc), self._stance)
+            self._started = True
+        ft = np.stack([sensors["ft_left"], sensors["ft_right"]])
+        reading = SensorReading(sensors.tick, sensors.sim_time, sensors["joint_pos"],
+                                sensors["gyro"], sensors["accel"], ft)
+        x = self.estimator.update(reading, pose, vel, acc, self._stance)
+        target = self.targets.target(sensors.tick)
+        self._stance = target.stance
+        out = self.inner.command(pose, vel, acc, x)
+        last = self.inner.last
+        rec, sl = self.record, STABILIZER.slices
+        rec[sl["active"]], rec[sl["level"]] = last.active, last.level
+        rec[sl["ddtheta"]], rec[sl["q"]] = last.ddtheta, last.q
+        rec[sl["theta_d"]] = target.theta
+        rec[sl["stance"]] = stance_code(target.stance)
+        rec[sl["x"]] = x
+        return out
 
 
 class FixedPosture:

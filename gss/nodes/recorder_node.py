@@ -3,8 +3,9 @@
 The bus callback only enqueues (key, payload): Zenoh delivers a session's samples on one thread,
 so a slow subscriber would stall the whole session. A writer thread decodes, counts rejects and
 hands rows to an ``EpisodeWriter`` that is flushed every ``flush_interval`` seconds, so a killed
-run leaves a readable file up to its last second. The writer is an interface so the npz file can
-become a rerun ``.rrd`` later without touching the node.
+run leaves a readable file up to its last second. The default writer is the rerun ``.rrd`` of
+``gss.recording`` (DESIGN §14); ``NpzEpisodeWriter`` remains for plain-numpy needs. With
+``GSS_VIEWER_URL`` set (``gss launch --view``) the same stream also goes to a live viewer.
 
 The recorder declares its liveliness token only once it has heard the plant, the platform and
 the stabilizer: its single ``**`` subscription is then known to all three, and as the plant does
@@ -20,7 +21,6 @@ import queue
 import threading
 import time
 from collections import Counter
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -36,6 +36,7 @@ from gss.nodes import (
     Node,
     Peers,
 )
+from gss.recording.streams import Stream
 from gss.run_config import RunConfig, episode_ticks
 from gss.schema import (
     COMMAND,
@@ -141,26 +142,13 @@ def _atomic_write(path: Path, write: Any) -> None:
     os.replace(tmp, path)
 
 
-@dataclass
-class Stream:
-    """One key of a recording."""
-
-    ticks: np.ndarray
-    sim_time: np.ndarray
-    data: np.ndarray
-    columns: list[str]
-
-    def column(self, name: str) -> np.ndarray:
-        return self.data[:, self.columns.index(name)]
-
-    def field(self, name: str) -> np.ndarray:
-        """All columns of a schema field, e.g. ``joint_pos`` -> (N, 12)."""
-        idx = [i for i, c in enumerate(self.columns) if c == name or c.startswith(f"{name}.")]
-        return self.data[:, idx]
-
-
 def load_recording(path: str | Path) -> dict[str, Stream]:
-    """Read an episode file written by ``NpzEpisodeWriter`` (no pickles)."""
+    """``{key: Stream}`` of an episode file: ``.rrd`` (``RrdEpisodeWriter``, or a saved
+    run_episode) or ``.npz`` (``NpzEpisodeWriter``; no pickles)."""
+    if Path(path).suffix == ".rrd":
+        from gss.recording.rrd_reader import load_streams
+
+        return load_streams(path)
     with np.load(path, allow_pickle=False) as f:
         keys = sorted({name.rsplit(SEP, 1)[0] for name in f.files})
         return {
@@ -179,7 +167,15 @@ def episode_name(cfg: RunConfig) -> str:
 
 
 def recording_path(cfg: RunConfig) -> Path:
-    return Path(cfg.run.out or "recordings/unnamed") / f"{episode_name(cfg)}.npz"
+    return Path(cfg.run.out or "recordings/unnamed") / f"{episode_name(cfg)}.rrd"
+
+
+def default_writer(path: Path, cfg: RunConfig) -> EpisodeWriter:
+    """The ``.rrd`` writer, also streaming to the viewer ``GSS_VIEWER_URL`` names, if any."""
+    from gss.recording.rrd_writer import VIEWER_ENV, RrdEpisodeWriter
+
+    name = f"{Path(cfg.run.out or 'unnamed').name}/{episode_name(cfg)}"
+    return RrdEpisodeWriter(path, name=name, viewer_url=os.environ.get(VIEWER_ENV) or None)
 
 
 # -- the node -------------------------------------------------------------------------------
@@ -189,7 +185,7 @@ class RecorderNode(Node):
     def __init__(self, bus: Bus, cfg: RunConfig, writer: EpisodeWriter | None = None) -> None:
         super().__init__(bus, cfg)
         self.path = recording_path(cfg)
-        self.writer = writer or NpzEpisodeWriter(self.path)
+        self.writer = writer or default_writer(self.path, cfg)
         self.n = episode_ticks(cfg.episode.duration, CONTROL_DT)
         self.counts: Counter[str] = Counter()
         self.rejects: Counter[str] = Counter()

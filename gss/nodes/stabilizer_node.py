@@ -1,5 +1,8 @@
 """The stabilizer node: runs a controller on sensors(k) and platform(k), publishes command(k).
 
+After each command it publishes ``gss/stabilizer`` (selected actions, formula levels, θ̈, q, θ^d,
+stance and the estimated x) so a recording of the run is also training data.
+
 It sees only ``robot/sensors`` and ``platform/state``, never ``robot/truth``. platform(k) left
 the platform before the plant could publish sensors(k), but routes differ, so a sensors message
 whose platform state has not arrived yet waits for it. The controller runs once per tick: when the
@@ -17,7 +20,7 @@ from gss.episode import episode_rngs
 from gss.nodes import FINAL_KEY, Node
 from gss.nodes.controllers import Controller, make_controller
 from gss.run_config import RunConfig
-from gss.schema import COMMAND, PLATFORM, SENSORS, Message, SchemaError, encode
+from gss.schema import COMMAND, PLATFORM, SENSORS, STABILIZER, Message, SchemaError, encode
 from gss.transport.bus import Bus
 
 log = logging.getLogger(__name__)
@@ -73,6 +76,9 @@ class StabilizerNode(Node):
             log.error("stabilizer: command of tick %d not sent: %s", msg.tick, err)
             return
         self.bus.publish(COMMAND.key, self._cached)
+        record = getattr(self.controller, "record", None)
+        if record is not None:  # the tick's transition data, for the recordings
+            self.bus.publish(STABILIZER.key, encode(STABILIZER, msg.tick, msg.sim_time, record))
 
     def _on_platform(self, msg: Message) -> None:
         if msg.tick < self._last or msg.tick in self._platform:

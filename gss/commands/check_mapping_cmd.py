@@ -1,0 +1,32 @@
+"""`gss check-mapping MODEL`: learned joint-mapping rows vs pinocchio's, on held-out episodes."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from gss.episode import EpisodeSpec
+from gss.learning.mapping_check import check_mapping
+from gss.learning.model import GssModel
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("check-mapping", help="cosine of learned vs analytic mapping rows")
+    p.add_argument("model", type=Path, nargs="?", default=None, help="model file (default: "
+                   "the embedded one)")
+    p.add_argument("--motion", default="double")
+    p.add_argument("--preset", default="sim-tilt")
+    p.add_argument("--episodes", type=int, default=3)
+    p.add_argument("--seed", type=int, default=5000, help="first held-out seed")
+    p.add_argument("--duration", type=float, default=5.0)
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    model = GssModel.load(args.model)
+    specs = [EpisodeSpec(args.preset, args.seed + i, args.duration, None, True, True, "switch",
+                         args.motion) for i in range(args.episodes)]
+    report = check_mapping(model, specs)
+    print(report.text())
+    print(f"{report.raw.shape[0]} ticks of {args.episodes} held-out episodes")
+    return 0

@@ -1,0 +1,65 @@
+"""`gss train`: recordings or datasets → a versioned global self-stabilizer model file."""
+
+from __future__ import annotations
+
+import argparse
+import time
+import tracemalloc
+from pathlib import Path
+
+from tqdm import tqdm
+
+from gss.learning.sources import load_transitions
+from gss.learning.train import TrainConfig, table7, train
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    d = TrainConfig()
+    p = sub.add_parser("train", help="train the global self-stabilizer from recordings/datasets")
+    p.add_argument("inputs", nargs="+", type=Path, help="recordings, directories or datasets")
+    p.add_argument("--out", type=Path, default=Path("recordings/model.npz"), help="model file")
+    p.add_argument("--horizon", type=float, default=d.horizon, help="look-ahead in seconds")
+    p.add_argument("--features", type=int, default=d.value_features,
+                   help="variables per value function (≤ 12)")
+    p.add_argument("--threshold", type=float, default=d.threshold,
+                   help="affiliation below which a sample starts a new basis")
+    p.add_argument("--width", type=float, default=d.width,
+                   help="basis width as a fraction of each variable's spread")
+    p.add_argument("--omega", type=float, default=d.omega, help="ω_C of Eq. 16")
+    p.add_argument("--max-bases", type=int, default=d.max_bases,
+                   help="bases per value function (bounds the stabilizer's tick)")
+    p.add_argument("--seed", type=int, default=d.seed)
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    cfg = TrainConfig(horizon=args.horizon, value_features=args.features,
+                      threshold=args.threshold, width=args.width, omega=args.omega,
+                      max_bases=args.max_bases, seed=args.seed)
+    cfg.validate()
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    tr = load_transitions(args.inputs)
+    t1 = time.perf_counter()
+    print(f"{len(tr)} transitions from {tr.n_episodes} episodes ({t1 - t0:.1f} s to load)")
+    bars: dict[str, tqdm] = {}
+
+    def progress(stage: str, done: int, total: int) -> None:
+        bar = bars.get(stage) or bars.setdefault(stage, tqdm(total=total, desc=stage, unit="fn"))
+        bar.n = done
+        bar.refresh()
+
+    model = train(tr, cfg, progress)
+    for bar in bars.values():
+        bar.close()
+    t2 = time.perf_counter()
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    model.meta["source"] = [str(p) for p in args.inputs]
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    model.save(args.out)
+    print(table7(model))
+    print(f"trained in {t2 - t1:.1f} s, peak memory {peak / 2**20:.0f} MiB "
+          f"({model.meta['converged']}/{len(model.pairs)} value functions converged); "
+          f"wrote {args.out}")
+    return 0

@@ -1,0 +1,86 @@
+"""Training data: seeded episodes of the 18 model-based controllers, one recording each.
+
+Per motion and impact setting, every Table 5 controller that applies runs `episodes` seeded
+episodes, and `switching` more episodes switch between controllers and levels at random
+(DESIGN §20: switched behaviour needs support). Each episode's recording lands at a path named by
+what it is — `<out>/<preset>/<motion>/<impact>/<controller>/episode_<seed>.*` — so a second run
+skips what exists (resumable) and shards generated elsewhere merge by copying, with no
+renumbering. The JSON summary is written last and marks a finished episode.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from collections.abc import Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+from tqdm import tqdm
+
+from gss.control.controllers import CONTROLLER_NAMES, SWITCH, applies
+from gss.episode import EpisodeSpec, run_episode
+
+
+@dataclass(frozen=True)
+class Job:
+    spec: EpisodeSpec
+    out_dir: Path
+
+    @property
+    def marker(self) -> Path:
+        return self.out_dir / f"episode_{self.spec.seed:06d}.json"
+
+
+def episode_dir(out: Path, spec: EpisodeSpec) -> Path:
+    return out / spec.preset / spec.motion / (spec.impact or "none") / spec.controller
+
+
+def plan(
+    out: Path,
+    motions: list[str],
+    impacts: list[str | None],
+    preset: str,
+    episodes: int,
+    switching: int,
+    seed: int,
+    duration: float,
+    controllers: list[str] | None = None,
+) -> list[Job]:
+    """Every episode of a generation run; seeds are shared across controllers of a cell."""
+    if episodes < 0 or switching < 0 or episodes + switching == 0:
+        raise ValueError("need a positive number of episodes")
+    jobs = []
+    for motion in motions:
+        for impact in impacts:
+            names = [c for c in (controllers or CONTROLLER_NAMES) if applies(c, motion)]
+            runs = [(c, seed + i) for c in names for i in range(episodes)]
+            runs += [(SWITCH, seed + i) for i in range(switching)]
+            for ctrl, s in runs:
+                spec = EpisodeSpec(preset, s, duration, impact, True, True, ctrl, motion, True)
+                spec.validate()
+                jobs.append(Job(spec, episode_dir(out, spec)))
+    return jobs
+
+
+def _run_job(job: Job) -> dict:
+    result = run_episode(job.spec)
+    result.save(job.out_dir)  # writes the recording, then the summary (the finished marker)
+    return result.summary()
+
+
+def generate(jobs: list[Job], workers: int | None = None) -> Iterator[dict]:
+    """Run the jobs not yet finished on a local process pool; yields each new summary."""
+    todo = [j for j in jobs if not j.marker.exists()]
+    skipped = len(jobs) - len(todo)
+    workers = max(1, workers or os.cpu_count() or 1)
+    ctx = mp.get_context("spawn")
+    with ProcessPoolExecutor(workers, mp_context=ctx) as pool, tqdm(
+        total=len(jobs), initial=skipped, unit="ep", desc="generate"
+    ) as bar:
+        futures = [pool.submit(_run_job, j) for j in todo]
+        for fut in as_completed(futures):
+            summary = fut.result()
+            bar.update(1)
+            yield summary

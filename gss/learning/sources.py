@@ -1,0 +1,90 @@
+"""Training inputs: episode recordings (files or directories of them) or parquet datasets.
+
+Every source becomes per-episode signal dicts with the one-process runner's names, and then one
+`Transitions` (gss.learning.transitions), so `gss train` does not care where data came from.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+
+import numpy as np
+
+from gss.learning.transitions import TRANSITION_SIGNALS, Transitions, build_transitions
+
+RECORDING_SUFFIXES = (".rrd", ".npz")
+
+
+def is_dataset(path: Path) -> bool:
+    return path.is_dir() and (path / "meta" / "info.json").exists()
+
+
+def recording_files(paths: Iterable[str | Path]) -> list[Path]:
+    """Recordings named directly or found (recursively) under directories, sorted."""
+    out: list[Path] = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            out += sorted(f for f in p.rglob("*") if f.suffix in RECORDING_SUFFIXES)
+        elif p.suffix in RECORDING_SUFFIXES and p.exists():
+            out.append(p)
+        else:
+            raise FileNotFoundError(f"{p}: not a recording (.rrd/.npz) or a directory")
+    return out
+
+
+def read_signals(path: Path) -> dict[str, np.ndarray]:
+    """One episode's per-tick signals; a file that cannot be read raises ValueError naming it."""
+    if path.suffix == ".npz":
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                sig = {k: z[k] for k in z.files}
+        except Exception as e:  # zip/format errors of a truncated file
+            raise ValueError(f"{path}: unreadable recording ({e})") from e
+    else:
+        from gss.recording import read_episode
+
+        _, sig = read_episode(path)
+    missing = [k for k in TRANSITION_SIGNALS if k not in sig]
+    if missing:
+        raise ValueError(f"{path}: recording lacks {missing}")
+    return sig
+
+
+def iter_signals(files: list[Path]) -> Iterator[dict[str, np.ndarray]]:
+    for f in files:
+        yield read_signals(f)
+
+
+def load_transitions(paths: Iterable[str | Path]) -> Transitions:
+    """Transitions from recordings, recording directories and/or dataset directories."""
+    paths = [Path(p) for p in paths]
+    datasets = [p for p in paths if is_dataset(p)]
+    others = [p for p in paths if not is_dataset(p)]
+    parts: list[Transitions] = []
+    if datasets:
+        from gss.dataset import load_dataset
+
+        parts += [load_dataset(d) for d in datasets]
+    if others:
+        files = recording_files(others)
+        if not files:
+            raise ValueError(f"no recordings found under {', '.join(map(str, others))}")
+        parts.append(build_transitions(iter_signals(files)))
+    return concat(parts)
+
+
+def concat(parts: list[Transitions]) -> Transitions:
+    """Several transition sets as one, episode ids renumbered so none collide."""
+    if len(parts) == 1:
+        return parts[0]
+    fields = {}
+    base = 0
+    eps = []
+    for p in parts:
+        eps.append(p.episode + base)
+        base += p.n_episodes
+    for name in Transitions.__dataclass_fields__:
+        fields[name] = (np.concatenate(eps) if name == "episode"
+                        else np.concatenate([getattr(p, name) for p in parts]))
+    return Transitions(**fields)

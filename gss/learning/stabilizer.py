@@ -1,0 +1,193 @@
+"""The run-time global self-stabilizer (Section 3.1, Fig. 3; DESIGN §12).
+
+Every tick: x → V_jk(x) of the 105 (action, formula) functions → per action the formula with the
+largest supported value, V_Aj = max_k V_jk (Eq. 18) → B(x) from the learned joint mapping
+(Eq. 24) → the 12 actions maximising Σ V_A − ω Σ c_ij with AB well conditioned (Eq. 16–17) →
+q at the chosen formulas → θ̈ = (AB)⁻¹ A q (Eq. 14) → servo command. The task targets and the
+formulas themselves are those of the model-based controllers (gss.control); only the choices are
+learned. In double stance the six second-foot actions are always kept: they are the closed
+chain's constraint, not a balance choice (every Table 5 controller keeps them too).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gss.control.actions import N_ACTIONS, N_LEVELS, SWING
+from gss.control.control_law import mutual_influence
+from gss.control.controllers import FAMILIES, FOOT_FAMILIES, BalanceController, selection
+from gss.control.gains import gains
+from gss.control.targets import stance_code
+from gss.learning.model import GssModel
+from gss.learning.selection import Choice, objective, select_actions
+from gss.learning.values import action_values
+from robot_io.kinematics import RobotKinematics
+
+# Which B the control law uses. "analytic" (default): pinocchio's rows, as the model-based
+# controllers use. "learned": the RBF mapping of the model; in double stance its rows are only
+# identifiable up to the closed chain's constraint rows (θ̈ never leaves their null space in
+# the data), see the note in gss.learning.mapping_check.
+MAPPINGS = ("analytic", "learned")
+DEFAULT_LEVEL = 2  # formula for an action whose values have no support at x
+# How the 12 actions and their formulas are chosen.
+#   "free": Eq. 16–17 over all actions (greedy + swaps), each action at its best formula (Eq. 18).
+#   "families": Eq. 16 restricted to the Table 5 selections, each action at its best formula.
+#   "controllers": Eq. 16 restricted to the 18 (selection, level) pairs of Table 5, one level
+#       for all 12 actions, with a hysteresis `margin` (value units) before switching.
+# The restricted forms stay where the data has support (DESIGN §20): an action's value is its
+# Eq. 21 share of the return of the controllers that ran it, so a sum over a mix of actions
+# never run together double-counts (measured: "free" picks CoM, ZMP and moment rows together
+# and falls).
+SELECTIONS = ("controllers", "families", "free")
+DEFAULT_MARGIN = 0.5
+# Shortest time a choice is kept in "controllers" mode: the values are returns of controllers
+# that ran for at least the data's shortest stretch (gss.control.switching.MIN_HOLD_S); a choice
+# remade every tick chatters between formulas, which no controller in the data ever did.
+DEFAULT_DWELL = 0.25
+UNSUPPORTED = 1e3  # value of a pair with no data support at x (never preferred)
+
+
+@dataclass
+class Decision:
+    """What the stabilizer chose at one tick (logged, and shown as action switching)."""
+
+    values: np.ndarray = field(default_factory=lambda: np.full(N_ACTIONS, -np.inf))  # V_A
+    formula: np.ndarray = field(default_factory=lambda: np.zeros(N_ACTIONS, dtype=int))
+    selected: np.ndarray = field(default_factory=lambda: np.zeros(12, dtype=int))
+    cond: float = 1.0
+    feasible: bool = True
+    supported: int = 0  # actions with at least one supported formula
+
+
+class GlobalStabilizer(BalanceController):
+    """The learned stabilizer; `x` (the 113 estimated system variables) is required each tick."""
+
+    def __init__(
+        self,
+        model: GssModel | str | None = None,
+        kin: RobotKinematics | None = None,
+        motion=None,
+        dt: float = 0.005,
+        mapping: str = "analytic",
+        omega: float | None = None,
+        selection: str | None = None,
+        margin: float = DEFAULT_MARGIN,
+        dwell: float = DEFAULT_DWELL,
+    ) -> None:
+        if mapping not in MAPPINGS:
+            raise ValueError(f"mapping must be one of {MAPPINGS}, got {mapping!r}")
+        self.learned = model if isinstance(model, GssModel) else GssModel.load(model)
+        self.mapping_kind = mapping
+        self.omega = float(self.learned.meta.get("omega", 0.1) if omega is None else omega)
+        self.selection_kind = selection or self.learned.meta.get("selection", "controllers")
+        self.margin = float(margin)
+        self.dwell_ticks = max(1, int(round(float(dwell) / dt)))
+        self._held = 0
+        self.current: tuple[str, int] | None = None  # (family, level) in "controllers" mode
+        if self.selection_kind not in SELECTIONS:
+            raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
+        self.level_gains = [gains(level) for level in range(1, N_LEVELS + 1)]
+        super().__init__(f"TB{DEFAULT_LEVEL}", kin, motion, dt)
+        self.name = "gss"
+        self.gains = self.level_gains[DEFAULT_LEVEL - 1]  # joint-limit ε of the middle level
+        self.decision = Decision()
+
+    def reset(self, rng: np.random.Generator | None = None) -> None:
+        super().reset(rng)
+        self.current, self._held = None, 0
+
+    def command(self, platform_pose, platform_vel, platform_acc, x=None):
+        if x is None:
+            raise ValueError("the global self-stabilizer needs the system variables x each tick")
+        x = self.last_x = np.asarray(x, dtype=float)
+        target, platform, state = self.task_state(platform_pose, platform_vel, platform_acc)
+        q_levels = np.stack([self.adjust(state, target, platform, g) for g in self.level_gains])
+        v, sup = self.learned.action_values(x)
+        va, formula = action_values(v, sup)
+        code = stance_code(target.stance)
+        if self.mapping_kind == "learned":
+            b, offset, avail = self.learned.mapping(code, x)
+        else:
+            b, offset, avail = state.B, state.offset, np.ones(N_ACTIONS, dtype=bool)
+        va = np.where(avail, va, -np.inf)
+        double = len(target.stance) == 2
+        levels = np.where(formula >= 0, formula + 1, DEFAULT_LEVEL)
+        if self.selection_kind == "controllers":
+            choice, level = self._best_controller(v, b, double)
+            levels = np.full(N_ACTIONS, level)
+        elif self.selection_kind == "families":
+            choice = best_family(va, b, self.omega, double)
+        else:
+            choice = select_actions(va, b, 12, omega=self.omega,
+                                    required=SWING if double else None)
+        q = q_levels[levels - 1, np.arange(N_ACTIONS)]
+        # the joint-limit neighbourhood (Table 6 ε) of the level most of the selection uses
+        dominant = int(np.argmax(np.bincount(levels[choice.selected], minlength=N_LEVELS + 1)))
+        self.gains = self.level_gains[dominant - 1]
+        self.apply(choice.selected, levels, q, b, offset)
+        d = self.decision
+        d.values, d.formula, d.selected = va, levels, choice.selected
+        d.cond, d.feasible = choice.cond, choice.feasible
+        d.supported = int(np.isfinite(va).sum())
+        return self.theta.copy(), self.dtheta.copy()
+
+    def _best_controller(self, v: np.ndarray, b: np.ndarray, double: bool
+                         ) -> tuple[Choice, int]:
+        """The Table 5 controller with the largest Σ V_jk − ω sᵀCs, with hysteresis."""
+        c = mutual_influence(b)
+        vv = np.where(np.isfinite(v), v, -UNSUPPORTED)
+        scores: dict[tuple[str, int], float] = {}
+        for fam in FAMILIES:
+            if double and fam in FOOT_FAMILIES:
+                continue
+            sel = selection(fam)
+            penalty = self.omega * float(c[np.ix_(sel, sel)].sum())
+            for level in range(1, N_LEVELS + 1):
+                scores[(fam, level)] = float(vv[sel, level - 1].sum()) - penalty
+        best = max(scores, key=scores.__getitem__)
+        cur = self.current
+        if cur in scores and (self._held < self.dwell_ticks
+                              or scores[best] <= scores[cur] + self.margin):
+            best = cur
+        self._held = self._held + 1 if best == cur else 1
+        self.current = best
+        return Choice(selection(best[0]), scores[best], 1.0, True), best[1]
+
+
+def best_family(va: np.ndarray, b: np.ndarray, omega: float, double: bool) -> Choice:
+    """Eq. 16 over the Table 5 selections (the foot families only with a swing foot)."""
+    c = mutual_influence(b)
+    best: Choice | None = None
+    for fam in FAMILIES:
+        if double and fam in FOOT_FAMILIES:
+            continue
+        sel = selection(fam)  # in Table 5 order, so the limit rule breaks ties as TC1 etc. do
+        e = objective(np.where(np.isfinite(va), va, -1e6), c, sel, omega)
+        if best is None or e > best.objective:
+            best = Choice(sel, e, 1.0, True)
+    assert best is not None
+    return best
+
+
+def parse_learned(name: str) -> tuple[str | None, dict]:
+    """'gss[:PATH][?selection=…&mapping=…&omega=…&margin=…]' → (model path, options)."""
+    rest = name[len("gss"):]
+    rest, _, query = rest.partition("?")
+    path = rest[1:] if rest.startswith(":") else None
+    if rest and not rest.startswith(":"):
+        raise ValueError(f"bad learned-stabilizer name {name!r}")
+    options: dict = {}
+    for item in filter(None, query.split("&")):
+        key, _, value = item.partition("=")
+        if key == "omega":
+            options[key] = float(value)
+        elif key in ("margin", "dwell"):
+            options[key] = float(value)
+        elif key in ("selection", "mapping"):
+            options[key] = value
+        else:
+            raise ValueError(
+                f"unknown option {key!r} in {name!r} (selection, mapping, omega, margin, dwell)")
+    return path or None, options
