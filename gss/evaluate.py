@@ -9,19 +9,16 @@ from __future__ import annotations
 
 import csv
 import json
-import multiprocessing as mp
-import os
 from collections.abc import Iterable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from itertools import product
 from pathlib import Path
 
 from scipy.stats import binomtest
-from tqdm import tqdm
 
 from gss.control.controllers import CONTROLLER_NAMES, MOTIONS, applies, parse_controller
 from gss.episode import EpisodeSpec, run_episode
+from gss.runner import Task, run_tasks
 from platform_sim.presets import PRESETS, get_preset
 
 
@@ -81,23 +78,29 @@ def evaluate(
     workers: int | None = None,
     sensor_noise: bool = True,
 ) -> list[dict]:
-    """Run every applicable cell; write summary.json and episodes.csv to `out`."""
+    """Run every applicable cell; write summary.json and episodes.csv to `out`.
+
+    Finished episodes are journaled in `out/episodes.jsonl`: running the same command again
+    after an interruption only runs the rest.
+    """
     out.mkdir(parents=True, exist_ok=True)
     specs = [
         EpisodeSpec(c.preset, seed + i, duration, c.impact, sensor_noise, True, c.controller,
                     c.motion, estimate=parse_controller(c.controller)[0] == "gss")
         for c in cells if c.applies for i in range(episodes)
     ]
+    by_key = {json.dumps(asdict(sp), sort_keys=True): sp for sp in specs}
+    tasks = [Task(k, sp) for k, sp in by_key.items()]
     rows: list[dict] = []
-    workers = workers or os.cpu_count() or 1
-    ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=ctx, max_tasks_per_child=1) as pool, tqdm(
-        total=len(specs), unit="ep", desc="evaluate"
-    ) as bar:
-        futures = [pool.submit(_run_one, s) for s in specs]
-        for fut in as_completed(futures):
-            rows.append(fut.result())
-            bar.update(1)
+    for rec in run_tasks(tasks, _run_one, workers, out / "episodes.jsonl", "evaluate"):
+        if rec["ok"]:
+            rows.append(rec["result"])
+        else:  # raised twice: a failed episode with its error, never dropped
+            sp = by_key[rec["key"]]
+            rows.append({"controller": sp.controller, "motion": sp.motion, "preset": sp.preset,
+                         "impact": sp.impact or "none", "seed": sp.seed, "success": False,
+                         "failure_time": "", "failure_reason": f"error: {rec['error']}",
+                         "wall_s": 0.0})
     rows.sort(key=lambda r: (r["controller"], r["motion"], r["preset"], r["impact"], r["seed"]))
     with (out / "episodes.csv").open("w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(rows[0]) if rows else ["seed"])

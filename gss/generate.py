@@ -10,17 +10,13 @@ renumbering. The JSON summary is written last and marks a finished episode.
 
 from __future__ import annotations
 
-import multiprocessing as mp
-import os
 from collections.abc import Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
-
-from tqdm import tqdm
 
 from gss.control.controllers import CONTROLLER_NAMES, SWITCH, applies
 from gss.episode import EpisodeSpec, run_episode
+from gss.runner import Task, run_tasks
 
 
 @dataclass(frozen=True)
@@ -71,16 +67,16 @@ def _run_job(job: Job) -> dict:
 
 
 def generate(jobs: list[Job], workers: int | None = None) -> Iterator[dict]:
-    """Run the jobs not yet finished on a local process pool; yields each new summary."""
+    """Run the jobs not yet finished on a local pool; yields each new episode's summary.
+
+    An episode that raises twice is yielded as {"error": …, "spec": …} (and has no marker, so
+    the next run tries it again).
+    """
     todo = [j for j in jobs if not j.marker.exists()]
-    skipped = len(jobs) - len(todo)
-    workers = max(1, workers or os.cpu_count() or 1)
-    ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=ctx) as pool, tqdm(
-        total=len(jobs), initial=skipped, unit="ep", desc="generate"
-    ) as bar:
-        futures = [pool.submit(_run_job, j) for j in todo]
-        for fut in as_completed(futures):
-            summary = fut.result()
-            bar.update(1)
-            yield summary
+    tasks = [Task(str(j.marker), j) for j in todo]
+    for rec in run_tasks(tasks, _run_job, workers, None, "generate"):
+        if rec["ok"]:
+            yield rec["result"]
+        else:
+            job = next(j for j in todo if str(j.marker) == rec["key"])
+            yield {"error": rec["error"], "spec": asdict(job.spec)}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from collections import Counter
 from pathlib import Path
 
@@ -40,8 +41,12 @@ def _run(args: argparse.Namespace) -> int:
                 args.seed, args.duration, controllers)
     outcome: Counter[str] = Counter()
     for s in generate(jobs, args.workers):
-        outcome["stood" if s["success"] else "fell"] += 1
+        if "error" in s:
+            outcome["error"] += 1
+            print(f"episode failed twice: {s['error']} ({s['spec']})", file=sys.stderr)
+        else:
+            outcome["stood" if s["success"] else "fell"] += 1
     done = len(jobs) - sum(outcome.values())
     print(f"{len(jobs)} episodes under {args.out}: {outcome['stood']} new stood, "
-          f"{outcome['fell']} new fell, {done} already there")
-    return 0
+          f"{outcome['fell']} new fell, {outcome['error']} raised, {done} already there")
+    return 1 if outcome["error"] else 0

@@ -1,0 +1,18 @@
+"""Task functions for tests/test_runner.py (importable by spawned pool workers)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def run(arg: tuple[str, str]) -> dict:
+    mode, marker = arg
+    path = Path(marker)
+    if mode == "always":
+        raise RuntimeError("this episode always raises")
+    if mode == "once" and not path.exists():
+        path.write_text("tried")
+        raise RuntimeError("first attempt fails")
+    with path.with_suffix(".runs").open("a") as fh:  # count real executions
+        fh.write("x")
+    return {"mode": mode}

@@ -1,0 +1,48 @@
+"""The batch runner: retry once then report, journal and resume, bounded in flight."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+from gss.runner import Task, read_journal, run_tasks
+
+sys.path.insert(0, str(Path(__file__).parent / "helpers"))
+import flaky_task  # noqa: E402
+
+
+def _tasks(tmp_path, modes):
+    return [Task(f"t{i}", (m, str(tmp_path / f"t{i}.marker"))) for i, m in enumerate(modes)]
+
+
+def test_a_raising_episode_is_retried_then_reported(tmp_path):
+    tasks = _tasks(tmp_path, ["ok", "once", "always", "ok"])
+    out = {r["key"]: r for r in run_tasks(tasks, flaky_task.run, workers=2, in_flight=2)}
+    assert set(out) == {"t0", "t1", "t2", "t3"}  # nothing dropped
+    assert out["t1"]["ok"] and out["t1"]["attempts"] == 2  # retried once and then fine
+    assert not out["t2"]["ok"] and out["t2"]["attempts"] == 2
+    assert "always raises" in out["t2"]["error"] and "RuntimeError" in out["t2"]["traceback"]
+
+
+def test_an_interrupted_run_resumes_without_redoing_finished_episodes(tmp_path):
+    journal = tmp_path / "journal.jsonl"
+    tasks = _tasks(tmp_path, ["ok"] * 6)
+    it = run_tasks(tasks, flaky_task.run, workers=1, journal=journal, in_flight=1)
+    first = [next(it), next(it)]
+    it.close()  # interrupted: the pool shuts down, the journal holds what finished
+    finished = set(read_journal(journal))
+    assert {r["key"] for r in first} <= finished and len(finished) < 6
+    with journal.open("a") as fh:
+        fh.write('{"key": "t5", "ok": tr')  # a half-written line from a killed run
+    again = list(run_tasks(tasks, flaky_task.run, workers=2, journal=journal))
+    assert sorted(r["key"] for r in again) == [t.key for t in tasks]
+    assert {r["key"] for r in again if r["resumed"]} == finished
+    for t in tasks:  # every episode ran exactly once over both runs
+        assert (tmp_path / f"{t.key}.runs").read_text() == "x"
+
+
+def test_duplicate_keys_are_refused():
+    with pytest.raises(ValueError, match="unique"):
+        list(run_tasks([Task("a", 1), Task("a", 2)], flaky_task.run))
