@@ -77,6 +77,7 @@ def evaluate(
     out: Path,
     workers: int | None = None,
     sensor_noise: bool = True,
+    address: str | None = None,
 ) -> list[dict]:
     """Run every applicable cell; write summary.json and episodes.csv to `out`.
 
@@ -92,7 +93,8 @@ def evaluate(
     by_key = {json.dumps(asdict(sp), sort_keys=True): sp for sp in specs}
     tasks = [Task(k, sp) for k, sp in by_key.items()]
     rows: list[dict] = []
-    for rec in run_tasks(tasks, _run_one, workers, out / "episodes.jsonl", "evaluate"):
+    for rec in run_tasks(tasks, _run_one, workers, out / "episodes.jsonl", "evaluate",
+                         address=address):
         if rec["ok"]:
             rows.append(rec["result"])
         else:  # raised twice: a failed episode with its error, never dropped

@@ -66,7 +66,8 @@ def _run_job(job: Job) -> dict:
     return result.summary()
 
 
-def generate(jobs: list[Job], workers: int | None = None) -> Iterator[dict]:
+def generate(jobs: list[Job], workers: int | None = None, address: str | None = None
+             ) -> Iterator[dict]:
     """Run the jobs not yet finished on a local pool; yields each new episode's summary.
 
     An episode that raises twice is yielded as {"error": …, "spec": …} (and has no marker, so
@@ -74,7 +75,7 @@ def generate(jobs: list[Job], workers: int | None = None) -> Iterator[dict]:
     """
     todo = [j for j in jobs if not j.marker.exists()]
     tasks = [Task(str(j.marker), j) for j in todo]
-    for rec in run_tasks(tasks, _run_job, workers, None, "generate"):
+    for rec in run_tasks(tasks, _run_job, workers, None, "generate", address=address):
         if rec["ok"]:
             yield rec["result"]
         else:

@@ -1,5 +1,8 @@
-"""One episode runner for the batch commands (`gss generate`, `gss evaluate`): a local pool.
+"""One episode runner for the batch commands (`gss generate`, `gss evaluate`).
 
+A local process pool by default; Ray tasks when an address is given (`--address` or
+`RAY_ADDRESS`; `pip install '.[cluster]'`). Ray is never started bare: the runner connects to
+the given cluster, or uses a Ray instance the caller already started (tests start a local one).
 Episodes are independent and each worker writes its own files and returns only a small dict.
 The runner keeps a bounded number in flight (memory stays flat for 10⁴ episodes), retries an
 episode that raised once and then reports it as failed with its error (never dropped), and
@@ -14,7 +17,7 @@ import multiprocessing as mp
 import os
 import traceback
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -52,6 +55,63 @@ def read_journal(path: Path | None) -> dict[str, dict]:
     return done
 
 
+def ray_address(address: str | None) -> str | None:
+    """The cluster to use: `address`, else RAY_ADDRESS, else None (the local pool)."""
+    return address or os.environ.get("RAY_ADDRESS") or None
+
+
+class _LocalPool:
+    """submit/wait over a spawn process pool."""
+
+    def __init__(self, workers: int) -> None:
+        self.pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"))
+
+    def submit(self, fn, arg):
+        return self.pool.submit(_call, fn, arg)
+
+    def wait(self, handles):
+        done, _ = wait(handles, return_when=FIRST_COMPLETED)
+        return list(done)
+
+    def result(self, handle) -> dict:
+        return handle.result()
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+class _RayPool:
+    """submit/wait over Ray tasks (one CPU each)."""
+
+    def __init__(self, address: str) -> None:
+        try:
+            import ray
+        except ImportError:
+            raise ValueError("a Ray address was given but Ray is not installed: "
+                             "pip install '.[cluster]'") from None
+        self.ray = ray
+        if not ray.is_initialized():
+            ray.init(address=address, log_to_driver=False, configure_logging=False)
+        self.remote = ray.remote(num_cpus=1, max_retries=0)(_call)
+
+    @property
+    def cpus(self) -> int:
+        return max(1, int(self.ray.cluster_resources().get("CPU", 1)))
+
+    def submit(self, fn, arg):
+        return self.remote.remote(fn, arg)
+
+    def wait(self, handles):
+        done, _ = self.ray.wait(list(handles), num_returns=1)
+        return done
+
+    def result(self, handle) -> dict:
+        return self.ray.get(handle)
+
+    def close(self) -> None:
+        pass  # the cluster is not ours to stop
+
+
 def run_tasks(
     tasks: Sequence[Task],
     fn: Callable[[Any], dict],
@@ -59,10 +119,13 @@ def run_tasks(
     journal: Path | None = None,
     desc: str = "episodes",
     in_flight: int | None = None,
+    address: str | None = None,
 ) -> Iterator[dict]:
     """Yield {"key", "ok", "result" | "error", "attempts", "resumed"} for every task.
 
     Tasks already in the journal are yielded first (``resumed`` True) and not run again.
+    With a Ray `address` (or RAY_ADDRESS) the episodes run as Ray tasks, at most about two per
+    cluster CPU in flight.
     """
     keys = [t.key for t in tasks]
     if len(set(keys)) != len(keys):
@@ -74,29 +137,31 @@ def run_tasks(
             yield {**done[t.key], "resumed": True}
     if not todo:
         return
-    workers = max(1, workers or os.cpu_count() or 1)
+    cluster = ray_address(address)
+    if cluster is not None:
+        pool: _LocalPool | _RayPool = _RayPool(cluster)
+        workers = pool.cpus
+    else:
+        workers = max(1, workers or os.cpu_count() or 1)
+        pool = _LocalPool(workers)
     limit = max(1, in_flight or 2 * workers)
     if journal is not None:
         journal.parent.mkdir(parents=True, exist_ok=True)
-    ctx = mp.get_context("spawn")
     pending = list(reversed(todo))
     attempts: dict[str, int] = {}
-    running: dict[Future, Task] = {}
+    running: dict[Any, Task] = {}
     fh = journal.open("a") if journal is not None else None
     try:
-        with ProcessPoolExecutor(workers, mp_context=ctx) as pool, tqdm(
-            total=len(tasks), initial=len(tasks) - len(todo), unit="ep", desc=desc
-        ) as bar:
+        with tqdm(total=len(tasks), initial=len(tasks) - len(todo), unit="ep", desc=desc) as bar:
             while pending or running:
                 while pending and len(running) < limit:
                     t = pending.pop()
                     attempts[t.key] = attempts.get(t.key, 0) + 1
-                    running[pool.submit(_call, fn, t.arg)] = t
-                finished, _ = wait(running, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    t = running.pop(fut)
+                    running[pool.submit(fn, t.arg)] = t
+                for handle in pool.wait(running):
+                    t = running.pop(handle)
                     try:
-                        out = fut.result()
+                        out = pool.result(handle)
                     except Exception as exc:  # the worker process itself died
                         out = {"ok": False, "error": f"worker died: {exc}"}
                     if not out["ok"] and attempts[t.key] <= RETRIES:
@@ -109,5 +174,6 @@ def run_tasks(
                     bar.update(1)
                     yield {**rec, "resumed": False}
     finally:
+        pool.close()
         if fh is not None:
             fh.close()

@@ -46,3 +46,27 @@ def test_an_interrupted_run_resumes_without_redoing_finished_episodes(tmp_path):
 def test_duplicate_keys_are_refused():
     with pytest.raises(ValueError, match="unique"):
         list(run_tasks([Task("a", 1), Task("a", 2)], flaky_task.run))
+
+
+def test_local_pool_and_ray_give_the_same_episode_results(tmp_path, monkeypatch):
+    """Same seeds, same per-episode results, on the pool and on a local 2-CPU Ray instance."""
+    ray = pytest.importorskip("ray")
+    from gss.episode import EpisodeSpec
+    from gss.evaluate import _run_one
+
+    specs = [EpisodeSpec("table9-row3", 40 + i, 0.6, "platform", controller=c)
+             for i in range(2) for c in ("TB2", "fixed")]
+    tasks = [Task(f"{s.controller}-{s.seed}", s) for s in specs]
+
+    def strip(recs):
+        return {r["key"]: {k: v for k, v in r["result"].items() if k != "wall_s"} for r in recs}
+
+    local = strip(run_tasks(tasks, _run_one, workers=2))
+    monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "0")
+    ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1",
+             log_to_driver=False, configure_logging=False)
+    try:
+        on_ray = strip(run_tasks(tasks, _run_one, address="local"))
+    finally:
+        ray.shutdown()
+    assert on_ray == local

@@ -24,6 +24,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=1000, help="first seed; cells share the seeds")
     p.add_argument("--duration", type=float, default=20.0, help="simulated seconds per episode")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--address", default=None,
+                   help="Ray cluster address (default: $RAY_ADDRESS; unset: the local pool)")
     p.add_argument("--no-noise", action="store_true", help="switch sensor noise off")
     p.add_argument("--out", type=Path, default=Path("recordings/evaluate"))
     p.set_defaults(func=_run)
@@ -40,7 +42,7 @@ def _run(args: argparse.Namespace) -> int:
     impacts = [None, args.impact_kind] if args.impact else [None]
     cells = all_cells(controllers, motions, presets, impacts)
     summary = evaluate(cells, args.episodes, args.seed, args.duration, args.out, args.workers,
-                       not args.no_noise)
+                       not args.no_noise, args.address)
     oracle = json.loads((args.out / "summary.json").read_text())["oracle"]
     print(table8(summary, oracle))
     print(f"\nwrote {args.out / 'summary.json'} and {args.out / 'episodes.csv'}")

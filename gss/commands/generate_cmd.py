@@ -26,6 +26,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="first training seed (evaluate from 1000)")
     p.add_argument("--duration", type=float, default=20.0, help="simulated seconds per episode")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--address", default=None,
+                   help="Ray cluster address (default: $RAY_ADDRESS; unset: the local pool)")
     p.add_argument("--out", type=Path, default=Path("recordings/train"))
     p.set_defaults(func=_run)
 
@@ -40,7 +42,7 @@ def _run(args: argparse.Namespace) -> int:
     jobs = plan(args.out, motions, impacts, args.preset, args.episodes, args.switching,
                 args.seed, args.duration, controllers)
     outcome: Counter[str] = Counter()
-    for s in generate(jobs, args.workers):
+    for s in generate(jobs, args.workers, args.address):
         if "error" in s:
             outcome["error"] += 1
             print(f"episode failed twice: {s['error']} ({s['spec']})", file=sys.stderr)
