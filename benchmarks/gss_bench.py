@@ -22,7 +22,7 @@ from gss.learning.model import GssModel
 def bench_tick(model_path: str | None, duration: float) -> None:
     model = GssModel.load(model_path)
     parts: dict[str, list[float]] = {"values": [], "selection": [], "tick": []}
-    orig_values, orig_select = GssModel.action_values, st.select_actions
+    orig_values, orig_select = GssModel.action_values, st.GlobalStabilizer._best_controller
 
     def timed_values(self, x):
         a = time.perf_counter()
@@ -30,7 +30,7 @@ def bench_tick(model_path: str | None, duration: float) -> None:
         parts["values"].append(time.perf_counter() - a)
         return out
 
-    def timed_select(*a, **k):
+    def timed_select(*a, **k):  # "controllers" selection, the default
         t = time.perf_counter()
         out = orig_select(*a, **k)
         parts["selection"].append(time.perf_counter() - t)
@@ -44,19 +44,21 @@ def bench_tick(model_path: str | None, duration: float) -> None:
         parts["tick"].append(time.perf_counter() - t)
         return out
 
-    GssModel.action_values, st.select_actions = timed_values, timed_select
+    GssModel.action_values, st.GlobalStabilizer._best_controller = timed_values, timed_select
     st.GlobalStabilizer.command = timed_cmd
     try:
         path = model_path or "(embedded)"
         name = f"gss:{model_path}" if model_path else "gss"
         res = run_episode(EpisodeSpec("table9-row1", 1, duration, controller=name))
     finally:
-        GssModel.action_values, st.select_actions = orig_values, orig_select
+        GssModel.action_values, st.GlobalStabilizer._best_controller = orig_values, orig_select
         st.GlobalStabilizer.command = orig_cmd
     print(f"model {path}: {len(model.pairs)} value functions, {model.values.offsets[-1]} bases")
     print(f"episode {res.ticks} ticks, {res.wall_time:.1f} s wall "
           f"({res.wall_time / (res.ticks * 0.005):.2f} s per simulated s)")
     for k, v in parts.items():
+        if not v:
+            continue
         v = np.array(v) * 1e3
         print(f"  {k:10s} median {np.median(v):6.3f} ms   p99 {np.percentile(v, 99):6.3f} ms")
 
