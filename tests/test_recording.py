@@ -337,15 +337,28 @@ def test_live_view_streams_the_same_layout(tmp_path):
         url = viewer.grpc_url(port)
         assert viewer.wait_reachable(url)
         result = launch(_cfg(tmp_path / "run", episode__duration=0.5), viewer_url=url)
-        time.sleep(0.3)
+        b = read_raw(result.recording)
+        # the receiver writes as it receives: wait until the file holds the whole stream
+        deadline = time.monotonic() + 30.0
+        while True:
+            try:
+                a = read_raw(live)
+                if sorted(a.scalars) == sorted(b.scalars) and all(
+                    a.scalars[k][1].tobytes() == v.tobytes() for k, (_, v) in b.scalars.items()
+                ):
+                    break
+            except Exception:  # not written yet, or a block half-written
+                pass
+            assert time.monotonic() < deadline, "the live receiver never got the whole stream"
+            time.sleep(0.2)
     finally:
         srv.send_signal(signal.SIGINT)
-        srv.wait(timeout=10)
+        try:
+            srv.wait(timeout=10)
+        except subprocess.TimeoutExpired:  # it is ours: never leave it behind
+            srv.kill()
+            srv.wait(timeout=10)
     assert os.environ.get(L.VIEWER_ENV) is None  # restored after the launch
-    a, b = read_raw(live), read_raw(result.recording)
-    assert sorted(a.scalars) == sorted(b.scalars)
-    for k, (_, values) in b.scalars.items():
-        assert a.scalars[k][1].tobytes() == values.tobytes(), k
 
 
 def test_an_unreachable_viewer_leaves_the_file_intact(tmp_path, caplog):
