@@ -11,7 +11,6 @@ from gss.learning.values import (
     action_values,
     discount,
     discounted_returns,
-    episode_transitions,
     evaluate,
     fit_pairs,
     indicator_from_levels,
@@ -117,11 +116,7 @@ def test_action_values_masking():
     assert va[1] == -np.inf and k[1] == -1
 
 
-def test_episode_helpers():
-    t, nxt, term = episode_transitions(5, failed=True)
-    assert list(t) == [0, 1, 2, 3, 4] and list(nxt) == [1, 2, 3, 4, 4] and term[-1]
-    t, nxt, term = episode_transitions(5, failed=False)
-    assert len(t) == 4 and not term.any()
+def test_discounted_returns_per_episode():
     g = discounted_returns(np.array([1.0, 1.0, 1.0, 2.0, 2.0]), np.array([0, 0, 0, 1, 1]), 0.5)
     np.testing.assert_allclose(g, [1.75, 1.5, 1.0, 3.0, 2.0])
 

@@ -119,26 +119,6 @@ def fit_mappings(
     return out, feats, b_sel
 
 
-def learned_rows(mappings: dict[int, StanceMapping], x: np.ndarray, stance: np.ndarray,
-                 chunk: int = 1000) -> np.ndarray:
-    """b(x) (n, 35, 12) for a batch, each sample in its own stance (bank brute force, chunked)."""
-    n = len(x)
-    out = np.zeros((n, N_ACTIONS, 12), dtype=np.float32)
-    out[:, JOINT, JOINT] = 1.0
-    for code, m in mappings.items():
-        idx = np.flatnonzero(stance == code)
-        for a in range(0, len(idx), chunk):  # bounded memory: chunk × total bases
-            rows = idx[a : a + chunk]
-            xe = np.hstack([x[rows], np.zeros((len(rows), 1))])
-            diff = xe[:, m.bank.gather] - m.bank.means[None]
-            y = np.einsum("nbi,bij->nbj", diff, m.bank.prec_chol)
-            f = np.exp(-0.5 * np.einsum("nbj,nbj->nb", y, y))
-            tot = np.maximum(np.add.reduceat(f, m.bank.starts, axis=1), 1e-300)
-            num = np.add.reduceat(f[:, :, None] * m.rows[None], m.bank.starts, axis=1)
-            out[rows[:, None], m.actions[None, :]] = num / tot[:, :, None]
-    return out
-
-
 def reward_shares_batched(b: np.ndarray, tr: Transitions, ind: np.ndarray, chunk: int = 20_000):
     """Eq. 21 shares (n, 35, 3) from the learned rows b (n, 35, 12), chunk by chunk."""
     out = np.zeros(ind.shape, dtype=np.float32)

@@ -62,22 +62,6 @@ def indicator_from_levels(active: np.ndarray, level: np.ndarray, n_levels: int =
     return ind.astype(float)
 
 
-def episode_transitions(n_ticks: int, failed: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Index pairs (t, t+1) of one episode and terminal flags.
-
-    The last tick has no successor: it is kept as a terminal transition only if the episode
-    ended in a failure (its r = −100 needs no bootstrap), else dropped.
-    """
-    t = np.arange(n_ticks - 1)
-    nxt = t + 1
-    term = np.zeros(n_ticks - 1, dtype=bool)
-    if failed and n_ticks > 0:
-        t = np.append(t, n_ticks - 1)
-        nxt = np.append(nxt, n_ticks - 1)
-        term = np.append(term, True)
-    return t, nxt, term
-
-
 def discounted_returns(r: np.ndarray, episode: np.ndarray, gamma: float) -> np.ndarray:
     """G_t = Σ_k γ^k r_{t+k} within each episode (a feature-selection target, DESIGN §12).
 
