@@ -64,19 +64,14 @@ def bench_tick(model_path: str | None, duration: float) -> None:
 
 
 def bench_training(data: str, scale: float) -> None:
-    from gss.learning.sources import load_transitions
+    from gss.learning.sources import concat, load_transitions
     from gss.learning.train import train
-    from gss.learning.transitions import Transitions
 
     tr = load_transitions([data])
     n0 = len(tr)
     if scale > n0:
         k = int(np.ceil(scale / n0))
-        tr = Transitions(**{
-            f: (np.concatenate([tr.episode + i * tr.n_episodes for i in range(k)]) if f == "episode"
-                else np.concatenate([getattr(tr, f)] * k))
-            for f in Transitions.__dataclass_fields__
-        })
+        tr = concat([tr] * k)
     tracemalloc.start()
     t = time.perf_counter()
     model = train(tr)

@@ -103,7 +103,6 @@ class GlobalStabilizer(BalanceController):
             raise ValueError("the global self-stabilizer needs the system variables x each tick")
         x = self.last_x = np.asarray(x, dtype=float)
         target, platform, state = self.task_state(platform_pose, platform_vel, platform_acc)
-        q_levels = np.stack([self.adjust(state, target, platform, g) for g in self.level_gains])
         v, sup = self.learned.action_values(x)
         va, formula = action_values(v, sup)
         code = stance_code(target.stance)
@@ -122,7 +121,11 @@ class GlobalStabilizer(BalanceController):
         else:
             choice = select_actions(va, b, 12, omega=self.omega,
                                     required=SWING if double else None)
-        q = q_levels[levels - 1, np.arange(N_ACTIONS)]
+        used = np.unique(levels)  # "controllers" uses one level: one evaluation, not three
+        q = np.zeros(N_ACTIONS)
+        for lv in used:  # ≤ 3 levels
+            at = levels == lv
+            q[at] = self.adjust(state, target, platform, self.level_gains[lv - 1])[at]
         # the joint-limit neighbourhood (Table 6 ε) of the level most of the selection uses
         dominant = int(np.argmax(np.bincount(levels[choice.selected], minlength=N_LEVELS + 1)))
         self.gains = self.level_gains[dominant - 1]
