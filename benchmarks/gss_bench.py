@@ -54,8 +54,10 @@ def bench_tick(model_path: str | None, duration: float) -> None:
         GssModel.action_values, st.GlobalStabilizer._best_controller = orig_values, orig_select
         st.GlobalStabilizer.command = orig_cmd
     print(f"model {path}: {len(model.pairs)} value functions, {model.values.offsets[-1]} bases")
-    print(f"episode {res.ticks} ticks, {res.wall_time:.1f} s wall "
-          f"({res.wall_time / (res.ticks * 0.005):.2f} s per simulated s)")
+    print(
+        f"episode {res.ticks} ticks, {res.wall_time:.1f} s wall "
+        f"({res.wall_time / (res.ticks * 0.005):.2f} s per simulated s)"
+    )
     for k, v in parts.items():
         if not v:
             continue
@@ -79,9 +81,11 @@ def bench_training(data: str, scale: float) -> None:
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     per = 1e6 / len(tr)
-    print(f"training on {len(tr)} transitions ({n0} distinct): {wall:.1f} s, peak "
-          f"{peak / 2**20:.0f} MiB → {wall * per / 60:.1f} min per 10⁶ transitions "
-          f"(linear scaling); {model.values.offsets[-1]} value bases")
+    print(
+        f"training on {len(tr)} transitions ({n0} distinct): {wall:.1f} s, peak "
+        f"{peak / 2**20:.0f} MiB → {wall * per / 60:.1f} min per 10⁶ transitions "
+        f"(linear scaling); {model.values.offsets[-1]} value bases"
+    )
 
 
 def main() -> None:

@@ -66,12 +66,21 @@ def main() -> None:
         "servo command": _per_call(plant._apply_command, n),
         "stepSimulation (x5)": _per_call(lambda: [c.stepSimulation() for _ in range(sub)], n // 4),
         "F/T + contact points (x5)": _per_call(
-            lambda: [(c.getJointStates(plant.robot_id, plant.sole_ids),
-                      c.getContactPoints(plant.robot_id, plant.platform_id))
-                     for _ in range(sub)], n),
+            lambda: [
+                (
+                    c.getJointStates(plant.robot_id, plant.sole_ids),
+                    c.getContactPoints(plant.robot_id, plant.platform_id),
+                )
+                for _ in range(sub)
+            ],
+            n,
+        ),
         "sensors + truth (end of tick)": _per_call(
-            lambda: plant._finish_tick(np.zeros((2, 6)), np.array([0, 0, 0, 1.0]), 5, 0.005,
-                                       judge=False), n),
+            lambda: plant._finish_tick(
+                np.zeros((2, 6)), np.array([0, 0, 0, 1.0]), 5, 0.005, judge=False
+            ),
+            n,
+        ),
     }
     tick = _per_call(lambda: plant.step(plant.nominal_posture, None, z, z, z), n)
     plant.close()

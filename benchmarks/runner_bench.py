@@ -21,8 +21,10 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=12)
     ap.add_argument("--duration", type=float, default=2.0)
     args = ap.parse_args()
-    specs = [EpisodeSpec("table9-row1", 100 + i, args.duration, controller="TB2")
-             for i in range(args.episodes)]
+    specs = [
+        EpisodeSpec("table9-row1", 100 + i, args.duration, controller="TB2")
+        for i in range(args.episodes)
+    ]
     t = time.perf_counter()
     run_episode(specs[0])
     single = time.perf_counter() - t
@@ -34,16 +36,23 @@ def main() -> None:
         n = sum(1 for _ in run_tasks(tasks, _run_one, workers=workers, **kw))
         wall = time.perf_counter() - t0
         rate = n / wall
-        print(f"{label:10s} {rate:5.2f} episodes/s, efficiency per worker "
-              f"{rate / workers * single:4.2f}")
+        print(
+            f"{label:10s} {rate:5.2f} episodes/s, efficiency per worker "
+            f"{rate / workers * single:4.2f}"
+        )
 
     measure("local x1", 1)
     measure("local x2", 2)
     import ray
 
     os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
-    ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1",
-             log_to_driver=False, configure_logging=False)
+    ray.init(
+        num_cpus=2,
+        include_dashboard=False,
+        _node_ip_address="127.0.0.1",
+        log_to_driver=False,
+        configure_logging=False,
+    )
     try:
         measure("ray x2", 2, address="local")
     finally:

@@ -31,8 +31,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", required=True)
-    modules = (run_cmd, urdf_cmd, platform_cmd, launch_cmd, node_cmd, emulate_cmd, evaluate_cmd,
-               generate_cmd, train_cmd, check_mapping_cmd, dataset_cmd, view_cmd, replay_cmd)
+    modules = (
+        run_cmd,
+        urdf_cmd,
+        platform_cmd,
+        launch_cmd,
+        node_cmd,
+        emulate_cmd,
+        evaluate_cmd,
+        generate_cmd,
+        train_cmd,
+        check_mapping_cmd,
+        dataset_cmd,
+        view_cmd,
+        replay_cmd,
+    )
     for module in modules:
         module.add_parser(sub)
     return parser

@@ -41,8 +41,10 @@ class EpisodeSpec:
     def validate(self) -> None:
         get_preset(self.preset)
         if not applies(self.controller, self.motion):
-            raise ValueError(f"controller {self.controller} does not apply to {self.motion} "
-                             "stance (the foot families need a swing foot)")
+            raise ValueError(
+                f"controller {self.controller} does not apply to {self.motion} "
+                "stance (the foot families need a swing foot)"
+            )
         if not (np.isfinite(self.duration) and self.duration > 0):
             raise ValueError(f"duration must be a positive number of seconds, got {self.duration}")
         if parse_controller(self.controller)[0] == "gss" and not self.estimate:
@@ -149,8 +151,9 @@ def run_episode(
         controller = make_controller(spec.controller, plant.kin, targets)
         controller.reset(rngs["controller"])
         first = targets.target(0)
-        reading = plant.reset(rngs["sensors"], platform_pose=traj.pose[0], posture=first.theta,
-                              stance=first.stance)
+        reading = plant.reset(
+            rngs["sensors"], platform_pose=traj.pose[0], posture=first.theta, stance=first.stance
+        )
         estimator = Estimator(plant.kin, plant.config.control_dt) if spec.estimate else None
         if estimator is not None:
             estimator.reset(traj.at(0), first.stance)
@@ -169,8 +172,9 @@ def run_episode(
             rec["support_margin"][k] = truth.support_margin
             rec["failed"][k] = truth.failed
             if estimator is not None:
-                rec["x"][k] = estimator.update(reading, traj.pose[k], traj.vel[k], traj.acc[k],
-                                               plant.stance)
+                rec["x"][k] = estimator.update(
+                    reading, traj.pose[k], traj.vel[k], traj.acc[k], plant.stance
+                )
             target = targets.target(k)
             theta_d = target.theta
             rec["theta_d"][k] = theta_d
@@ -188,7 +192,11 @@ def run_episode(
             last = controller.last
             rec["command_pos"][k], rec["command_vel"][k] = cmd_pos, cmd_vel
             rec["ddtheta"][k], rec["active"][k], rec["level"][k], rec["q"][k] = (
-                last.ddtheta, last.active, last.level, last.q)
+                last.ddtheta,
+                last.active,
+                last.level,
+                last.q,
+            )
             reading = plant.step(
                 cmd_pos, cmd_vel, traj.pose[k + 1], traj.vel[k + 1], traj.acc[k + 1], traj.push[k]
             )

@@ -62,10 +62,15 @@ def wilson(successes: int, episodes: int) -> tuple[float, float]:
 def _run_one(spec: EpisodeSpec) -> dict:
     res = run_episode(spec)
     return {
-        "controller": spec.controller, "motion": spec.motion, "preset": spec.preset,
-        "impact": spec.impact or "none", "seed": spec.seed, "success": res.success,
+        "controller": spec.controller,
+        "motion": spec.motion,
+        "preset": spec.preset,
+        "impact": spec.impact or "none",
+        "seed": spec.seed,
+        "success": res.success,
         "failure_time": "" if res.success else round(float(res.failure_time), 3),
-        "failure_reason": res.failure_reason, "wall_s": round(res.wall_time, 3),
+        "failure_reason": res.failure_reason,
+        "wall_s": round(res.wall_time, 3),
     }
 
 
@@ -86,23 +91,44 @@ def evaluate(
     """
     out.mkdir(parents=True, exist_ok=True)
     specs = [
-        EpisodeSpec(c.preset, seed + i, duration, c.impact, sensor_noise, True, c.controller,
-                    c.motion, estimate=parse_controller(c.controller)[0] == "gss")
-        for c in cells if c.applies for i in range(episodes)
+        EpisodeSpec(
+            c.preset,
+            seed + i,
+            duration,
+            c.impact,
+            sensor_noise,
+            True,
+            c.controller,
+            c.motion,
+            estimate=parse_controller(c.controller)[0] == "gss",
+        )
+        for c in cells
+        if c.applies
+        for i in range(episodes)
     ]
     by_key = {json.dumps(asdict(sp), sort_keys=True): sp for sp in specs}
     tasks = [Task(k, sp) for k, sp in by_key.items()]
     rows: list[dict] = []
-    for rec in run_tasks(tasks, _run_one, workers, out / "episodes.jsonl", "evaluate",
-                         address=address):
+    for rec in run_tasks(
+        tasks, _run_one, workers, out / "episodes.jsonl", "evaluate", address=address
+    ):
         if rec["ok"]:
             rows.append(rec["result"])
         else:  # raised twice: a failed episode with its error, never dropped
             sp = by_key[rec["key"]]
-            rows.append({"controller": sp.controller, "motion": sp.motion, "preset": sp.preset,
-                         "impact": sp.impact or "none", "seed": sp.seed, "success": False,
-                         "failure_time": "", "failure_reason": f"error: {rec['error']}",
-                         "wall_s": 0.0})
+            rows.append(
+                {
+                    "controller": sp.controller,
+                    "motion": sp.motion,
+                    "preset": sp.preset,
+                    "impact": sp.impact or "none",
+                    "seed": sp.seed,
+                    "success": False,
+                    "failure_time": "",
+                    "failure_reason": f"error: {rec['error']}",
+                    "wall_s": 0.0,
+                }
+            )
     rows.sort(key=lambda r: (r["controller"], r["motion"], r["preset"], r["impact"], r["seed"]))
     with (out / "episodes.csv").open("w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(rows[0]) if rows else ["seed"])
@@ -112,21 +138,42 @@ def evaluate(
     for c in cells:
         entry = {**asdict(c), "impact": c.impact or "none", "applies": c.applies}
         if c.applies:
-            mine = [r for r in rows if (r["controller"], r["motion"], r["preset"], r["impact"])
-                    == (c.controller, c.motion, c.preset, c.impact or "none")]
+            mine = [
+                r
+                for r in rows
+                if (r["controller"], r["motion"], r["preset"], r["impact"])
+                == (c.controller, c.motion, c.preset, c.impact or "none")
+            ]
             k = sum(r["success"] for r in mine)
             lo, hi = wilson(k, len(mine))
-            entry.update(episodes=len(mine), successes=k,
-                         success_rate=k / len(mine) if mine else float("nan"),
-                         ci95=[lo, hi])
+            entry.update(
+                episodes=len(mine),
+                successes=k,
+                success_rate=k / len(mine) if mine else float("nan"),
+                ci95=[lo, hi],
+            )
         else:
-            entry.update(episodes=0, successes=0, success_rate=None, ci95=None,
-                         note="does not apply: the foot families need a swing foot")
+            entry.update(
+                episodes=0,
+                successes=0,
+                success_rate=None,
+                ci95=None,
+                note="does not apply: the foot families need a swing foot",
+            )
         summary.append(entry)
     oracle = oracle_cells(rows)
-    (out / "summary.json").write_text(json.dumps(
-        {"episodes_per_cell": episodes, "seed": seed, "duration": duration, "cells": summary,
-         "oracle": oracle}, indent=2))
+    (out / "summary.json").write_text(
+        json.dumps(
+            {
+                "episodes_per_cell": episodes,
+                "seed": seed,
+                "duration": duration,
+                "cells": summary,
+                "oracle": oracle,
+            },
+            indent=2,
+        )
+    )
     return summary
 
 
@@ -147,9 +194,18 @@ def oracle_cells(rows: list[dict]) -> list[dict]:
             continue
         k = sum(any(v) for v in seeds.values())
         lo, hi = wilson(k, len(seeds))
-        out.append({"motion": motion, "preset": preset, "impact": impact,
-                    "episodes": len(seeds), "successes": k, "success_rate": k / len(seeds),
-                    "ci95": [lo, hi], "controllers": max(len(v) for v in seeds.values())})
+        out.append(
+            {
+                "motion": motion,
+                "preset": preset,
+                "impact": impact,
+                "episodes": len(seeds),
+                "successes": k,
+                "success_rate": k / len(seeds),
+                "ci95": [lo, hi],
+                "controllers": max(len(v) for v in seeds.values()),
+            }
+        )
     return out
 
 
@@ -166,8 +222,11 @@ def table8(summary: list[dict], oracle: list[dict] | None = None) -> str:
         for motion in [m for m in MOTIONS if any(e["motion"] == m for e in summary)]:
             best = {}
             for ctrl in dict.fromkeys(e["controller"] for e in summary):
-                cells = {e["impact"]: e for e in summary if (e["preset"], e["motion"],
-                         e["controller"]) == (preset, motion, ctrl)}
+                cells = {
+                    e["impact"]: e
+                    for e in summary
+                    if (e["preset"], e["motion"], e["controller"]) == (preset, motion, ctrl)
+                }
                 if not cells:
                     continue
                 txt = []
@@ -175,20 +234,26 @@ def table8(summary: list[dict], oracle: list[dict] | None = None) -> str:
                     if imp == "none" or imp in cells:
                         e = cells.get(imp)
                         txt.append(_fmt(e))
-                        if (e and e.get("success_rate") is not None
-                                and ctrl in CONTROLLER_NAMES):
+                        if e and e.get("success_rate") is not None and ctrl in CONTROLLER_NAMES:
                             if e["success_rate"] > best.get(imp, (-1.0, ""))[0]:
                                 best[imp] = (e["success_rate"], ctrl)
                 with_imp = txt[1] if len(txt) > 1 else "-"
                 lines.append(f"{motion:10s}{ctrl:12s}{txt[0]:>26s}{with_imp:>26s}")
-            b = [_best(best.get(i))
-                 for i in ("none", next((i for i in best if i != "none"), "platform"))]
+            b = [
+                _best(best.get(i))
+                for i in ("none", next((i for i in best if i != "none"), "platform"))
+            ]
             lines.append(f"{motion:10s}{'best (max)':12s}{b[0]:>26s}{b[1]:>26s}")
-            orc = {o["impact"]: o for o in oracle or [] if (o["preset"], o["motion"])
-                   == (preset, motion)}
+            orc = {
+                o["impact"]: o
+                for o in oracle or []
+                if (o["preset"], o["motion"]) == (preset, motion)
+            }
             if orc:
-                o = [_fmt({**orc[i], "applies": True}) if i in orc else "-"
-                     for i in ("none", next((i for i in orc if i != "none"), "platform"))]
+                o = [
+                    _fmt({**orc[i], "applies": True}) if i in orc else "-"
+                    for i in ("none", next((i for i in orc if i != "none"), "platform"))
+                ]
                 lines.append(f"{motion:10s}{'oracle':12s}{o[0]:>26s}{o[1]:>26s}")
     return "\n".join(lines)
 
@@ -211,8 +276,9 @@ def _fmt(e: dict | None) -> str:
     return f"{e['successes']}/{e['episodes']} {rate:.0f}% [{100 * lo:.0f}–{100 * hi:.0f}]"
 
 
-def all_cells(controllers: list[str], motions: list[str], presets: list[str],
-              impacts: list[str | None]) -> list[Cell]:
+def all_cells(
+    controllers: list[str], motions: list[str], presets: list[str], impacts: list[str | None]
+) -> list[Cell]:
     return [Cell(c, m, p, i) for c, m, p, i in product(controllers, motions, presets, impacts)]
 
 

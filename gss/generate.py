@@ -66,8 +66,9 @@ def _run_job(job: Job) -> dict:
     return result.summary()
 
 
-def generate(jobs: list[Job], workers: int | None = None, address: str | None = None
-             ) -> Iterator[dict]:
+def generate(
+    jobs: list[Job], workers: int | None = None, address: str | None = None
+) -> Iterator[dict]:
     """Run the jobs not yet finished on a local pool; yields each new episode's summary.
 
     An episode that raises twice is yielded as {"error": …, "spec": …} (and has no marker, so

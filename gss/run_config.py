@@ -113,8 +113,10 @@ class RunConfig:
         from gss.control.controllers import applies
 
         if not applies(ep.controller, ep.motion):
-            raise ValueError(f"episode.controller: {ep.controller} does not apply to the "
-                             f"{ep.motion} motion (the foot families need a swing foot)")
+            raise ValueError(
+                f"episode.controller: {ep.controller} does not apply to the "
+                f"{ep.motion} motion (the foot families need a swing foot)"
+            )
         _check_choice("episode.impact", ep.impact, IMPACTS)
         _check_choice("run.mode", run.mode, MODES)
         _check_choice("run.bus", run.bus, BUSES)

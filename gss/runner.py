@@ -37,8 +37,11 @@ def _call(fn: Callable[[Any], dict], arg: Any) -> dict:
     try:
         return {"ok": True, "result": fn(arg)}
     except Exception as exc:  # reported by the parent, with the worker's traceback
-        return {"ok": False, "error": f"{type(exc).__name__}: {exc}",
-                "traceback": traceback.format_exc(limit=8)}
+        return {
+            "ok": False,
+            "error": f"{type(exc).__name__}: {exc}",
+            "traceback": traceback.format_exc(limit=8),
+        }
 
 
 def read_journal(path: Path | None) -> dict[str, dict]:
@@ -87,8 +90,9 @@ class _RayPool:
         try:
             import ray
         except ImportError:
-            raise ValueError("a Ray address was given but Ray is not installed: "
-                             "pip install '.[cluster]'") from None
+            raise ValueError(
+                "a Ray address was given but Ray is not installed: pip install '.[cluster]'"
+            ) from None
         self.ray = ray
         if not ray.is_initialized():
             ray.init(address=address, log_to_driver=False, configure_logging=False)

@@ -26,12 +26,13 @@ from gss.control.actions import ACTION_NAMES
 from gss.estimation.system_variables import VARIABLE_NAMES
 from robot_io.robot_model import JOINT_NAMES
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 MAGIC = b"GS"
 HEADER = struct.Struct("<2sHHHQd")
 HEADER_SIZE = HEADER.size
 _F8 = np.dtype("<f8")
 _MAX_TICK = 2**64 - 1
+NODE_PEERS = ("platform", "stabilizer", "recorder")  # the plant's peers, as sim/status numbers them
 
 
 class SchemaError(ValueError):
@@ -212,9 +213,10 @@ _TABLE: tuple[MessageSpec, ...] = (
     MessageSpec(
         6,
         "sim/status",
-        (Field("late_commands", 1), Field("ticks", 1), Field("rejected", 1)),
+        (Field("late_commands", 1), Field("ticks", 1), Field("rejected", 1), Field("lost_peer", 1)),
         finite_required=True,
-        doc="Counters a node publishes, on sim/status or sim/status/<node>.",
+        doc="Counters a node publishes, on sim/status or sim/status/<node>; lost_peer is the "
+        "1-based index in NODE_PEERS of the peer whose loss ended the plant's run (0: none).",
     ),
 )
 

@@ -21,8 +21,9 @@ def test_zmp_of_a_pure_vertical_force_is_its_point():
     f = np.array([0, 0, 100.0])
     r = np.array([0.1, 0.02, 0])
     wrench = np.concatenate([f, np.cross(r, f)])[None]
-    zmp, fn = zmp_from_wrenches(np.zeros((1, 3)), np.eye(3)[None], wrench, np.zeros(3),
-                                np.array([0, 0, 1.0]))
+    zmp, fn = zmp_from_wrenches(
+        np.zeros((1, 3)), np.eye(3)[None], wrench, np.zeros(3), np.array([0, 0, 1.0])
+    )
     np.testing.assert_allclose(zmp, [0.1, 0.02, 0], atol=1e-15)
     assert fn == 100.0
 
@@ -32,16 +33,18 @@ def test_zmp_two_feet_hand_computed():
     # ZMP y = (200·0.1 − 100·0.1)/300 = 0.0333…
     origins = np.array([[0, 0.1, 0], [0, -0.1, 0]])
     wrenches = np.array([[0, 0, 200.0, 0, 0, 0], [0, 0, 100.0, 0, 0, 0]])
-    zmp, fn = zmp_from_wrenches(origins, np.tile(np.eye(3), (2, 1, 1)), wrenches, np.zeros(3),
-                                np.array([0, 0, 1.0]))
+    zmp, fn = zmp_from_wrenches(
+        origins, np.tile(np.eye(3), (2, 1, 1)), wrenches, np.zeros(3), np.array([0, 0, 1.0])
+    )
     np.testing.assert_allclose(zmp, [0, 1 / 30, 0], atol=1e-15)
     np.testing.assert_allclose(zmp_from_points(origins, np.array([200.0, 100.0])), zmp)
     assert fn == 300.0
 
 
 def test_zmp_without_contact_is_nan():
-    zmp, fn = zmp_from_wrenches(np.zeros((1, 3)), np.eye(3)[None], np.zeros((1, 6)), np.zeros(3),
-                                np.array([0, 0, 1.0]))
+    zmp, fn = zmp_from_wrenches(
+        np.zeros((1, 3)), np.eye(3)[None], np.zeros((1, 6)), np.zeros(3), np.array([0, 0, 1.0])
+    )
     assert np.all(np.isnan(zmp)) and fn == 0
 
 
@@ -67,7 +70,6 @@ def test_kabsch_matches_scipy_align_vectors():
 
 
 def test_flip_angles_are_321_roll_and_pitch():
-    nominal = np.array([[0.09, 0.045, 0], [0.09, -0.045, 0], [-0.09, -0.045, 0],
-                        [-0.09, 0.045, 0]])
+    nominal = np.array([[0.09, 0.045, 0], [0.09, -0.045, 0], [-0.09, -0.045, 0], [-0.09, 0.045, 0]])
     r = euler321_matrix(np.array([0.2, -0.1, 0.3]))
     np.testing.assert_allclose(flip_angles(nominal @ r.T, nominal), [0.2, -0.1], atol=1e-12)

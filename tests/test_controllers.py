@@ -35,13 +35,25 @@ def test_limit_compensation_eq2_hand_computed():
 
 def _state(**kw) -> TaskState:
     base = dict(
-        B=np.zeros((N_ACTIONS, 12)), offset=np.zeros(N_ACTIONS),
-        torso_pos=np.array([0.0, 0.0, 0.5]), torso_rot=np.eye(3), torso_vel=Z6.copy(),
-        swing_pos=np.array([0.0, -0.125, 0.0]), swing_rot=np.eye(3), swing_vel=Z6.copy(),
-        com=np.array([0.01, 0.0, 0.45]), com_vel_rel=Z3.copy(), com_vel=np.array([0.1, 0, 0]),
-        com_acc_induced=Z3.copy(), ang_momentum=np.array([0.0, 0.2, 0.0]),
-        ang_momentum_rate_induced=Z3.copy(), zmp_static=np.zeros(2),
-        com_ground=np.array([0.01, 0.0]), gravity_normal=9.81, mass=30.0, double_stance=True,
+        B=np.zeros((N_ACTIONS, 12)),
+        offset=np.zeros(N_ACTIONS),
+        torso_pos=np.array([0.0, 0.0, 0.5]),
+        torso_rot=np.eye(3),
+        torso_vel=Z6.copy(),
+        swing_pos=np.array([0.0, -0.125, 0.0]),
+        swing_rot=np.eye(3),
+        swing_vel=Z6.copy(),
+        com=np.array([0.01, 0.0, 0.45]),
+        com_vel_rel=Z3.copy(),
+        com_vel=np.array([0.1, 0, 0]),
+        com_acc_induced=Z3.copy(),
+        ang_momentum=np.array([0.0, 0.2, 0.0]),
+        ang_momentum_rate_induced=Z3.copy(),
+        zmp_static=np.zeros(2),
+        com_ground=np.array([0.01, 0.0]),
+        gravity_normal=9.81,
+        mass=30.0,
+        double_stance=True,
     )
     base.update(kw)
     return TaskState(**base)
@@ -49,13 +61,25 @@ def _state(**kw) -> TaskState:
 
 def _target() -> Target:
     return Target(
-        stance=("L", "R"), ref_sole_pos=np.array([0.0, 0.0625, 0.0]), ref_sole_rot=np.eye(3),
-        torso_pos=np.array([0.0, 0.0, 0.52]), torso_rot=np.eye(3),
-        torso_vel=np.array([0.0, 0, 0, 0, 0, 0.1]), torso_acc=Z6.copy(),
-        swing_pos=np.array([0.0, -0.125, 0.0]), swing_rot=np.eye(3), swing_vel=Z6.copy(),
-        swing_acc=Z6.copy(), support_centre=np.zeros(3), theta=np.zeros(12),
-        com_ref=np.array([0.0, 0.0, 0.45]), com_vel_ref=Z3.copy(), com_acc_ref=Z3.copy(),
-        zmp_ref=np.zeros(2), ang_momentum_ref=Z3.copy(), ang_momentum_rate_ref=Z3.copy(),
+        stance=("L", "R"),
+        ref_sole_pos=np.array([0.0, 0.0625, 0.0]),
+        ref_sole_rot=np.eye(3),
+        torso_pos=np.array([0.0, 0.0, 0.52]),
+        torso_rot=np.eye(3),
+        torso_vel=np.array([0.0, 0, 0, 0, 0, 0.1]),
+        torso_acc=Z6.copy(),
+        swing_pos=np.array([0.0, -0.125, 0.0]),
+        swing_rot=np.eye(3),
+        swing_vel=Z6.copy(),
+        swing_acc=Z6.copy(),
+        support_centre=np.zeros(3),
+        theta=np.zeros(12),
+        com_ref=np.array([0.0, 0.0, 0.45]),
+        com_vel_ref=Z3.copy(),
+        com_acc_ref=Z3.copy(),
+        zmp_ref=np.zeros(2),
+        ang_momentum_ref=Z3.copy(),
+        ang_momentum_rate_ref=Z3.copy(),
     )
 
 
@@ -63,8 +87,17 @@ def test_adjustment_formulas_hand_computed():
     g = gains(2)
     limits = JointLimits(-np.ones(12), np.ones(12), 3 * np.ones(12), 30 * np.ones(12))
     st = _state()
-    q = adjustments(st, _target(), PlatformKinematics.at_rest(9.81), g, limits,
-                    np.zeros(12), np.zeros(12), np.zeros(12), com_height=0.45)
+    q = adjustments(
+        st,
+        _target(),
+        PlatformKinematics.at_rest(9.81),
+        g,
+        limits,
+        np.zeros(12),
+        np.zeros(12),
+        np.zeros(12),
+        com_height=0.45,
+    )
     # Eq. 3: Kp (0.52 − 0.5) = 100·0.02 = 2 on z; Kd·0.1 = 2 on the yaw rate.
     np.testing.assert_allclose(q[TORSO], [0, 0, 2.0, 0, 0, 2.0], atol=1e-12)
     np.testing.assert_allclose(q[SWING], 0.0, atol=1e-12)
@@ -87,8 +120,17 @@ def test_energy_attenuation_does_negative_work():
         for _ in range(20):
             v, ang = rng.normal(size=3), rng.normal(size=3)
             st = _state(com_vel=v, ang_momentum=ang)
-            q = adjustments(st, _target(), PlatformKinematics.at_rest(9.81), gains(level),
-                            limits, np.zeros(12), np.zeros(12), np.zeros(12), 0.45)
+            q = adjustments(
+                st,
+                _target(),
+                PlatformKinematics.at_rest(9.81),
+                gains(level),
+                limits,
+                np.zeros(12),
+                np.zeros(12),
+                np.zeros(12),
+                0.45,
+            )
             assert q[FORCE] @ v < 0 and q[MOMENT] @ ang < 0
 
 
@@ -103,8 +145,9 @@ def test_energy_attenuation_controller_drains_kinetic_energy():
     energy = []
     for _ in range(100):
         ctrl.command(Z6, Z6, Z6)
-        st = model.update(ctrl.theta, ctrl.dtheta, ("L", "R"), sole,
-                          PlatformKinematics.at_rest(9.81))
+        st = model.update(
+            ctrl.theta, ctrl.dtheta, ("L", "R"), sole, PlatformKinematics.at_rest(9.81)
+        )
         energy.append(0.5 * st.mass * st.com_vel @ st.com_vel)
     energy = np.array(energy)
     # c̈ = −K51 v: the energy falls as exp(−2 K51 t) = exp(−1.43) over the 95 ticks: ≈ 0.24.
@@ -175,8 +218,11 @@ KNOWN_FAILING = {("FC", "stepping"), ("FE", "stepping")}
 def _static_episode(name: str, motion: str, seconds: float = 20.0):
     from gss.episode import EpisodeSpec, run_episode
 
-    return run_episode(EpisodeSpec("static", seed=0, duration=seconds, controller=name,
-                                   motion=motion, estimate=False))
+    return run_episode(
+        EpisodeSpec(
+            "static", seed=0, duration=seconds, controller=name, motion=motion, estimate=False
+        )
+    )
 
 
 @pytest.mark.parametrize("motion", ["single", "stepping"])

@@ -34,21 +34,38 @@ def _streams(result) -> dict:
     return load_recording(result.recording)
 
 
-def _one_process_sensors(seed: int, duration: float, impact: str, controller: str,
-                         motion: str = "double") -> np.ndarray:
+def _one_process_sensors(
+    seed: int, duration: float, impact: str, controller: str, motion: str = "double"
+) -> np.ndarray:
     """The same episode through gss.episode's one-process runner: no bus, no nodes."""
-    res = run_episode(EpisodeSpec("table9-row1", seed, duration, impact, controller=controller,
-                                  motion=motion, estimate=False))
+    res = run_episode(
+        EpisodeSpec(
+            "table9-row1",
+            seed,
+            duration,
+            impact,
+            controller=controller,
+            motion=motion,
+            estimate=False,
+        )
+    )
     sig = res.signals
-    return np.concatenate([sig["joint_pos"], sig["gyro"], sig["accel"],
-                           sig["ft"].reshape(len(sig["ft"]), 12)], axis=1)
+    return np.concatenate(
+        [sig["joint_pos"], sig["gyro"], sig["accel"], sig["ft"].reshape(len(sig["ft"]), 12)], axis=1
+    )
 
 
 @pytest.mark.parametrize("controller, motion", [("fixed", "double"), ("TB2", "stepping")])
 def test_same_physics_as_the_one_process_runner(tmp_path, controller, motion):
     """The four nodes reproduce gss.episode's one-process episode bit for bit."""
-    cfg = _cfg(tmp_path, episode__seed=5, episode__impact="push", episode__duration=1.5,
-               episode__controller=controller, episode__motion=motion)
+    cfg = _cfg(
+        tmp_path,
+        episode__seed=5,
+        episode__impact="push",
+        episode__duration=1.5,
+        episode__controller=controller,
+        episode__motion=motion,
+    )
     result = launch(cfg)
     assert result.exit_code == 0 and result.summary["success"] is True
     sensors = _streams(result)[SENSORS.key]
@@ -72,8 +89,9 @@ def test_recording_has_every_tick_with_schema_columns(tmp_path):
         assert np.array_equal(stream.ticks, ticks), spec.key
         assert np.array_equal(stream.sim_time, ticks * 0.005)
         assert stream.data.shape == (ticks.size, spec.size)
-    np.testing.assert_allclose(rec[COMMAND.key].field("joint_pos")[0], FixedPosture().posture,
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        rec[COMMAND.key].field("joint_pos")[0], FixedPosture().posture, atol=1e-12
+    )
     summary = json.loads(result.recording.with_suffix(".json").read_text())
     assert summary["ticks"] == n and summary["success"] is True and summary["aborted"] is None
     assert summary["seed"] == 2 and summary["controller"] == "fixed"
@@ -268,11 +286,13 @@ def test_controller_registry():
         r = plant.reset(np.random.default_rng(0))
         data = np.concatenate([r.joint_pos, r.gyro, r.accel, r.ft[0], r.ft[1]])
         sensors = decode(encode(SENSORS, 0, 0.0, data))
-        np.testing.assert_allclose(fixed.command(sensors, msg)[0], plant.nominal_posture,
-                                   atol=1e-12)
+        np.testing.assert_allclose(
+            fixed.command(sensors, msg)[0], plant.nominal_posture, atol=1e-12
+        )
         assert np.all(np.isfinite(fixed.record))  # the transition data of the tick
-    assert isinstance(make_controller("TB2", "stepping", seed=1, duration=2.0),
-                      ModelBasedController)
+    assert isinstance(
+        make_controller("TB2", "stepping", seed=1, duration=2.0), ModelBasedController
+    )
 
 
 def test_in_process_same_seed_twice_is_identical(tmp_path):

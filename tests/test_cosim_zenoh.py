@@ -324,8 +324,9 @@ def test_a_frozen_node_aborts_the_lock_step_and_is_killed(launcher):
 @pytest.mark.skipif(not default_model_path().exists(), reason="no embedded model")
 def test_learned_stabilizer_runs_20s_over_zenoh(launcher):
     """The embedded model in the stabilizer process, 4000 lock-step ticks, actions recorded."""
-    run = launcher("--controller", "gss", "--seed", "3", "--duration", "20",
-                   "--preset", "table9-row1")
+    run = launcher(
+        "--controller", "gss", "--seed", "3", "--duration", "20", "--preset", "table9-row1"
+    )
     assert run.wait(timeout=300) == 0, run.stderr
     summary = run.summary()
     assert summary["success"] is True and summary["ticks"] == 4000

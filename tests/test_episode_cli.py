@@ -29,9 +29,23 @@ def test_same_seed_same_episode_other_seed_differs():
 def test_gss_run_writes_result_and_prints_summary(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.run(
-        [sys.executable, "-m", "gss.cli", "run", "--seed", "2", "--duration", "1.0",
-         "--preset", "table9-row1", "--out", str(out)],
-        capture_output=True, text=True, timeout=120,
+        [
+            sys.executable,
+            "-m",
+            "gss.cli",
+            "run",
+            "--seed",
+            "2",
+            "--duration",
+            "1.0",
+            "--preset",
+            "table9-row1",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert proc.returncode == 0, proc.stderr
     assert "result   stood" in proc.stdout

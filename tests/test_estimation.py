@@ -58,29 +58,68 @@ def _rms(err: np.ndarray, axis: int = 0) -> np.ndarray:
 def _run(plant, est, pose, vel, acc, push=None, stop_flip_deg=None, seed=0) -> dict:
     """Step the plant holding the nominal posture; record x, estimator state and truth."""
     kin = RobotKinematics(plant.params)  # own pinocchio data for the truth momentum
-    rec = {k: [] for k in ("x", "att", "rate", "weight", "cost", "reading", "base_pos",
-                           "base_quat", "ang_vel", "joint_pos", "com", "com_vel", "zmp", "flip",
-                           "sole_pos", "sole_rot", "hg")}
+    rec = {
+        k: []
+        for k in (
+            "x",
+            "att",
+            "rate",
+            "weight",
+            "cost",
+            "reading",
+            "base_pos",
+            "base_quat",
+            "ang_vel",
+            "joint_pos",
+            "com",
+            "com_vel",
+            "zmp",
+            "flip",
+            "sole_pos",
+            "sole_rot",
+            "hg",
+        )
+    }
     reading = plant.reset(seed, platform_pose=pose[0])
     for k in range(len(pose)):
         if k > 0:
-            reading = plant.step(plant.nominal_posture, None, pose[k], vel[k], acc[k],
-                                 None if push is None else push[k - 1])
+            reading = plant.step(
+                plant.nominal_posture,
+                None,
+                pose[k],
+                vel[k],
+                acc[k],
+                None if push is None else push[k - 1],
+            )
         t0, c0 = time.perf_counter(), time.thread_time()
-        x = est.update(reading, pose[k], vel[k], acc[k]) if k else est.reset(
-            (pose[0], vel[0], acc[0]), ("L", "R"), reading=reading)
+        x = (
+            est.update(reading, pose[k], vel[k], acc[k])
+            if k
+            else est.reset((pose[0], vel[0], acc[0]), ("L", "R"), reading=reading)
+        )
         rec["cost"].append((time.perf_counter() - t0, time.thread_time() - c0))
         t = plant.truth
         q = kin.configuration(t.base_pos, t.base_quat, t.joint_pos)
         v = kin.velocity(t.base_quat, t.base_lin_vel, t.base_ang_vel, t.joint_vel)
         pin.computeCentroidalMomentum(kin.model, kin.data, q, v)
-        for key, val in (("x", x), ("att", est.torso_rotation.copy()), ("rate", est.torso_rate),
-                         ("weight", est.kinematic_weight), ("reading", reading),
-                         ("base_pos", t.base_pos), ("base_quat", t.base_quat),
-                         ("ang_vel", t.base_ang_vel), ("joint_pos", t.joint_pos),
-                         ("com", t.com), ("com_vel", t.com_vel), ("zmp", t.zmp),
-                         ("flip", t.flip), ("sole_pos", t.sole_pos), ("sole_rot", t.sole_rot),
-                         ("hg", kin.data.hg.angular.copy())):
+        for key, val in (
+            ("x", x),
+            ("att", est.torso_rotation.copy()),
+            ("rate", est.torso_rate),
+            ("weight", est.kinematic_weight),
+            ("reading", reading),
+            ("base_pos", t.base_pos),
+            ("base_quat", t.base_quat),
+            ("ang_vel", t.base_ang_vel),
+            ("joint_pos", t.joint_pos),
+            ("com", t.com),
+            ("com_vel", t.com_vel),
+            ("zmp", t.zmp),
+            ("flip", t.flip),
+            ("sole_pos", t.sole_pos),
+            ("sole_rot", t.sole_rot),
+            ("hg", kin.data.hg.angular.copy()),
+        ):
             rec[key].append(val)
         if t.failed or (stop_flip_deg and np.degrees(np.abs(t.flip).max()) > stop_flip_deg):
             break
@@ -172,10 +211,15 @@ def test_com_zmp_and_torso_against_truth_in_platform_frame(perturbed):
     com_vel = _rms(x[:, GROUPS["dcom"]] - t["com_vel"])
     zmp = _rms(x[:, GROUPS["zmp"]] - t["zmp"])
     torso = _rms(x[:, GROUPS["torso"]][:, :3] - t["torso"])
-    att = _rms(_angle_err_deg(r["att"], np.einsum(
-        "kij,kjl->kil", euler321_matrix(r["pose"][:, 3:]), t["torso_rot"])))
-    print(f"\nplatform frame rms: CoM {com * 1e3} mm, CoM vel {com_vel * 100} cm/s, "
-          f"ZMP {zmp * 1e3} mm, torso {torso * 1e3} mm, attitude {att:.3f} deg")
+    att = _rms(
+        _angle_err_deg(
+            r["att"], np.einsum("kij,kjl->kil", euler321_matrix(r["pose"][:, 3:]), t["torso_rot"])
+        )
+    )
+    print(
+        f"\nplatform frame rms: CoM {com * 1e3} mm, CoM vel {com_vel * 100} cm/s, "
+        f"ZMP {zmp * 1e3} mm, torso {torso * 1e3} mm, attitude {att:.3f} deg"
+    )
     assert np.all(com < 5e-3), com  # measured 1.4 / 0.4 / 0.3 mm
     assert np.all(com_vel < 0.03), com_vel  # measured 1.9 / 0.4 / 0.4 cm/s
     assert np.all(zmp < 2e-3), zmp  # measured 0.2 / 0.3 mm
@@ -193,8 +237,10 @@ def test_flat_foot_rows_against_truth_in_the_sole_carried_support_frame(perturbe
     torso_ang = np.degrees(_rms(x[:, GROUPS["torso"]][:, 3:] - _euler(t["torso_rot"])))
     force = _rms(x[:, GROUPS["force"]] - t["force"])
     moment = _rms(x[:, GROUPS["moment"]] - t["moment"])
-    print(f"\nsole frame rms: CoM {com * 1e3} mm, CoM vel {com_vel * 100} cm/s, ZMP {zmp * 1e3} "
-          f"mm, torso {torso * 1e3} mm / {torso_ang} deg, F {force} N, M {moment} N m")
+    print(
+        f"\nsole frame rms: CoM {com * 1e3} mm, CoM vel {com_vel * 100} cm/s, ZMP {zmp * 1e3} "
+        f"mm, torso {torso * 1e3} mm / {torso_ang} deg, F {force} N, M {moment} N m"
+    )
     assert np.all(com < 1e-3), com  # measured 0.12 / 0.06 / 0.03 mm
     assert np.all(com_vel < 0.01), com_vel  # measured 0.45 / 0.41 / 0.05 cm/s
     assert np.all(zmp < 1e-3), zmp  # measured 0.16 / 0.23 mm
@@ -229,8 +275,10 @@ def test_joint_swing_foot_and_platform_rows(perturbed):
     rb = Rotation.from_quat(r["base_quat"]).as_matrix()
     foot = np.einsum("kji,kj->ki", rb, r["sole_pos"][:, 1] - r["base_pos"])
     foot_rot = np.einsum("kji,kjl->kil", rb, r["sole_rot"][:, 1])
-    foot_err = (_rms(x[:, GROUPS["foot"]][:, :3] - foot),
-                np.degrees(_rms(x[:, GROUPS["foot"]][:, 3:] - _euler(foot_rot))))
+    foot_err = (
+        _rms(x[:, GROUPS["foot"]][:, :3] - foot),
+        np.degrees(_rms(x[:, GROUPS["foot"]][:, 3:] - _euler(foot_rot))),
+    )
     print(f"swing foot rms: {foot_err[0] * 1e3} mm, {foot_err[1]} deg")
     assert np.all(foot_err[0] < 2e-4) and np.all(foot_err[1] < 0.05)
     # The platform rows are the platform's published state, unchanged.
@@ -243,8 +291,10 @@ def test_joint_swing_foot_and_platform_rows(perturbed):
 def test_per_tick_cost_is_measured(perturbed):
     """Budget: well under 0.3 ms (a benchmark figure, so only a loose regression bound here)."""
     wall, cpu = (np.array(perturbed["cost"][SKIP:]) * 1e6).T
-    print(f"\nestimator update: wall median {np.median(wall):.0f} µs (p90 "
-          f"{np.percentile(wall, 90):.0f}), CPU median {np.median(cpu):.0f} µs")
+    print(
+        f"\nestimator update: wall median {np.median(wall):.0f} µs (p90 "
+        f"{np.percentile(wall, 90):.0f}), CPU median {np.median(cpu):.0f} µs"
+    )
     assert np.median(cpu) < 1000.0  # measured 210–250 µs CPU here, ~120 µs without pybullet
 
 
@@ -266,8 +316,10 @@ def test_flip_is_tracked_while_the_stiff_robot_tips(axis):
     assert np.abs(true_flip).max() > 20.0, "the foot did not tip: the test proves nothing"
     err = est_flip - true_flip
     att = _angle_err_deg(r["att"], Rotation.from_quat(r["base_quat"]).as_matrix())
-    print(f"\nflip error up to 20°: rms {_rms(err)}, max {np.abs(err).max(axis=0)} deg; "
-          f"attitude max {att.max():.3f} deg")
+    print(
+        f"\nflip error up to 20°: rms {_rms(err)}, max {np.abs(err).max(axis=0)} deg; "
+        f"attitude max {att.max():.3f} deg"
+    )
     assert np.abs(err).max() < 2.0  # measured ≤ 0.15°
     assert att.max() < 0.5  # the gyro carries the attitude while the flat-foot model is wrong
     assert r["weight"][-1] == 0.0  # the kinematic attitude is switched off during the flip
@@ -282,8 +334,9 @@ def test_non_finite_sensor_and_platform_values_keep_the_last_good_estimate():
     xs_clean, xs_dirty = [], []
     for k, rd in enumerate(readings):
         pose = Z6.copy()
-        bad = SensorReading(rd.tick, rd.sim_time, rd.joint_pos.copy(), rd.gyro.copy(),
-                            rd.accel.copy(), rd.ft.copy())
+        bad = SensorReading(
+            rd.tick, rd.sim_time, rd.joint_pos.copy(), rd.gyro.copy(), rd.accel.copy(), rd.ft.copy()
+        )
         if 40 <= k < 45:
             bad.gyro[1] = np.nan
         if k == 50:
@@ -310,10 +363,16 @@ def test_input_layouts_and_stance_change(perturbed):
         s = SENSORS.slices
         flat[s["joint_pos"]], flat[s["gyro"]], flat[s["accel"]] = rd.joint_pos, rd.gyro, rd.accel
         flat[s["ft_left"]], flat[s["ft_right"]] = rd.ft
-        mapping = {"joint_pos": rd.joint_pos, "gyro": rd.gyro, "ft_left": rd.ft[0],
-                   "ft_right": rd.ft[1]}
-        xs = [e.update(inp, pose[k], vel[k], acc[k]) for e, inp in zip(ests, (rd, mapping, flat),
-                                                                          strict=True)]
+        mapping = {
+            "joint_pos": rd.joint_pos,
+            "gyro": rd.gyro,
+            "ft_left": rd.ft[0],
+            "ft_right": rd.ft[1],
+        }
+        xs = [
+            e.update(inp, pose[k], vel[k], acc[k])
+            for e, inp in zip(ests, (rd, mapping, flat), strict=True)
+        ]
         np.testing.assert_allclose(xs[1], xs[0], atol=1e-12)
         np.testing.assert_allclose(xs[2], xs[0], atol=1e-12)
     # Single stance on the left foot: Σ_S moves to the left sole centre (half the hip width
@@ -415,8 +474,10 @@ def test_lipm_filter_recovers_velocity_on_a_synthetic_pendulum():
     err = _rms(np.array(vel) - vs[1:])
     naive = _rms(np.gradient(c_meas, DT)[1:] - vs[1:])
     pos_err = _rms(np.array(pos) - cs[1:])
-    print(f"\nLIPM velocity rms {err * 100:.2f} cm/s (differentiated c_kin {naive * 100:.2f}), "
-          f"position {pos_err * 1e3:.2f} mm")
+    print(
+        f"\nLIPM velocity rms {err * 100:.2f} cm/s (differentiated c_kin {naive * 100:.2f}), "
+        f"position {pos_err * 1e3:.2f} mm"
+    )
     assert err < 0.01 and err < naive / 10  # measured 0.29 cm/s vs 14 cm/s
     assert pos_err < 1e-3  # below the 1 mm measurement noise
 

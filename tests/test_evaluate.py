@@ -27,9 +27,26 @@ def test_expand_checks_names():
 
 def test_evaluate_writes_summary_csv_and_marks_cells_that_do_not_apply(tmp_path, capsys):
     out = tmp_path / "ev"
-    rc = main(["evaluate", "--controller", "fixed,TB2,FB1", "--motion", "double",
-               "--preset", "table9-row4", "--episodes", "2", "--duration", "4",
-               "--workers", "2", "--no-noise", "--out", str(out)])
+    rc = main(
+        [
+            "evaluate",
+            "--controller",
+            "fixed,TB2,FB1",
+            "--motion",
+            "double",
+            "--preset",
+            "table9-row4",
+            "--episodes",
+            "2",
+            "--duration",
+            "4",
+            "--workers",
+            "2",
+            "--no-noise",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     printed = capsys.readouterr().out
     assert "best (max)" in printed and "n/a" in printed
@@ -58,11 +75,24 @@ def test_oracle_counts_seeds_some_controller_survived():
     from gss.evaluate import oracle_cells
 
     def row(ctrl, seed, ok):
-        return {"controller": ctrl, "motion": "double", "preset": "p", "impact": "none",
-                "seed": seed, "success": ok}
+        return {
+            "controller": ctrl,
+            "motion": "double",
+            "preset": "p",
+            "impact": "none",
+            "seed": seed,
+            "success": ok,
+        }
 
-    rows = [row("TC1", 1, True), row("TB2", 1, False), row("TC1", 2, False), row("TB2", 2, True),
-            row("TC1", 3, False), row("TB2", 3, False), row("gss", 3, True)]
+    rows = [
+        row("TC1", 1, True),
+        row("TB2", 1, False),
+        row("TC1", 2, False),
+        row("TB2", 2, True),
+        row("TC1", 3, False),
+        row("TB2", 3, False),
+        row("gss", 3, True),
+    ]
     (o,) = oracle_cells(rows)
     assert (o["episodes"], o["successes"], o["controllers"]) == (3, 2, 2)  # gss is not counted
     assert o["ci95"][0] < 2 / 3 < o["ci95"][1]

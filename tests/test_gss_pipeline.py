@@ -42,13 +42,17 @@ def model(data_dir):
 def test_transitions_pair_ticks_within_episodes():
     sig = {
         "x": np.arange(5 * 113, dtype=float).reshape(5, 113),
-        "active": np.ones((5, 35)), "level": np.full((5, 35), 2), "ddtheta": np.zeros((5, 12)),
-        "q": np.zeros((5, 35)), "stance": np.zeros(5), "reward": np.array([1, .9, .8, .7, -100]),
+        "active": np.ones((5, 35)),
+        "level": np.full((5, 35), 2),
+        "ddtheta": np.zeros((5, 12)),
+        "q": np.zeros((5, 35)),
+        "stance": np.zeros(5),
+        "reward": np.array([1, 0.9, 0.8, 0.7, -100]),
         "failed": np.array([0, 0, 0, 0, 1], dtype=bool),
     }
     rows = episode_rows(sig)
     assert len(rows["reward"]) == 4  # 4 pairs, the last one into the failure
-    np.testing.assert_array_equal(rows["reward"], [.9, .8, .7, -100])
+    np.testing.assert_array_equal(rows["reward"], [0.9, 0.8, 0.7, -100])
     assert rows["terminal"].tolist() == [False] * 3 + [True]
     np.testing.assert_array_equal(rows["x_next"][0], sig["x"][1])
     ok = dict(sig, failed=np.zeros(5, dtype=bool), reward=np.ones(5))
@@ -129,8 +133,23 @@ def test_stabilizer_selects_and_logs_actions(model, tmp_path):
 
 def test_train_cli_and_gss_controller_name(data_dir, tmp_path, capsys):
     out = tmp_path / "model.npz"
-    assert main(["train", str(data_dir), "--out", str(out), "--features", "3",
-                 "--width", "1.0", "--threshold", "0.1"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                str(data_dir),
+                "--out",
+                str(out),
+                "--features",
+                "3",
+                "--width",
+                "1.0",
+                "--threshold",
+                "0.1",
+            ]
+        )
+        == 0
+    )
     text = capsys.readouterr().out
     assert "transitions from 6 episodes" in text and "wrote" in text
     meta = GssModel.load(out).meta
@@ -175,5 +194,6 @@ def test_values_favouring_one_controller_reproduce_it(model, tmp_path, monkeypat
     upto = swaps[0] if len(swaps) else b.ticks
     assert upto > 100
     np.testing.assert_array_equal(a.signals["active"][:upto], b.signals["active"][:upto])
-    np.testing.assert_allclose(a.signals["command_pos"][:upto], b.signals["command_pos"][:upto],
-                               atol=1e-9)
+    np.testing.assert_allclose(
+        a.signals["command_pos"][:upto], b.signals["command_pos"][:upto], atol=1e-9
+    )

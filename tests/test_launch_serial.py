@@ -19,7 +19,9 @@ GSS = [sys.executable, "-m", "gss.cli"]
 def _start_emulator(seed: int) -> tuple[subprocess.Popen, str]:
     proc = subprocess.Popen(
         [*GSS, "emulate", "--seed", str(seed), "--watchdog-ms", "1000", "--platform"],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
     )
     deadline = time.monotonic() + 60
     lines = []
@@ -36,8 +38,22 @@ def _start_emulator(seed: int) -> tuple[subprocess.Popen, str]:
 
 
 def _launch(out: Path, *extra: str) -> dict:
-    args = [*GSS, "launch", "--controller", "fixed", "--preset", "table9-row3", "--seed", "1",
-            "--duration", "5", "--no-progress", "--out", str(out), *extra]
+    args = [
+        *GSS,
+        "launch",
+        "--controller",
+        "fixed",
+        "--preset",
+        "table9-row3",
+        "--seed",
+        "1",
+        "--duration",
+        "5",
+        "--no-progress",
+        "--out",
+        str(out),
+        *extra,
+    ]
     proc = subprocess.run(args, capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     rec = next(out.glob("episode_*.rrd"))
@@ -77,8 +93,17 @@ def test_serial_episode_ends_with_the_pybullet_verdict(tmp_path, emulator):
 
 
 def test_unplugged_port_ends_the_run_with_a_clear_message(tmp_path):
-    args = [*GSS, "launch", "--plant", "serial:/dev/does-not-exist", "--duration", "1",
-            "--no-progress", "--out", str(tmp_path / "gone")]
+    args = [
+        *GSS,
+        "launch",
+        "--plant",
+        "serial:/dev/does-not-exist",
+        "--duration",
+        "1",
+        "--no-progress",
+        "--out",
+        str(tmp_path / "gone"),
+    ]
     proc = subprocess.run(args, capture_output=True, text=True, timeout=120)
     assert proc.returncode != 0
     assert "/dev/does-not-exist" in proc.stdout + proc.stderr

@@ -54,8 +54,11 @@ def test_local_pool_and_ray_give_the_same_episode_results(tmp_path, monkeypatch)
     from gss.episode import EpisodeSpec
     from gss.evaluate import _run_one
 
-    specs = [EpisodeSpec("table9-row3", 40 + i, 0.6, "platform", controller=c)
-             for i in range(2) for c in ("TB2", "fixed")]
+    specs = [
+        EpisodeSpec("table9-row3", 40 + i, 0.6, "platform", controller=c)
+        for i in range(2)
+        for c in ("TB2", "fixed")
+    ]
     tasks = [Task(f"{s.controller}-{s.seed}", s) for s in specs]
 
     def strip(recs):
@@ -63,8 +66,13 @@ def test_local_pool_and_ray_give_the_same_episode_results(tmp_path, monkeypatch)
 
     local = strip(run_tasks(tasks, _run_one, workers=2))
     monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "0")
-    ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1",
-             log_to_driver=False, configure_logging=False)
+    ray.init(
+        num_cpus=2,
+        include_dashboard=False,
+        _node_ip_address="127.0.0.1",
+        log_to_driver=False,
+        configure_logging=False,
+    )
     try:
         on_ray = strip(run_tasks(tasks, _run_one, address="local"))
     finally:

@@ -266,8 +266,10 @@ def test_fuzzed_sequences_only_move_forward():
     t = SeqTracker(c)
     last = None
     for _ in range(5000):
-        seq = int(rng.integers(0, 65536)) if rng.random() < 0.1 else (last or 0) + int(
-            rng.integers(-3, 4)
+        seq = (
+            int(rng.integers(0, 65536))
+            if rng.random() < 0.1
+            else (last or 0) + int(rng.integers(-3, 4))
         )
         seq %= 65536
         if t.accept(seq):

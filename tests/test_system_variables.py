@@ -40,7 +40,10 @@ def test_groups_tile_the_vector_without_gaps():
             assert sv.VARIABLE_NAMES[i].split(".")[0] == name
     assert stops == 113
     assert [sv.GROUPS[g].stop - sv.GROUPS[g].start for g in ("theta", "torso", "com", "flip")] == [
-        12, 6, 3, 2,
+        12,
+        6,
+        3,
+        2,
     ]
 
 

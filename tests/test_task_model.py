@@ -55,9 +55,9 @@ def test_kinematic_rows_match_finite_differences(kin, stance):
             jp = joints.copy()
             jp[k] += H
             sp = tm.update(jp, np.zeros(12), stance, ref_sole, PlatformKinematics.at_rest(9.81))
-            fd_torso = np.concatenate([
-                (sp.torso_pos - st.torso_pos) / H, pin.log3(sp.torso_rot @ st.torso_rot.T) / H
-            ])
+            fd_torso = np.concatenate(
+                [(sp.torso_pos - st.torso_pos) / H, pin.log3(sp.torso_rot @ st.torso_rot.T) / H]
+            )
             fd_swing_rot = pin.log3(sp.swing_rot @ st.swing_rot.T) / H
             if len(stance) == 1:  # torso axes: rotation of the relative pose seen from the torso
                 fd_swing_rot = pin.log3(st.swing_rot.T @ sp.swing_rot) / H
@@ -66,8 +66,12 @@ def test_kinematic_rows_match_finite_differences(kin, stance):
                 fd_swing_rot = st.swing_rot @ pin.log3(st.swing_rot.T @ sp.swing_rot) / H
             fd_swing = np.concatenate([(sp.swing_pos - st.swing_pos) / H, fd_swing_rot])
             fd_com = (sp.com - st.com) / H
-            for rows, fd in ((TORSO, fd_torso), (SWING, fd_swing), (COM, fd_com),
-                             (FORCE, kin.total_mass * fd_com)):
+            for rows, fd in (
+                (TORSO, fd_torso),
+                (SWING, fd_swing),
+                (COM, fd_com),
+                (FORCE, kin.total_mass * fd_com),
+            ):
                 b = st.B[rows, k]
                 scale = max(np.linalg.norm(b), 1e-3)
                 assert np.linalg.norm(b - fd) / scale < 1e-5, (rows, k, b, fd)
@@ -80,8 +84,7 @@ def test_angular_momentum_rows_match_pinocchio(kin):
     ref_sole = pin.SE3(np.eye(3), np.array([0.03, 0.0625, 0.0]))
     for _ in range(3):
         joints = _random_joints(kin, rng)
-        st = tm.update(joints, np.zeros(12), ("L", "R"), ref_sole,
-                       PlatformKinematics.at_rest(9.81))
+        st = tm.update(joints, np.zeros(12), ("L", "R"), ref_sole, PlatformKinematics.at_rest(9.81))
         q, _, _ = _placed(kin, tm, joints, ref_sole)
         data = kin.model.createData()
         for k in range(12):
@@ -101,8 +104,7 @@ def test_zmp_rows_match_numeric_linearisation(kin):
     data = kin.model.createData()
     for _ in range(3):
         joints = _random_joints(kin, rng)
-        st = tm.update(joints, np.zeros(12), ("L", "R"), ref_sole,
-                       PlatformKinematics.at_rest(9.81))
+        st = tm.update(joints, np.zeros(12), ("L", "R"), ref_sole, PlatformKinematics.at_rest(9.81))
         q, _, base = _placed(kin, tm, joints, ref_sole)
 
         def zmp(a: np.ndarray, q=q, base=base) -> np.ndarray:

@@ -12,8 +12,9 @@ from gss.learning.model import GssModel
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("check-mapping", help="cosine of learned vs analytic mapping rows")
-    p.add_argument("model", type=Path, nargs="?", default=None, help="model file (default: "
-                   "the embedded one)")
+    p.add_argument(
+        "model", type=Path, nargs="?", default=None, help="model file (default: the embedded one)"
+    )
     p.add_argument("--motion", default="double")
     p.add_argument("--preset", default="sim-tilt")
     p.add_argument("--episodes", type=int, default=3)
@@ -24,8 +25,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     model = GssModel.load(args.model)
-    specs = [EpisodeSpec(args.preset, args.seed + i, args.duration, None, True, True, "switch",
-                         args.motion) for i in range(args.episodes)]
+    specs = [
+        EpisodeSpec(
+            args.preset, args.seed + i, args.duration, None, True, True, "switch", args.motion
+        )
+        for i in range(args.episodes)
+    ]
     report = check_mapping(model, specs)
     print(report.text())
     print(f"{report.raw.shape[0]} ticks of {args.episodes} held-out episodes")

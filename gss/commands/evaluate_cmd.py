@@ -13,19 +13,26 @@ from platform_sim.presets import PRESETS
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("evaluate", help="seeded success-rate study of the balance controllers")
-    p.add_argument("--controller", default="all",
-                   help="TC1..FB3, track1..3, fixed, gss or gss:MODEL.npz; list or all")
+    p.add_argument(
+        "--controller",
+        default="all",
+        help="TC1..FB3, track1..3, fixed, gss or gss:MODEL.npz; list or all",
+    )
     p.add_argument("--motion", default="double", help="double, single, stepping; list or all")
     p.add_argument("--preset", default="sim-tilt", help="platform presets; list or all")
-    p.add_argument("--impact", action="store_true",
-                   help="also run every cell with platform impacts")
+    p.add_argument(
+        "--impact", action="store_true", help="also run every cell with platform impacts"
+    )
     p.add_argument("--impact-kind", choices=["platform", "push"], default="platform")
     p.add_argument("--episodes", type=int, default=10, help="episodes per cell")
     p.add_argument("--seed", type=int, default=1000, help="first seed; cells share the seeds")
     p.add_argument("--duration", type=float, default=20.0, help="simulated seconds per episode")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
-    p.add_argument("--address", default=None,
-                   help="Ray cluster address (default: $RAY_ADDRESS; unset: the local pool)")
+    p.add_argument(
+        "--address",
+        default=None,
+        help="Ray cluster address (default: $RAY_ADDRESS; unset: the local pool)",
+    )
     p.add_argument("--no-noise", action="store_true", help="switch sensor noise off")
     p.add_argument("--out", type=Path, default=Path("recordings/evaluate"))
     p.set_defaults(func=_run)
@@ -41,8 +48,16 @@ def _run(args: argparse.Namespace) -> int:
     presets = expand(args.preset, PRESETS, "preset")
     impacts = [None, args.impact_kind] if args.impact else [None]
     cells = all_cells(controllers, motions, presets, impacts)
-    summary = evaluate(cells, args.episodes, args.seed, args.duration, args.out, args.workers,
-                       not args.no_noise, args.address)
+    summary = evaluate(
+        cells,
+        args.episodes,
+        args.seed,
+        args.duration,
+        args.out,
+        args.workers,
+        not args.no_noise,
+        args.address,
+    )
     oracle = json.loads((args.out / "summary.json").read_text())["oracle"]
     print(table8(summary, oracle))
     print(f"\nwrote {args.out / 'summary.json'} and {args.out / 'episodes.csv'}")

@@ -21,13 +21,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--impact", action="store_true", help="also every cell with impacts")
     p.add_argument("--impact-kind", choices=["platform", "push"], default="platform")
     p.add_argument("--episodes", type=int, default=4, help="episodes per controller and cell")
-    p.add_argument("--switching", type=int, default=12,
-                   help="episodes per cell that switch controllers and levels at random")
+    p.add_argument(
+        "--switching",
+        type=int,
+        default=12,
+        help="episodes per cell that switch controllers and levels at random",
+    )
     p.add_argument("--seed", type=int, default=0, help="first training seed (evaluate from 1000)")
     p.add_argument("--duration", type=float, default=20.0, help="simulated seconds per episode")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
-    p.add_argument("--address", default=None,
-                   help="Ray cluster address (default: $RAY_ADDRESS; unset: the local pool)")
+    p.add_argument(
+        "--address",
+        default=None,
+        help="Ray cluster address (default: $RAY_ADDRESS; unset: the local pool)",
+    )
     p.add_argument("--out", type=Path, default=Path("recordings/train"))
     p.set_defaults(func=_run)
 
@@ -39,8 +46,17 @@ def _run(args: argparse.Namespace) -> int:
     motions = expand(args.motion, MOTIONS, "motion")
     controllers = expand(args.controller, CONTROLLER_NAMES, "controller")
     impacts = [None, args.impact_kind] if args.impact else [None]
-    jobs = plan(args.out, motions, impacts, args.preset, args.episodes, args.switching,
-                args.seed, args.duration, controllers)
+    jobs = plan(
+        args.out,
+        motions,
+        impacts,
+        args.preset,
+        args.episodes,
+        args.switching,
+        args.seed,
+        args.duration,
+        controllers,
+    )
     outcome: Counter[str] = Counter()
     for s in generate(jobs, args.workers, args.address):
         if "error" in s:
@@ -49,6 +65,8 @@ def _run(args: argparse.Namespace) -> int:
         else:
             outcome["stood" if s["success"] else "fell"] += 1
     done = len(jobs) - sum(outcome.values())
-    print(f"{len(jobs)} episodes under {args.out}: {outcome['stood']} new stood, "
-          f"{outcome['fell']} new fell, {outcome['error']} raised, {done} already there")
+    print(
+        f"{len(jobs)} episodes under {args.out}: {outcome['stood']} new stood, "
+        f"{outcome['fell']} new fell, {outcome['error']} raised, {done} already there"
+    )
     return 1 if outcome["error"] else 0

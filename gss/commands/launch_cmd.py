@@ -32,19 +32,32 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--impact", choices=IMPACTS, default=None, help="impact perturbations")
     p.add_argument("--mode", choices=MODES, default=None, help="lockstep or realtime (200 Hz)")
     p.add_argument("--bus", choices=BUSES, default=None, help="zenoh processes or inprocess")
-    p.add_argument("--plant", default=None,
-                   help="pybullet (default) or serial:PORT: a robot (or gss emulate) on a serial "
-                   "link")
+    p.add_argument(
+        "--plant",
+        default=None,
+        help="pybullet (default) or serial:PORT: a robot (or gss emulate) on a serial link",
+    )
     p.add_argument("--out", type=Path, default=None, help="run folder (default recordings/run-…)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     view = p.add_mutually_exclusive_group()
-    view.add_argument("--view", action="store_true",
-                      help="stream the run live to a rerun viewer started on this machine")
-    view.add_argument("--connect", default=None, metavar="URL",
-                      help="stream the run live to a running rerun viewer (a port or a "
-                      "rerun+http://HOST:PORT/proxy URL)")
-    p.add_argument("--viewer-port", type=int, default=None,
-                   help="port of the viewer --view starts (default 9876)")
+    view.add_argument(
+        "--view",
+        action="store_true",
+        help="stream the run live to a rerun viewer started on this machine",
+    )
+    view.add_argument(
+        "--connect",
+        default=None,
+        metavar="URL",
+        help="stream the run live to a running rerun viewer (a port or a "
+        "rerun+http://HOST:PORT/proxy URL)",
+    )
+    p.add_argument(
+        "--viewer-port",
+        type=int,
+        default=None,
+        help="port of the viewer --view starts (default 9876)",
+    )
     p.set_defaults(func=_run)
 
 
@@ -61,8 +74,10 @@ def viewer_url(args: argparse.Namespace) -> str | None:
     print(f"viewer    pid {proc.pid} on port {port}", file=sys.stderr)
     url = viewer.grpc_url(port)
     if not viewer.wait_reachable(url):
-        print(f"gss launch: the viewer is not listening on {url}; recording without live view",
-              file=sys.stderr)
+        print(
+            f"gss launch: the viewer is not listening on {url}; recording without live view",
+            file=sys.stderr,
+        )
     return url
 
 

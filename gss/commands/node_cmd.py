@@ -47,8 +47,9 @@ def _run(args: argparse.Namespace) -> int:
 
     cfg = load_config(args.config)
     try:
-        code = serve(args.name, cfg, args.listen, args.connect, args.parent_pid,
-                     args.launcher_token)
+        code = serve(
+            args.name, cfg, args.listen, args.connect, args.parent_pid, args.launcher_token
+        )
     except SerialPlantError as err:  # no robot on the port: say so, no traceback
         print(f"gss node {args.name}: {err}", file=sys.stderr)
         code = 1

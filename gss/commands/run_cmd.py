@@ -27,8 +27,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    spec = EpisodeSpec(args.preset, args.seed, args.duration, args.impact, not args.no_noise,
-                       controller=args.controller, motion=args.motion)
+    spec = EpisodeSpec(
+        args.preset,
+        args.seed,
+        args.duration,
+        args.impact,
+        not args.no_noise,
+        controller=args.controller,
+        motion=args.motion,
+    )
     spec.validate()
     out = args.out or Path("recordings") / time.strftime("run-%Y%m%d-%H%M%S")
     with tqdm(total=round(spec.duration / 0.005), unit="tick", desc="episode", leave=False) as bar:
@@ -38,8 +45,10 @@ def _run(args: argparse.Namespace) -> int:
     verdict = (
         "stood" if s["success"] else f"FELL at {s['failure_time']:.3f} s ({s['failure_reason']})"
     )
-    print(f"episode  controller={s['controller']} motion={s['motion']} preset={s['preset']} "
-          f"seed={s['seed']} impact={s['impact'] or 'none'}")
+    print(
+        f"episode  controller={s['controller']} motion={s['motion']} preset={s['preset']} "
+        f"seed={s['seed']} impact={s['impact'] or 'none'}"
+    )
     print(f"result   {verdict}")
     print(
         f"sim      {s['simulated_s']:.2f} s in {s['wall_s']:.2f} s wall "

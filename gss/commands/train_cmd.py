@@ -19,23 +19,42 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("inputs", nargs="+", type=Path, help="recordings, directories or datasets")
     p.add_argument("--out", type=Path, default=Path("recordings/model.npz"), help="model file")
     p.add_argument("--horizon", type=float, default=d.horizon, help="look-ahead in seconds")
-    p.add_argument("--features", type=int, default=d.value_features,
-                   help="variables per value function (≤ 12)")
-    p.add_argument("--threshold", type=float, default=d.threshold,
-                   help="affiliation below which a sample starts a new basis")
-    p.add_argument("--width", type=float, default=d.width,
-                   help="basis width as a fraction of each variable's spread")
+    p.add_argument(
+        "--features", type=int, default=d.value_features, help="variables per value function (≤ 12)"
+    )
+    p.add_argument(
+        "--threshold",
+        type=float,
+        default=d.threshold,
+        help="affiliation below which a sample starts a new basis",
+    )
+    p.add_argument(
+        "--width",
+        type=float,
+        default=d.width,
+        help="basis width as a fraction of each variable's spread",
+    )
     p.add_argument("--omega", type=float, default=d.omega, help="ω_C of Eq. 16")
-    p.add_argument("--max-bases", type=int, default=d.max_bases,
-                   help="bases per value function (bounds the stabilizer's tick)")
+    p.add_argument(
+        "--max-bases",
+        type=int,
+        default=d.max_bases,
+        help="bases per value function (bounds the stabilizer's tick)",
+    )
     p.add_argument("--seed", type=int, default=d.seed)
     p.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
-    cfg = TrainConfig(horizon=args.horizon, value_features=args.features,
-                      threshold=args.threshold, width=args.width, omega=args.omega,
-                      max_bases=args.max_bases, seed=args.seed)
+    cfg = TrainConfig(
+        horizon=args.horizon,
+        value_features=args.features,
+        threshold=args.threshold,
+        width=args.width,
+        omega=args.omega,
+        max_bases=args.max_bases,
+        seed=args.seed,
+    )
     cfg.validate()
     tracemalloc.start()
     t0 = time.perf_counter()
@@ -59,7 +78,9 @@ def _run(args: argparse.Namespace) -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     model.save(args.out)
     print(table7(model))
-    print(f"trained in {t2 - t1:.1f} s, peak memory {peak / 2**20:.0f} MiB "
-          f"({model.meta['converged']}/{len(model.pairs)} value functions converged); "
-          f"wrote {args.out}")
+    print(
+        f"trained in {t2 - t1:.1f} s, peak memory {peak / 2**20:.0f} MiB "
+        f"({model.meta['converged']}/{len(model.pairs)} value functions converged); "
+        f"wrote {args.out}"
+    )
     return 0

@@ -95,10 +95,26 @@ def adjustments(
     torso_rot_d = platform.rot.T @ target.torso_rot
     torso_vel_d = target.torso_vel - np.concatenate([np.zeros(3), platform.omega])
     torso_acc_d = target.torso_acc - np.concatenate([np.zeros(3), platform.alpha])
-    q[TORSO] = _pose_pd(target.torso_pos, torso_rot_d, torso_vel_d, torso_acc_d,
-                        state.torso_pos, state.torso_rot, state.torso_vel, g)
-    q[SWING] = _pose_pd(target.swing_pos, target.swing_rot, target.swing_vel, target.swing_acc,
-                        state.swing_pos, state.swing_rot, state.swing_vel, g)
+    q[TORSO] = _pose_pd(
+        target.torso_pos,
+        torso_rot_d,
+        torso_vel_d,
+        torso_acc_d,
+        state.torso_pos,
+        state.torso_rot,
+        state.torso_vel,
+        g,
+    )
+    q[SWING] = _pose_pd(
+        target.swing_pos,
+        target.swing_rot,
+        target.swing_vel,
+        target.swing_acc,
+        state.swing_pos,
+        state.swing_rot,
+        state.swing_vel,
+        g,
+    )
     # Eq. 5: CoM held vertically above the support point, at height l_C, in world axes; the
     # target's (inertial) velocity is that of the support point (DESIGN §19). The support point
     # is the motion's CoM ground point: the support centre when the motion stands still, the
@@ -115,8 +131,11 @@ def adjustments(
     # weight shift of the motion sample is not "attenuated" (zero for a standing motion).
     v_excess = state.com_vel - target.com_vel_ref
     q[FORCE] = state.mass * (target.com_acc_ref - g.k51 * v_excess - state.com_acc_induced)
-    q[MOMENT] = (target.ang_momentum_rate_ref - g.k52 * (state.ang_momentum
-                 - target.ang_momentum_ref) - state.ang_momentum_rate_induced)
+    q[MOMENT] = (
+        target.ang_momentum_rate_ref
+        - g.k52 * (state.ang_momentum - target.ang_momentum_ref)
+        - state.ang_momentum_rate_induced
+    )
     # Eq. 7: ZMP to (1 + K6) P_CP − K6 P_0 with the capture point P_CP = P_C + Ṗ_C / ω. On a
     # tilted platform P_C is the CoM's projection along gravity onto the platform plane: that is
     # the point the pendulum falls about (without it TB fell sooner than the stiff robot). For a

@@ -33,9 +33,7 @@ def _twist(pose: np.ndarray, vel: np.ndarray, acc: np.ndarray):
     """(linear, angular) velocity and acceleration (N,6) from Euler poses and their derivatives."""
     ang, dang, ddang = pose[:, 3:], vel[:, 3:], acc[:, 3:]
     v = np.concatenate([vel[:, :3], euler_rates_to_angular_velocity(ang, dang)], axis=1)
-    a = np.concatenate(
-        [acc[:, :3], euler_rates_to_angular_acceleration(ang, dang, ddang)], axis=1
-    )
+    a = np.concatenate([acc[:, :3], euler_rates_to_angular_acceleration(ang, dang, ddang)], axis=1)
     return v, a
 
 
@@ -75,8 +73,13 @@ class MotionTargets:
             rest = PlatformKinematics.at_rest(model.g)
             for k in np.flatnonzero(moving):
                 t = self.target(int(k), momentum=False)
-                st = model.update(arr.joints[k], arr.joint_vel[k], t.stance,
-                                  pin.SE3(t.ref_sole_rot, t.ref_sole_pos), rest)
+                st = model.update(
+                    arr.joints[k],
+                    arr.joint_vel[k],
+                    t.stance,
+                    pin.SE3(t.ref_sole_rot, t.ref_sole_pos),
+                    rest,
+                )
                 ang[k] = st.ang_momentum
         return ang, np.gradient(ang, arr.dt, axis=0)
 

@@ -40,8 +40,12 @@ _J, _T, _F, _CZ, _FL = slice(0, 12), slice(12, 18), slice(18, 24), 24, slice(25,
 _N_DIFF = 27
 # Input vector layout (`Estimator._inputs`): which fault counter each part feeds.
 _N_INPUT = 45
-_INPUT_PARTS = {"joint_pos": slice(0, 12), "gyro": slice(12, 15), "ft": slice(15, 27),
-                "platform": slice(27, 45)}
+_INPUT_PARTS = {
+    "joint_pos": slice(0, 12),
+    "gyro": slice(12, 15),
+    "ft": slice(15, 27),
+    "platform": slice(27, 45),
+}
 
 
 def _platform_omega_alpha(
@@ -249,9 +253,9 @@ class Estimator:
         self._ref_yaw = float(reference_yaw)
         self._initialised = False
         pose, vel, acc = _platform_arrays(platform_state)
-        self._good = np.nan_to_num(np.concatenate(
-            (self._nominal_joints, np.zeros(15), pose, vel, acc)
-        ))
+        self._good = np.nan_to_num(
+            np.concatenate((self._nominal_joints, np.zeros(15), pose, vel, acc))
+        )
         self.fault_counts = {"joint_pos": 0, "gyro": 0, "ft": 0, "platform": 0, "state": 0}
         self.x = np.zeros(N_VARIABLES)
         self.com_vel = np.zeros(3)
@@ -276,8 +280,10 @@ class Estimator:
         joints, gyro, ft = _sensor_arrays(reading)
         flat = np.concatenate((joints, gyro, ft.ravel(), pose, vel, acc))
         if flat.shape != (_N_INPUT,):
-            raise ValueError(f"expected 12 joints, 3 gyro, 2×6 F/T and 3×6 platform values, "
-                             f"got {flat.size} values")
+            raise ValueError(
+                f"expected 12 joints, 3 gyro, 2×6 F/T and 3×6 platform values, "
+                f"got {flat.size} values"
+            )
         if not np.isfinite(flat).all():
             ok = np.isfinite(flat)
             for key, part in _INPUT_PARTS.items():
@@ -285,8 +291,14 @@ class Estimator:
                     self.fault_counts[key] += 1
             flat = np.where(ok, flat, self._good)
         self._good = flat
-        return (flat[0:12], flat[12:15], flat[15:27].reshape(2, 6), flat[27:33], flat[33:39],
-                flat[39:45])
+        return (
+            flat[0:12],
+            flat[12:15],
+            flat[15:27].reshape(2, 6),
+            flat[27:33],
+            flat[33:39],
+            flat[39:45],
+        )
 
     # ------------------------------------------------------------------------------ kinematics
 

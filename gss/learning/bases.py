@@ -305,7 +305,11 @@ class BasisBank:
 
     @classmethod
     def from_arrays(
-        cls, gather: np.ndarray, means: np.ndarray, prec_chol: np.ndarray, offsets: np.ndarray,
+        cls,
+        gather: np.ndarray,
+        means: np.ndarray,
+        prec_chol: np.ndarray,
+        offsets: np.ndarray,
         n_vars: int,
     ) -> BasisBank:
         """Rebuild a packed bank from `to_arrays()` (the model file); no training code needed."""
@@ -316,17 +320,25 @@ class BasisBank:
         self.offsets = np.asarray(offsets, dtype=np.int64)
         self.n_vars = int(n_vars)
         total = int(self.offsets[-1])
-        if (self.gather.shape[0] != total or self.means.shape != self.gather.shape
-                or self.prec_chol.shape != (*self.gather.shape, self.gather.shape[1])
-                or np.any(np.diff(self.offsets) <= 0)
-                or self.gather.min(initial=0) < 0 or self.gather.max(initial=0) > self.n_vars):
+        if (
+            self.gather.shape[0] != total
+            or self.means.shape != self.gather.shape
+            or self.prec_chol.shape != (*self.gather.shape, self.gather.shape[1])
+            or np.any(np.diff(self.offsets) <= 0)
+            or self.gather.min(initial=0) < 0
+            or self.gather.max(initial=0) > self.n_vars
+        ):
             raise ValueError("inconsistent basis bank arrays")
         self.starts = self.offsets[:-1]
         return self
 
     def to_arrays(self) -> dict[str, np.ndarray]:
-        return {"gather": self.gather, "means": self.means, "prec_chol": self.prec_chol,
-                "offsets": self.offsets}
+        return {
+            "gather": self.gather,
+            "means": self.means,
+            "prec_chol": self.prec_chol,
+            "offsets": self.offsets,
+        }
 
     @property
     def n_groups(self) -> int:

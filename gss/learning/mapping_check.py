@@ -28,14 +28,18 @@ class MappingReport:
     projected: np.ndarray  # same, in the identifiable subspace (double stance), else raw
 
     def medians(self) -> dict[str, tuple[float, float]]:
-        return {a: (float(np.nanmedian(self.raw[:, i])), float(np.nanmedian(self.projected[:, i])))
-                for i, a in enumerate(self.actions) if np.isfinite(self.raw[:, i]).any()}
+        return {
+            a: (float(np.nanmedian(self.raw[:, i])), float(np.nanmedian(self.projected[:, i])))
+            for i, a in enumerate(self.actions)
+            if np.isfinite(self.raw[:, i]).any()
+        }
 
     def text(self) -> str:
         lines = [f"{'action':14s} {'cosine':>8s} {'in N':>8s}"]
         lines += [f"{a:14s} {r:8.3f} {p:8.3f}" for a, (r, p) in self.medians().items()]
-        lines.append(f"{'median':14s} {np.nanmedian(self.raw):8.3f} "
-                     f"{np.nanmedian(self.projected):8.3f}")
+        lines.append(
+            f"{'median':14s} {np.nanmedian(self.raw):8.3f} {np.nanmedian(self.projected):8.3f}"
+        )
         return "\n".join(lines)
 
 
@@ -53,7 +57,7 @@ def check_mapping(model: GssModel, specs: list[EpisodeSpec]) -> MappingReport:
         r = np.where(avail, cosine_similarity(b, ref), np.nan)
         if code in (0, 1):  # double stance: project out the constraint rows
             _, _, vt = np.linalg.svd(ref[SWING])
-            n = vt[len(SWING):].T @ vt[len(SWING):]
+            n = vt[len(SWING) :].T @ vt[len(SWING) :]
             p = np.where(avail, cosine_similarity(b @ n, ref @ n), np.nan)
             p[SWING] = np.nan
         else:

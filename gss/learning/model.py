@@ -130,20 +130,31 @@ class GssModel:
 
             def bank(prefix: str) -> BasisBank:
                 return BasisBank.from_arrays(
-                    arrays[f"{prefix}.gather"], arrays[f"{prefix}.means"],
-                    arrays[f"{prefix}.prec_chol"], arrays[f"{prefix}.offsets"], n_vars,
+                    arrays[f"{prefix}.gather"],
+                    arrays[f"{prefix}.means"],
+                    arrays[f"{prefix}.prec_chol"],
+                    arrays[f"{prefix}.offsets"],
+                    n_vars,
                 )
 
             values = bank("values")
             mappings = {
                 int(c): StanceMapping(
-                    arrays[f"map{c}.actions"].astype(np.int64), bank(f"map{c}"),
-                    arrays[f"map{c}.rows"], arrays[f"map{c}.bias"],
+                    arrays[f"map{c}.actions"].astype(np.int64),
+                    bank(f"map{c}"),
+                    arrays[f"map{c}.rows"],
+                    arrays[f"map{c}.bias"],
                 )
                 for c in meta["mapping_stances"]
             }
-            model = cls(arrays["pairs"].astype(np.int64), values, arrays["q"], arrays["mass"],
-                        mappings, meta)
+            model = cls(
+                arrays["pairs"].astype(np.int64),
+                values,
+                arrays["q"],
+                arrays["mass"],
+                mappings,
+                meta,
+            )
         except KeyError as e:
             raise ValueError(f"{path}: model file lacks array {e}") from None
         model.check()
@@ -152,14 +163,23 @@ class GssModel:
     def check(self) -> None:
         """Shapes agree with each other (a damaged or hand-edited file fails here, not mid-run)."""
         total = int(self.values.offsets[-1])
-        if (self.pairs.ndim != 2 or self.pairs.shape[1] != 2
-                or len(self.pairs) != self.values.n_groups
-                or self.q.shape != (total,) or self.mass.shape != (total,)
-                or np.any(self.pairs[:, 0] >= N_ACTIONS) or np.any(self.pairs[:, 1] >= N_LEVELS)
-                or not np.all(np.isfinite(self.q))):
+        if (
+            self.pairs.ndim != 2
+            or self.pairs.shape[1] != 2
+            or len(self.pairs) != self.values.n_groups
+            or self.q.shape != (total,)
+            or self.mass.shape != (total,)
+            or np.any(self.pairs[:, 0] >= N_ACTIONS)
+            or np.any(self.pairs[:, 1] >= N_LEVELS)
+            or not np.all(np.isfinite(self.q))
+        ):
             raise ValueError("model value functions are inconsistent")
         for code, m in self.mappings.items():
             t = int(m.bank.offsets[-1])
-            if (len(m.actions) != m.bank.n_groups or m.rows.shape != (t, N_JOINTS)
-                    or m.bias.shape != (t,) or not 0 <= code < len(STANCES)):
+            if (
+                len(m.actions) != m.bank.n_groups
+                or m.rows.shape != (t, N_JOINTS)
+                or m.bias.shape != (t,)
+                or not 0 <= code < len(STANCES)
+            ):
                 raise ValueError(f"model joint mapping for stance {code} is inconsistent")

@@ -151,7 +151,11 @@ def _search(v, b, c, diag, n, omega, cond_max, max_swaps, first, req) -> Choice:
 
 
 def exhaustive(
-    v: np.ndarray, b: np.ndarray, n: int, omega: float = 1.0, cond_max: float = COND_MAX,
+    v: np.ndarray,
+    b: np.ndarray,
+    n: int,
+    omega: float = 1.0,
+    cond_max: float = COND_MAX,
     required: np.ndarray | None = None,
 ) -> Choice:
     """Best feasible selection by enumerating all C(m, n) subsets (small cases only)."""

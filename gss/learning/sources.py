@@ -85,6 +85,9 @@ def concat(parts: list[Transitions]) -> Transitions:
         eps.append(p.episode + base)
         base += p.n_episodes
     for name in Transitions.__dataclass_fields__:
-        fields[name] = (np.concatenate(eps) if name == "episode"
-                        else np.concatenate([getattr(p, name) for p in parts]))
+        fields[name] = (
+            np.concatenate(eps)
+            if name == "episode"
+            else np.concatenate([getattr(p, name) for p in parts])
+        )
     return Transitions(**fields)

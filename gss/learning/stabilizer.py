@@ -119,8 +119,7 @@ class GlobalStabilizer(BalanceController):
         elif self.selection_kind == "families":
             choice = best_family(va, b, self.omega, double)
         else:
-            choice = select_actions(va, b, 12, omega=self.omega,
-                                    required=SWING if double else None)
+            choice = select_actions(va, b, 12, omega=self.omega, required=SWING if double else None)
         used = np.unique(levels)  # "controllers" uses one level: one evaluation, not three
         q = np.zeros(N_ACTIONS)
         for lv in used:  # ≤ 3 levels
@@ -136,8 +135,7 @@ class GlobalStabilizer(BalanceController):
         d.supported = int(np.isfinite(va).sum())
         return self.theta.copy(), self.dtheta.copy()
 
-    def _best_controller(self, v: np.ndarray, b: np.ndarray, double: bool
-                         ) -> tuple[Choice, int]:
+    def _best_controller(self, v: np.ndarray, b: np.ndarray, double: bool) -> tuple[Choice, int]:
         """The Table 5 controller with the largest Σ V_jk − ω sᵀCs, with hysteresis."""
         c = mutual_influence(b)
         vv = np.where(np.isfinite(v), v, -UNSUPPORTED)
@@ -151,8 +149,9 @@ class GlobalStabilizer(BalanceController):
                 scores[(fam, level)] = float(vv[sel, level - 1].sum()) - penalty
         best = max(scores, key=scores.__getitem__)
         cur = self.current
-        if cur in scores and (self._held < self.dwell_ticks
-                              or scores[best] <= scores[cur] + self.margin):
+        if cur in scores and (
+            self._held < self.dwell_ticks or scores[best] <= scores[cur] + self.margin
+        ):
             best = cur
         self._held = self._held + 1 if best == cur else 1
         self.current = best
@@ -176,7 +175,7 @@ def best_family(va: np.ndarray, b: np.ndarray, omega: float, double: bool) -> Ch
 
 def parse_learned(name: str) -> tuple[str | None, dict]:
     """'gss[:PATH][?selection=…&mapping=…&omega=…&margin=…]' → (model path, options)."""
-    rest = name[len("gss"):]
+    rest = name[len("gss") :]
     rest, _, query = rest.partition("?")
     path = rest[1:] if rest.startswith(":") else None
     if rest and not rest.startswith(":"):
@@ -192,5 +191,6 @@ def parse_learned(name: str) -> tuple[str | None, dict]:
             options[key] = value
         else:
             raise ValueError(
-                f"unknown option {key!r} in {name!r} (selection, mapping, omega, margin, dwell)")
+                f"unknown option {key!r} in {name!r} (selection, mapping, omega, margin, dwell)"
+            )
     return path or None, options

@@ -54,9 +54,17 @@ class TrainConfig:
     seed: int = 0
 
     def validate(self) -> None:
-        if not (self.horizon > 0 and 1 <= self.value_features <= 12 and self.map_features >= 1
-                and 0 < self.threshold < 1 and self.width > 0 and self.top >= 1
-                and self.min_rows >= 1 and self.omega >= 0 and self.max_bases >= 1):
+        if not (
+            self.horizon > 0
+            and 1 <= self.value_features <= 12
+            and self.map_features >= 1
+            and 0 < self.threshold < 1
+            and self.width > 0
+            and self.top >= 1
+            and self.min_rows >= 1
+            and self.omega >= 0
+            and self.max_bases >= 1
+        ):
             raise ValueError(f"invalid training configuration: {self}")
 
 
@@ -113,8 +121,10 @@ def fit_mappings(
             feats[code][int(j)] = [int(i) for i in f]
         if acts:
             out[code] = StanceMapping(
-                np.array(acts), BasisBank(groups, len(VARIABLE_NAMES)),
-                np.concatenate(rows_l), np.concatenate(bias_l),
+                np.array(acts),
+                BasisBank(groups, len(VARIABLE_NAMES)),
+                np.concatenate(rows_l),
+                np.concatenate(bias_l),
             )
     return out, feats, b_sel
 
@@ -155,8 +165,7 @@ def train(
         if j in JOINT or len(rows) < cfg.min_rows:
             features.append([int(cand[0])])
             continue
-        sel = select_features(tr.x[rows], ret[rows], k=cfg.value_features, candidates=cand,
-                              rng=rng)
+        sel = select_features(tr.x[rows], ret[rows], k=cfg.value_features, candidates=cand, rng=rng)
         features.append(sel.indices or [int(cand[np.argmax(sel.relevance[cand])])])
         if progress:
             progress("features", j + 1, N_ACTIONS)
@@ -164,8 +173,19 @@ def train(
     keep = ind.sum(axis=0) >= cfg.min_rows  # (35, 3): pairs with enough data
     keep[JOINT] = False  # single-joint actions enter by the joint-limit rule (Eq. 15) only
     pv = fit_pairs(
-        tr.x, tr.x_next, tr.reward, tr.terminal, ind * keep[None], shares.astype(float),
-        features, scale, gamma, cfg.threshold, cfg.top, cfg.max_bases, rng,
+        tr.x,
+        tr.x_next,
+        tr.reward,
+        tr.terminal,
+        ind * keep[None],
+        shares.astype(float),
+        features,
+        scale,
+        gamma,
+        cfg.threshold,
+        cfg.top,
+        cfg.max_bases,
+        rng,
     )
     t3 = time.perf_counter()
     pairs, groups, qs, masses, iters = [], [], [], [], []
@@ -188,23 +208,33 @@ def train(
         "min_support": cfg.min_support,
         "transitions": len(tr),
         "episodes": tr.n_episodes,
-        "value_features": {ACTION_NAMES[j]: [VARIABLE_NAMES[i] for i in features[j]]
-                           for j in range(N_ACTIONS)},
-        "value_bases": {f"{ACTION_NAMES[j]}@{k + 1}": len(g[1]) for (j, k), g in
-                        zip(pairs, groups, strict=True)},
+        "value_features": {
+            ACTION_NAMES[j]: [VARIABLE_NAMES[i] for i in features[j]] for j in range(N_ACTIONS)
+        },
+        "value_bases": {
+            f"{ACTION_NAMES[j]}@{k + 1}": len(g[1]) for (j, k), g in zip(pairs, groups, strict=True)
+        },
         "mapping_features": {
-            "/".join(STANCES[c]): {ACTION_NAMES[j]: [VARIABLE_NAMES[i] for i in f]
-                                   for j, f in fs.items()}
+            "/".join(STANCES[c]): {
+                ACTION_NAMES[j]: [VARIABLE_NAMES[i] for i in f] for j, f in fs.items()
+            }
             for c, fs in map_feats.items()
         },
         "converged": int(sum(ok for _, ok in iters)),
         "max_iterations": int(max(it for it, _ in iters)),
-        "seconds": {"mapping": round(t1 - t0, 2), "features": round(t2 - t1, 2),
-                    "values": round(t3 - t2, 2)},
+        "seconds": {
+            "mapping": round(t1 - t0, 2),
+            "features": round(t2 - t1, 2),
+            "values": round(t3 - t2, 2),
+        },
     }
     return GssModel(
-        np.array(pairs, dtype=np.int64), BasisBank(groups, len(VARIABLE_NAMES)),
-        np.concatenate(qs), np.concatenate(masses), mappings, meta,
+        np.array(pairs, dtype=np.int64),
+        BasisBank(groups, len(VARIABLE_NAMES)),
+        np.concatenate(qs),
+        np.concatenate(masses),
+        mappings,
+        meta,
     )
 
 
@@ -215,8 +245,10 @@ def table7(model: GssModel) -> str:
     names = list(VARIABLE_NAMES)
     vf = model.meta.get("value_features", {})
     nb = model.meta.get("value_bases", {})
-    sel = {a: [names.index(v) for v in vs] for a, vs in vf.items()
-           if any(f"{a}@{k}" in nb for k in (1, 2, 3))}
+    sel = {
+        a: [names.index(v) for v in vs]
+        for a, vs in vf.items()
+        if any(f"{a}@{k}" in nb for k in (1, 2, 3))
+    }
     counts = {a: [nb.get(f"{a}@{k}", 0) for k in (1, 2, 3)] for a in sel}
     return report(sel, names, counts)
-

@@ -147,7 +147,12 @@ class Node:
         return sum(s.rejected for s in self._subs)
 
     def status_values(self) -> dict[str, float]:
-        return {"late_commands": 0.0, "ticks": float(self.handled), "rejected": self.rejected}
+        return {
+            "late_commands": 0.0,
+            "ticks": float(self.handled),
+            "rejected": self.rejected,
+            "lost_peer": 0.0,
+        }
 
     def publish_status(self, key: str | None = None) -> None:
         """The node's counters, stamped with the last tick it handled."""

@@ -35,8 +35,9 @@ class ModelBasedController:
     (`record`) can be published for the recordings.
     """
 
-    def __init__(self, name: str, motion: str = "double", seed: int = 0,
-                 duration: float = 20.0) -> None:
+    def __init__(
+        self, name: str, motion: str = "double", seed: int = 0, duration: float = 20.0
+    ) -> None:
         from gss.control.controllers import make_controller as make
         from gss.control.targets import MotionTargets
         from gss.episode import episode_rngs
@@ -64,8 +65,14 @@ class ModelBasedController:
             self.estimator.reset((pose, vel, acc), self._stance)
             self._started = True
         ft = np.stack([sensors["ft_left"], sensors["ft_right"]])
-        reading = SensorReading(sensors.tick, sensors.sim_time, sensors["joint_pos"],
-                                sensors["gyro"], sensors["accel"], ft)
+        reading = SensorReading(
+            sensors.tick,
+            sensors.sim_time,
+            sensors["joint_pos"],
+            sensors["gyro"],
+            sensors["accel"],
+            ft,
+        )
         x = self.estimator.update(reading, pose, vel, acc, self._stance)
         target = self.targets.target(sensors.tick)
         self._stance = target.stance
@@ -112,8 +119,9 @@ def check_controller(name: str) -> None:
         ) from None
 
 
-def make_controller(name: str, motion: str = "double", seed: int = 0,
-                    duration: float = 20.0) -> Controller:
+def make_controller(
+    name: str, motion: str = "double", seed: int = 0, duration: float = 20.0
+) -> Controller:
     """A new controller by name for one episode's motion."""
     check_controller(name)
     return ModelBasedController(name, motion, seed, duration)

@@ -34,7 +34,7 @@ from gss.nodes import (
     status_key,
 )
 from gss.run_config import RunConfig, episode_ticks
-from gss.schema import COMMAND, PLATFORM, SENSORS, TRUTH, Message, encode
+from gss.schema import COMMAND, NODE_PEERS, PLATFORM, SENSORS, TRUTH, Message, encode
 from gss.transport.bus import Bus
 from robot_io.plants import make_plant
 from robot_io.pybullet_plant import GroundTruth, PlantConfig, PybulletPlant, SensorReading
@@ -42,7 +42,7 @@ from robot_io.serial_plant import SerialPlantError
 
 log = logging.getLogger(__name__)
 
-PEERS = ("platform", "stabilizer", "recorder")
+PEERS = NODE_PEERS
 STATUS_EVERY = 20  # ticks between status messages (0.1 s of simulated time)
 RESEND_S = 0.1  # s between repeats of sensors(0) during the handshake
 LINGER_S = 1.0  # s to wait at the end for the recorder to confirm the final message
@@ -71,13 +71,15 @@ class PlantNode(Node):
         self.n = episode_ticks(ep.duration, self.dt)
         self.realtime = cfg.run.mode == "realtime"
         self.late_commands = 0
+        self._lost_peer = ""  # the peer whose loss ended the run, told to the recorder
         self.late_platform = 0
         self.run_wall = 0.0  # s from the first tick to the end
         self._rng = episode_rngs(ep.seed)["sensors"]
         # The plan's contact phases decide which soles form the support zone (ground truth only;
         # built from the seed exactly as the stabilizer and gss.episode build it).
-        self.targets = MotionTargets(make_motion(ep.motion, episode_rngs(ep.seed)["plan"],
-                                                 ep.duration))
+        self.targets = MotionTargets(
+            make_motion(ep.motion, episode_rngs(ep.seed)["plan"], ep.duration)
+        )
         self._inbox: queue.SimpleQueue[Message | _Event] = queue.SimpleQueue()
         self._cmd: Message | None = None  # newest command
         self._plat: Message | None = None  # newest platform state
@@ -136,8 +138,12 @@ class PlantNode(Node):
         assert self._plat is not None
         first = self.targets.target(0)
         try:
-            reading = self.plant.reset(self._rng, platform_pose=self._plat["pose"],
-                                       posture=first.theta, stance=first.stance)
+            reading = self.plant.reset(
+                self._rng,
+                platform_pose=self._plat["pose"],
+                posture=first.theta,
+                stance=first.stance,
+            )
         except SerialPlantError as err:  # the robot on the serial link refused or is gone
             self._end(EXIT_ABORTED, str(err))
             return
@@ -254,6 +260,7 @@ class PlantNode(Node):
                 self._end(EXIT_STOPPED, item.detail)
                 return False
             if item.detail in PEERS:
+                self._lost_peer = item.detail
                 self._end(EXIT_ABORTED, f"{item.detail} lost at tick {self.tick}")
                 return False
             return True
@@ -284,7 +291,12 @@ class PlantNode(Node):
 
     # -- the end ----------------------------------------------------------------------------
     def status_values(self) -> dict[str, float]:
-        return {"late_commands": self.late_commands, "ticks": self.tick, "rejected": self.rejected}
+        return {
+            "late_commands": self.late_commands,
+            "ticks": self.tick,
+            "rejected": self.rejected,
+            "lost_peer": PEERS.index(self._lost_peer) + 1 if self._lost_peer else 0,
+        }
 
     def _on_recorder_status(self, msg: Message) -> None:
         self._recorder_ack = max(self._recorder_ack, msg.tick)
@@ -330,15 +342,28 @@ def fill_sensors(buf: np.ndarray, r: SensorReading) -> np.ndarray:
 
 def device_truth(plant) -> GroundTruth:
     """A truth record for a plant without ground truth: only the failure verdict is known."""
+
     def nan(n: int) -> np.ndarray:
         return np.full(n, np.nan)
 
     return GroundTruth(
-        tick=plant.tick, sim_time=plant.tick * plant.config.control_dt, base_pos=nan(3),
-        base_quat=nan(4), base_lin_vel=nan(3), base_ang_vel=nan(3), joint_pos=nan(12),
-        joint_vel=nan(12), joint_torque=nan(12), com=nan(3), com_vel=nan(3), zmp=nan(3),
-        normal_force=float("nan"), flip=nan(2), support_margin=float("nan"),
-        failed=bool(plant.failed), failure_code=int(plant.failure_code),
+        tick=plant.tick,
+        sim_time=plant.tick * plant.config.control_dt,
+        base_pos=nan(3),
+        base_quat=nan(4),
+        base_lin_vel=nan(3),
+        base_ang_vel=nan(3),
+        joint_pos=nan(12),
+        joint_vel=nan(12),
+        joint_torque=nan(12),
+        com=nan(3),
+        com_vel=nan(3),
+        zmp=nan(3),
+        normal_force=float("nan"),
+        flip=nan(2),
+        support_margin=float("nan"),
+        failed=bool(plant.failed),
+        failure_code=int(plant.failure_code),
         failure_time=float(plant.failure_time),
     )
 

@@ -40,6 +40,7 @@ from gss.recording.streams import Stream
 from gss.run_config import RunConfig, episode_ticks
 from gss.schema import (
     COMMAND,
+    NODE_PEERS,
     PLATFORM,
     SENSORS,
     STATUS,
@@ -223,7 +224,7 @@ class RecorderNode(Node):
 
     def status_values(self) -> dict[str, float]:
         written = float(sum(self.counts.values()))
-        return {"late_commands": 0.0, "ticks": written, "rejected": self.rejected}
+        return {"late_commands": 0.0, "ticks": written, "rejected": self.rejected, "lost_peer": 0.0}
 
     def poll(self, timeout: float) -> None:
         with self._lock:
@@ -344,8 +345,12 @@ class RecorderNode(Node):
         failed = self.failure is not None
         aborted = None
         if not provisional and not failed and not (final and ticks >= self.n):
-            lost = self.peers.lost if self._lost_before_final is None else self._lost_before_final
-            lost = [n for n in lost if n in HEAR_FROM]
+            told = int(plant.get("lost_peer", 0))  # the plant says whose loss ended its run
+            lost = [NODE_PEERS[told - 1]] if 0 < told <= len(NODE_PEERS) else []
+            if not lost:
+                before = self._lost_before_final
+                before = self.peers.lost if before is None else before
+                lost = [n for n in before if n in HEAR_FROM]
             if not lost:  # the loss can reach us just after the plant's final message
                 lost = [n for n in self.peers.lost if n in HEAR_FROM]
             if lost:

@@ -32,8 +32,9 @@ class StabilizerNode(Node):
     def __init__(self, bus: Bus, cfg: RunConfig, controller: Controller | None = None) -> None:
         super().__init__(bus, cfg)
         ep = cfg.episode
-        self.controller = controller or make_controller(ep.controller, ep.motion, ep.seed,
-                                                        ep.duration)
+        self.controller = controller or make_controller(
+            ep.controller, ep.motion, ep.seed, ep.duration
+        )
         self._platform: dict[int, Message] = {}
         self._waiting: Message | None = None
         self.controller.reset(episode_rngs(cfg.episode.seed)["controller"])
