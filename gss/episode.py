@@ -132,6 +132,8 @@ def run_episode(
         "zmp": np.zeros((n + 1, 3)),
         "flip": np.zeros((n + 1, 2)),
         "support_margin": np.zeros(n + 1),
+        "zmp_support": np.zeros((n + 1, 2)),
+        "support_extent": np.zeros((n + 1, 4)),
         "failed": np.zeros(n + 1, dtype=bool),
         "command_pos": np.zeros((n + 1, 12)),
         "command_vel": np.zeros((n + 1, 12)),
@@ -170,6 +172,8 @@ def run_episode(
             rec["zmp"][k] = truth.zmp
             rec["flip"][k] = truth.flip
             rec["support_margin"][k] = truth.support_margin
+            rec["zmp_support"][k] = truth.zmp_support
+            rec["support_extent"][k] = truth.support_extent
             rec["failed"][k] = truth.failed
             if estimator is not None:
                 rec["x"][k] = estimator.update(

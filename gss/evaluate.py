@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 from itertools import product
@@ -19,6 +20,7 @@ from scipy.stats import binomtest
 from gss.control.controllers import CONTROLLER_NAMES, MOTIONS, applies, parse_controller
 from gss.episode import EpisodeSpec, run_episode
 from gss.runner import Task, run_tasks
+from gss.traces import episode_trace, save_trace, windows
 from platform_sim.presets import PRESETS, get_preset
 
 
@@ -59,9 +61,28 @@ def wilson(successes: int, episodes: int) -> tuple[float, float]:
     return float(ci.low), float(ci.high)
 
 
-def _run_one(spec: EpisodeSpec) -> dict:
+@dataclass(frozen=True)
+class EpisodeJob:
+    """One episode and what its worker keeps of it besides the result row."""
+
+    spec: EpisodeSpec
+    trace: str | None = None  # write its compact trace here (gss.traces)
+    recording: str | None = None  # write its full .rrd into this directory
+    window: float | None = None  # add its stability windows (s) to the row
+
+
+def cell_dir(spec: EpisodeSpec) -> Path:
+    """`<motion>/<impact>/<controller>`: where a cell's traces and recordings go."""
+    name = re.sub(r"[^\w.=-]+", "_", spec.controller).strip("_") or "controller"
+    return Path(spec.motion) / (spec.impact or "none") / name
+
+
+def _run_one(job: EpisodeJob | EpisodeSpec) -> dict:
+    if isinstance(job, EpisodeSpec):
+        job = EpisodeJob(job)
+    spec = job.spec
     res = run_episode(spec)
-    return {
+    row = {
         "controller": spec.controller,
         "motion": spec.motion,
         "preset": spec.preset,
@@ -72,6 +93,15 @@ def _run_one(spec: EpisodeSpec) -> dict:
         "failure_reason": res.failure_reason,
         "wall_s": round(res.wall_time, 3),
     }
+    if job.trace or job.window:
+        trace = episode_trace(res)
+        if job.trace:
+            save_trace(job.trace, trace)
+        if job.window:
+            row["windows"] = windows(trace, job.window)
+    if job.recording:
+        res.save(Path(job.recording))
+    return row
 
 
 def evaluate(
@@ -83,11 +113,18 @@ def evaluate(
     workers: int | None = None,
     sensor_noise: bool = True,
     address: str | None = None,
+    traces: bool = False,
+    record_first: int = 0,
+    window: float | None = None,
+    label: str = "evaluate",
 ) -> list[dict]:
     """Run every applicable cell; write summary.json and episodes.csv to `out`.
 
     Finished episodes are journaled in `out/episodes.jsonl`: running the same command again
-    after an interruption only runs the rest.
+    after an interruption only runs the rest. With `traces`, every episode's trace goes to
+    `out/traces/<cell>/episode_<seed>.npz`; the first `record_first` seeds of each learned-
+    stabilizer cell are also recorded in full under `out/recordings/<cell>/`; with `window`,
+    each episode's stability windows go to `out/windows.csv`.
     """
     out.mkdir(parents=True, exist_ok=True)
     specs = [
@@ -107,11 +144,20 @@ def evaluate(
         for i in range(episodes)
     ]
     by_key = {json.dumps(asdict(sp), sort_keys=True): sp for sp in specs}
-    tasks = [Task(k, sp) for k, sp in by_key.items()]
+
+    def job(sp: EpisodeSpec) -> EpisodeJob:
+        name = f"episode_{sp.seed:06d}"
+        record = sp.controller.startswith("gss") and sp.seed - seed < record_first
+        return EpisodeJob(
+            sp,
+            trace=str(out / "traces" / cell_dir(sp) / f"{name}.npz") if traces else None,
+            recording=str(out / "recordings" / cell_dir(sp)) if record else None,
+            window=window,
+        )
+
+    tasks = [Task(k, job(sp)) for k, sp in by_key.items()]
     rows: list[dict] = []
-    for rec in run_tasks(
-        tasks, _run_one, workers, out / "episodes.jsonl", "evaluate", address=address
-    ):
+    for rec in run_tasks(tasks, _run_one, workers, out / "episodes.jsonl", label, address=address):
         if rec["ok"]:
             rows.append(rec["result"])
         else:  # raised twice: a failed episode with its error, never dropped
@@ -130,6 +176,9 @@ def evaluate(
                 }
             )
     rows.sort(key=lambda r: (r["controller"], r["motion"], r["preset"], r["impact"], r["seed"]))
+    if window:
+        _write_windows(out / "windows.csv", rows)
+    rows = [{k: v for k, v in r.items() if k != "windows"} for r in rows]
     with (out / "episodes.csv").open("w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(rows[0]) if rows else ["seed"])
         writer.writeheader()
@@ -175,6 +224,21 @@ def evaluate(
         )
     )
     return summary
+
+
+WINDOW_COLUMNS = ("controller", "motion", "preset", "impact", "seed")
+
+
+def _write_windows(path: Path, rows: list[dict]) -> None:
+    """One row per stability window of every episode (an episode that raised has none)."""
+    fields = [*WINDOW_COLUMNS, "window", "t0", "t1", "stable"]
+    fields += ["theta_p1", "theta_p2", "dtheta_p1", "dtheta_p2"]
+    with path.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=fields)
+        writer.writeheader()
+        for r in rows:
+            for w in r.get("windows", []):
+                writer.writerow({**{k: r[k] for k in WINDOW_COLUMNS}, **w})
 
 
 def oracle_cells(rows: list[dict]) -> list[dict]:

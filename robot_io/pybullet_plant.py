@@ -106,6 +106,10 @@ class GroundTruth:
     failure_time: float = float("nan")
     sole_pos: np.ndarray = field(default_factory=lambda: np.zeros((2, 3)))
     sole_rot: np.ndarray = field(default_factory=lambda: np.tile(np.eye(3), (2, 1, 1)))
+    # ZMP on the platform plane relative to the support-zone centre O_S, and the zone's extent
+    # [x_min, x_max, y_min, y_max] about O_S (what Fig. 11/15/19 plot the ZMP against).
+    zmp_support: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
+    support_extent: np.ndarray = field(default_factory=lambda: np.full(4, np.nan))
 
     @property
     def failure_reason(self) -> str:
@@ -479,11 +483,16 @@ class PybulletPlant:
         sole_pos, sole_rot = self._sole_poses_world()
         corners_now = self._stance_corners_platform(sole_pos, sole_rot)
         flip = flip_angles(corners_now, self._nominal_corners)
+        zone = self._support
         if np.all(np.isfinite(zmp)):
             zmp_plane = (zmp - self._platform_pose[:3]) @ self._platform_rotation()
-            margin = self._support.margin(zmp_plane[:2])
+            margin = zone.margin(zmp_plane[:2])
+            zmp_support = zmp_plane[:2] - zone.centre
         else:
             margin = float("nan")
+            zmp_support = np.full(2, np.nan)
+        rel = zone.vertices - zone.centre
+        extent = np.array([rel[:, 0].min(), rel[:, 0].max(), rel[:, 1].min(), rel[:, 1].max()])
         if judge:
             self._judge(flip, zmp_acc[3] > 0)
         self.truth = GroundTruth(
@@ -507,6 +516,8 @@ class PybulletPlant:
             failure_time=self._failure_time,
             sole_pos=sole_pos,
             sole_rot=sole_rot,
+            zmp_support=zmp_support,
+            support_extent=extent,
         )
         return SensorReading(self.tick, self.sim_time, enc, gyro, accel, ft_meas)
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from gss.learning.sources import load_transitions
+from gss.learning.sources import episode_seeds, load_transitions
 from gss.learning.train import TrainConfig, table7, train
 
 
@@ -75,6 +75,7 @@ def _run(args: argparse.Namespace) -> int:
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     model.meta["source"] = [str(p) for p in args.inputs]
+    model.meta["training_seeds"] = episode_seeds(args.inputs)  # `gss verify` avoids them
     args.out.parent.mkdir(parents=True, exist_ok=True)
     model.save(args.out)
     print(table7(model))

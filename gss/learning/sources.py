@@ -6,6 +6,7 @@ Every source becomes per-episode signal dicts with the one-process runner's name
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
@@ -91,3 +92,25 @@ def concat(parts: list[Transitions]) -> Transitions:
             else np.concatenate([getattr(p, name) for p in parts])
         )
     return Transitions(**fields)
+
+
+_SEED = re.compile(r"episode_(\d+)$")
+
+
+def episode_seeds(paths: Iterable[str | Path]) -> list[int]:
+    """The seeds of the episodes behind `paths` (file names `episode_<seed>`, datasets' episode
+    tables), so a model can record what it was trained on and verification can avoid it."""
+    seeds: set[int] = set()
+    paths = [Path(p) for p in paths]
+    for d in (p for p in paths if is_dataset(p)):
+        from gss.dataset import load_episodes
+
+        table = load_episodes(d)
+        if "seed" in table.column_names:
+            seeds.update(int(s) for s in table.column("seed").to_pylist() if s is not None)
+    others = [p for p in paths if not is_dataset(p)]
+    for f in recording_files(others) if others else []:
+        m = _SEED.search(f.stem)
+        if m:
+            seeds.add(int(m.group(1)))
+    return sorted(seeds)
