@@ -22,6 +22,7 @@ def build_parser() -> argparse.ArgumentParser:
         run_cmd,
         train_cmd,
         urdf_cmd,
+        verify_cmd,
         view_cmd,
     )
 
@@ -39,6 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
         node_cmd,
         emulate_cmd,
         evaluate_cmd,
+        verify_cmd,
         generate_cmd,
         train_cmd,
         check_mapping_cmd,
