@@ -19,6 +19,7 @@ def build_parser() -> argparse.ArgumentParser:
         node_cmd,
         platform_cmd,
         replay_cmd,
+        report_cmd,
         run_cmd,
         train_cmd,
         urdf_cmd,
@@ -47,6 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
         dataset_cmd,
         view_cmd,
         replay_cmd,
+        report_cmd,
     )
     for module in modules:
         module.add_parser(sub)

@@ -165,3 +165,21 @@ def windows(trace: Trace, window: float) -> list[dict[str, Any]]:
         )
         k += 1
     return rows
+
+
+def map_samples(trace: Trace, horizon: float) -> np.ndarray:
+    """Per sample: whether it belongs on a success-rate map over states (Fig. 15).
+
+    Its outcome over the next `horizon` s must be known — a fall follows, or the episode ran
+    on for the whole horizon (a survivor's last `horizon` s are censored) — and in an episode
+    that reaches single support only its single-support samples count (the map is of that
+    stance; the double-stance start has a different support zone).
+    """
+    ft = trace.failure_time
+    if math.isnan(ft):
+        end = max(float(trace.t[-1]), float(trace.meta.get("duration") or 0.0))
+        known = trace.t + horizon <= end + 1e-9
+    else:
+        known = np.ones(len(trace.t), dtype=bool)
+    single = trace.stance >= 2  # gss.control.targets.STANCES: codes 2, 3 are single support
+    return known & single if single.any() else known

@@ -209,10 +209,11 @@ def test_controller_keeps_double_stance_20_s_on_static_platform(name):
         assert plant.truth.support_margin > 0.05
 
 
-# Which (controller, motion) pairs hold 20 s on a static platform. Known exceptions: the foot
-# families FC and FE in stepping use the swing foot's translation for the CoM or the inertial
-# force, so it does not land where the plan puts it and the robot falls within a few steps.
-KNOWN_FAILING = {("FC", "stepping"), ("FE", "stepping")}
+# Which (controller, motion) pairs hold 20 s on a static platform. The foot families act through
+# the swing foot only in single support and hand it back to its plan LANDING_GUARD_S (0.4 s)
+# before touchdown. Known exception: FE in stepping leaves all six swing rows free, the foot
+# drifts ~5 cm in 0.4 s, and the robot falls while TE pulls it back (second step, 3.8 s).
+KNOWN_FAILING = {("FE", "stepping")}
 
 
 def _static_episode(name: str, motion: str, seconds: float = 20.0):
@@ -248,7 +249,28 @@ def test_every_controller_keeps_every_motion_it_applies_to(name, motion):
         assert res.success, f"{name} {motion}: fell at {res.failure_time}"
 
 
-@pytest.mark.parametrize("name", ["track2", "TB2"])
+def test_the_swing_foot_is_free_in_single_support_until_the_landing_guard():
+    from gss.control.targets import LANDING_GUARD_S, MotionTargets
+    from gss.motions import make_motion
+
+    step = MotionTargets(make_motion("stepping", np.random.default_rng(3), 8.0))
+    free = np.array([step.target(k).swing_free for k in range(step.n)])
+    single = np.array([len(step.target(k).stance) == 1 for k in range(step.n)])
+    assert not free[~single].any() and free.any()
+    for fs in step.motion.footsteps:
+        if fs.tick_land < step.n:
+            guard = round(LANDING_GUARD_S / 0.005)
+            assert free[fs.tick_lift + 2 : fs.tick_land - guard - 1].all()
+            assert not free[fs.tick_land - guard + 1 : fs.tick_land].any()
+    one = MotionTargets(make_motion("single", np.random.default_rng(3), 6.0))
+    free1 = np.array([one.target(k).swing_free for k in range(one.n)])
+    single1 = np.array([len(one.target(k).stance) == 1 for k in range(one.n)])
+    assert (free1 == single1).all() and free1[-1]  # a foot never put down stays free
+    double = MotionTargets(make_motion("double", np.random.default_rng(3), 2.0))
+    assert not any(double.target(k).swing_free for k in range(double.n))
+
+
+@pytest.mark.parametrize("name", ["track2", "TB2", "FC2"])
 def test_stepping_lands_each_foot_within_1_cm_of_the_plan(name):
     from gss.control.targets import MotionTargets
     from gss.motions import make_motion

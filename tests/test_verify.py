@@ -11,7 +11,15 @@ import pytest
 
 from gss.cli import main
 from gss.episode import EpisodeSpec, run_episode
-from gss.traces import Trace, episode_trace, load_trace, save_trace, survives, windows
+from gss.traces import (
+    Trace,
+    episode_trace,
+    load_trace,
+    map_samples,
+    save_trace,
+    survives,
+    windows,
+)
 from gss.verify import SECTION_6_2_PRESETS, VerifyConfig, check_disjoint, experiment_counts
 
 
@@ -162,3 +170,16 @@ def test_verify_runs_both_protocols_into_one_directory_and_resumes(tmp_path, cap
     before = (out / "simulation" / "episodes.jsonl").read_text()
     assert main(args) == 0
     assert (out / "simulation" / "episodes.jsonl").read_text() == before
+
+
+def test_map_samples_keep_known_outcomes_of_the_motions_own_stance():
+    tr = _trace(10.0, None)
+    tr.meta["duration"] = 10.0
+    tr.stance[:] = 2
+    tr.stance[tr.t < 2.0] = 0  # a double-stance start before the lift-off
+    use = map_samples(tr, 3.0)
+    assert not use[tr.t < 1.99].any()  # other stance
+    assert not use[tr.t > 7.01].any()  # a survivor's last 3 s: outcome unknown
+    assert use[(tr.t > 2.01) & (tr.t < 6.99)].all()
+    fell = _trace(5.0, 5.0)  # a fall: every sample's outcome is known
+    assert map_samples(fell, 3.0).all()

@@ -41,6 +41,9 @@ class Target:
     zmp_ref: np.ndarray  # (2,) the motion's ZMP: P_0 of Eq. 7
     ang_momentum_ref: np.ndarray  # the motion's own angular momentum about its CoM and its rate
     ang_momentum_rate_ref: np.ndarray
+    # The swing foot is free to balance with (the foot families' actions): in single support,
+    # and not in the last LANDING_GUARD_S before a planned touchdown (it must land on the plan).
+    swing_free: bool = False
 
 
 def limit_compensation(x: np.ndarray, lo: np.ndarray, hi: np.ndarray, k: float, eps: float):

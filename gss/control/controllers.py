@@ -172,7 +172,7 @@ class BalanceController:
         target, platform, state = self.task_state(platform_pose, platform_vel, platform_acc)
         q = self.adjust(state, target, platform, self.gains)
         family = self.family
-        if family in FOOT_FAMILIES and len(target.stance) == 2:
+        if family in FOOT_FAMILIES and not target.swing_free:
             family = _TORSO_COUNTERPART[family]
         base = selection(family)
         self.apply(base, np.full(N_ACTIONS, self.level), q, state.B, state.offset)

@@ -112,12 +112,13 @@ class GlobalStabilizer(BalanceController):
             b, offset, avail = state.B, state.offset, np.ones(N_ACTIONS, dtype=bool)
         va = np.where(avail, va, -np.inf)
         double = len(target.stance) == 2
+        no_swing = not target.swing_free  # no foot family without a free swing foot
         levels = np.where(formula >= 0, formula + 1, DEFAULT_LEVEL)
         if self.selection_kind == "controllers":
-            choice, level = self._best_controller(v, b, double)
+            choice, level = self._best_controller(v, b, no_swing)
             levels = np.full(N_ACTIONS, level)
         elif self.selection_kind == "families":
-            choice = best_family(va, b, self.omega, double)
+            choice = best_family(va, b, self.omega, no_swing)
         else:
             choice = select_actions(va, b, 12, omega=self.omega, required=SWING if double else None)
         used = np.unique(levels)  # "controllers" uses one level: one evaluation, not three
@@ -135,13 +136,13 @@ class GlobalStabilizer(BalanceController):
         d.supported = int(np.isfinite(va).sum())
         return self.theta.copy(), self.dtheta.copy()
 
-    def _best_controller(self, v: np.ndarray, b: np.ndarray, double: bool) -> tuple[Choice, int]:
+    def _best_controller(self, v: np.ndarray, b: np.ndarray, no_swing: bool) -> tuple[Choice, int]:
         """The Table 5 controller with the largest Σ V_jk − ω sᵀCs, with hysteresis."""
         c = mutual_influence(b)
         vv = np.where(np.isfinite(v), v, -UNSUPPORTED)
         scores: dict[tuple[str, int], float] = {}
         for fam in FAMILIES:
-            if double and fam in FOOT_FAMILIES:
+            if no_swing and fam in FOOT_FAMILIES:
                 continue
             sel = selection(fam)
             penalty = self.omega * float(c[np.ix_(sel, sel)].sum())
@@ -158,12 +159,12 @@ class GlobalStabilizer(BalanceController):
         return Choice(selection(best[0]), scores[best], 1.0, True), best[1]
 
 
-def best_family(va: np.ndarray, b: np.ndarray, omega: float, double: bool) -> Choice:
-    """Eq. 16 over the Table 5 selections (the foot families only with a swing foot)."""
+def best_family(va: np.ndarray, b: np.ndarray, omega: float, no_swing: bool) -> Choice:
+    """Eq. 16 over the Table 5 selections (the foot families only with a free swing foot)."""
     c = mutual_influence(b)
     best: Choice | None = None
     for fam in FAMILIES:
-        if double and fam in FOOT_FAMILIES:
+        if no_swing and fam in FOOT_FAMILIES:
             continue
         sel = selection(fam)  # in Table 5 order, so the limit rule breaks ties as TC1 etc. do
         e = objective(np.where(np.isfinite(va), va, -1e6), c, sel, omega)

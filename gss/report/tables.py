@@ -1,0 +1,154 @@
+"""Success tables in the paper's layouts: Table 8 (simulation) and Table 9 (experiment).
+
+The rows are built as data first and rendered to Markdown second, so the report, the bar chart
+and the tests all read the same numbers straight out of summary.json and windows.csv.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from typing import Any
+
+from gss.control.controllers import CONTROLLER_NAMES, MOTIONS
+from gss.evaluate import wilson
+
+
+def _motions(names) -> list[str]:
+    names = list(dict.fromkeys(names))
+    return [m for m in MOTIONS if m in names] + [m for m in names if m not in MOTIONS]
+
+
+def impacts_of(cells: list[dict]) -> list[str]:
+    """'none' first, then every impact kind present."""
+    found = dict.fromkeys(str(c["impact"]) for c in cells)
+    return ["none"] + [i for i in found if i != "none"]
+
+
+def table8_rows(summary: dict) -> list[dict[str, Any]]:
+    """Per preset and motion: one row per controller, then 'best (max)' and 'oracle'.
+
+    Each row maps impact → the summary cell (or None); best is over the Table 5 controllers
+    only, as in evaluate.table8; oracle rows come from summary['oracle'].
+    """
+    cells, oracle = summary["cells"], summary.get("oracle") or []
+    impacts = impacts_of(cells)
+    rows = []
+    for preset in dict.fromkeys(c["preset"] for c in cells):
+        mine = [c for c in cells if c["preset"] == preset]
+        for motion in _motions(c["motion"] for c in mine):
+            here = [c for c in mine if c["motion"] == motion]
+            best: dict[str, dict | None] = dict.fromkeys(impacts)
+            for ctrl in dict.fromkeys(c["controller"] for c in here):
+                by_imp = {c["impact"]: c for c in here if c["controller"] == ctrl}
+                rows.append(_row("controller", preset, motion, ctrl, by_imp, impacts))
+                for imp, c in by_imp.items():
+                    if ctrl in CONTROLLER_NAMES and c.get("applies") and c["episodes"]:
+                        b = best.get(imp)
+                        if b is None or c["success_rate"] > b["success_rate"]:
+                            best[imp] = c
+            rows.append(_row("best", preset, motion, "best (max)", best, impacts))
+            orc = {
+                o["impact"]: {**o, "applies": True}
+                for o in oracle
+                if (o.get("preset"), o.get("motion")) == (preset, motion)
+            }
+            if orc:
+                rows.append(_row("oracle", preset, motion, "oracle", orc, impacts))
+    return rows
+
+
+def _row(kind, preset, motion, ctrl, by_imp, impacts) -> dict[str, Any]:
+    return {
+        "kind": kind,
+        "preset": preset,
+        "motion": motion,
+        "controller": ctrl,
+        "cells": {i: by_imp.get(i) for i in impacts},
+    }
+
+
+def fmt_cell(c: dict | None, kind: str = "controller") -> str:
+    if c is None:
+        return "–"
+    if not c.get("applies", True):
+        return "n/a"
+    if not c["episodes"]:
+        return "no episodes"
+    lo, hi = c.get("ci95") or wilson(c["successes"], c["episodes"])
+    txt = (
+        f"{c['successes']}/{c['episodes']} {100 * c['success_rate']:.1f}% "
+        f"[{100 * lo:.0f}–{100 * hi:.0f}]"
+    )
+    if kind == "best":
+        return f"{c['controller']} {txt}" if c["successes"] else "none (0%)"
+    return txt
+
+
+def _esc(s: str) -> str:
+    return str(s).replace("|", "\\|")
+
+
+def table8_markdown(rows: list[dict]) -> str:
+    """One Markdown table per preset; 95% Wilson intervals in brackets."""
+    out = []
+    for preset in dict.fromkeys(r["preset"] for r in rows):
+        mine = [r for r in rows if r["preset"] == preset]
+        impacts = list(mine[0]["cells"])
+        heads = ["without impact"] + [f"with {i} impact" for i in impacts[1:]]
+        out += [f"**preset `{preset}`**", ""]
+        out.append("| motion | controller | " + " | ".join(heads) + " |")
+        out.append("|---|---|" + "---|" * len(heads))
+        for r in mine:
+            name = {"best": "**best (max)**", "oracle": "*oracle*"}.get(
+                r["kind"], f"`{_esc(r['controller'])}`"
+            )
+            vals = [_esc(fmt_cell(r["cells"][i], r["kind"])) for i in impacts]
+            out.append(f"| {r['motion']} | {name} | " + " | ".join(vals) + " |")
+        out.append("")
+    return "\n".join(out)
+
+
+def table9(summary: dict | None, windows: list[dict] | None) -> dict[str, Any]:
+    """Success/overall per controller × motion (× impact): episodes and stability windows."""
+    episodes: dict[tuple, tuple[int, int]] = {}
+    presets: dict[str, str] = {}
+    for c in (summary or {}).get("cells", []):
+        if c.get("applies"):
+            episodes[(c["controller"], c["motion"], c["impact"])] = (c["successes"], c["episodes"])
+            presets.setdefault(c["motion"], c["preset"])
+    counts: dict[tuple, list[int]] = defaultdict(lambda: [0, 0])
+    for w in windows or []:
+        k = counts[(w["controller"], w["motion"], w["impact"])]
+        k[0] += int(w["stable"])
+        k[1] += 1
+        presets.setdefault(w["motion"], w["preset"])
+    return {
+        "episodes": episodes,
+        "windows": {k: (v[0], v[1]) for k, v in counts.items()},
+        "presets": presets,
+    }
+
+
+def table9_markdown(t9: dict[str, Any], window_s: float) -> str:
+    motions = _motions(m for _, m, _ in [*t9["episodes"], *t9["windows"]])
+    out = []
+    for what, key in (("episodes", "episodes"), (f"{window_s:g} s windows", "windows")):
+        data = t9[key]
+        if not data:
+            out += [f"*No {what} counts.*", ""]
+            continue
+        out.append(f"**{what}: success/overall**")
+        out.append("")
+        heads = [f"{m} (`{t9['presets'].get(m, '?')}`)" for m in motions]
+        out.append("| controller | impact | " + " | ".join(heads) + " |")
+        out.append("|---|---|" + "---|" * len(heads))
+        for ctrl, imp in dict.fromkeys((c, i) for c, _, i in data):
+            vals = []
+            for m in motions:
+                k_n = data.get((ctrl, m, imp))
+                vals.append(
+                    f"{k_n[0]}/{k_n[1]} ({100 * k_n[0] / k_n[1]:.0f}%)" if k_n and k_n[1] else "–"
+                )
+            out.append(f"| `{_esc(ctrl)}` | {imp} | " + " | ".join(vals) + " |")
+        out.append("")
+    return "\n".join(out)
