@@ -26,6 +26,7 @@ from gss.evaluate import all_cells, evaluate
 from platform_sim.presets import get_preset
 
 VERIFY_VERSION = 1
+BASELINES = ("fixed", "track1", "track2", "track3")  # the stiff posture, plain tracking
 SECTION_6_2_PRESETS = {"double": "table9-row4", "single": "table9-row2", "stepping": "table9-row1"}
 
 
@@ -34,6 +35,7 @@ class VerifyConfig:
     model: str | None = None  # a model file; None: the embedded default
     motions: list[str] = field(default_factory=lambda: list(MOTIONS))
     controllers: list[str] = field(default_factory=lambda: list(CONTROLLER_NAMES))
+    baselines: list[str] = field(default_factory=lambda: ["fixed"])  # floors, not in the oracle
     preset: str = "sim-tilt"
     episodes: int = 20
     seed: int = 1000
@@ -57,6 +59,9 @@ class VerifyConfig:
         for c in self.controllers:
             if c not in CONTROLLER_NAMES:
                 raise ValueError(f"unknown controller {c!r}; use TC1 … FB3")
+        for c in self.baselines:
+            if c not in BASELINES:
+                raise ValueError(f"unknown baseline {c!r}; use {', '.join(BASELINES)}")
         if self.episodes < 1 or self.experiment_episodes < 0 or self.record < 0:
             raise ValueError("episode counts must be positive (experiment episodes may be 0)")
         if not (self.duration > 0 and self.experiment_duration > 0 and self.window > 0):
@@ -98,7 +103,7 @@ def run_verify(
     cfg.validate()
     disjoint = check_disjoint(cfg, training_seeds(cfg.model))
     out.mkdir(parents=True, exist_ok=True)
-    controllers = [cfg.gss, *cfg.controllers]
+    controllers = [cfg.gss, *cfg.controllers, *cfg.baselines]
     info: dict = {
         "version": VERIFY_VERSION,
         "model": cfg.model,
@@ -164,7 +169,7 @@ def run_verify(
 
 def episode_count(cfg: VerifyConfig) -> int:
     """Episodes the run will hold (cells a controller does not apply to are not run)."""
-    controllers = [cfg.gss, *cfg.controllers]
+    controllers = [cfg.gss, *cfg.controllers, *cfg.baselines]
     per_motion = {m: sum(applies(c, m) for c in controllers) for m in cfg.motions}
     sim = 2 * cfg.episodes * sum(per_motion.values())
     return sim + cfg.experiment_episodes * sum(per_motion.values())

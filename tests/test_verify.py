@@ -130,15 +130,18 @@ def test_verify_runs_both_protocols_into_one_directory_and_resumes(tmp_path, cap
     printed = capsys.readouterr().out
     assert "Simulation (Table 8)" in printed and "Section 6.2" in printed
     info = json.loads((out / "verify.json").read_text())
-    assert info["simulation"]["controllers"] == ["gss", "TB2", "FB1"]
+    assert info["simulation"]["controllers"] == ["gss", "TB2", "FB1", "fixed"]
     assert info["experiment"]["presets"] == {
         m: SECTION_6_2_PRESETS[m] for m in ("double", "single")
     }
-    # Simulation: gss and TB2 on both motions, FB1 only where a foot swings; × 2 impacts.
+    # Simulation: gss, TB2 and the stiff baseline on both motions, FB1 only where a foot swings;
+    # × 2 impacts.
     with (out / "simulation" / "episodes.csv").open() as fh:
         sim = list(csv.DictReader(fh))
     cells = {(r["controller"], r["motion"], r["impact"]) for r in sim}
-    assert len(sim) == 10 and ("FB1", "double", "none") not in cells
+    assert len(sim) == 14 and ("FB1", "double", "none") not in cells
+    summary = json.loads((out / "simulation" / "summary.json").read_text())
+    assert all(o["controllers"] == 2 for o in summary["oracle"] if o["motion"] == "single")
     assert {r["preset"] for r in sim} == {"sim-tilt"}
     for r in sim:
         path = out / "simulation/traces" / r["motion"] / r["impact"] / r["controller"]

@@ -18,6 +18,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model", default=None, help="model .npz (default: the embedded model)")
     p.add_argument("--motion", default="all", help="double, single, stepping; list or all")
     p.add_argument("--controller", default="all", help="the Table 5 controllers to compare")
+    p.add_argument(
+        "--baseline",
+        default="fixed",
+        help="reference floors run beside them (fixed, track1..3; list, or none)",
+    )
     p.add_argument("--preset", default="sim-tilt", help="the simulation preset (Section 5.1)")
     p.add_argument("--episodes", type=int, default=20, help="simulation episodes per cell")
     p.add_argument("--seed", type=int, default=1000, help="first simulation seed")
@@ -51,6 +56,9 @@ def _run(args: argparse.Namespace) -> int:
         model=args.model,
         motions=expand(args.motion, MOTIONS, "motion"),
         controllers=expand(args.controller, CONTROLLER_NAMES, "controller"),
+        baselines=[]
+        if args.baseline.strip() == "none"
+        else expand(args.baseline, [], "controller"),
         preset=args.preset,
         episodes=args.episodes,
         seed=args.seed,

@@ -349,32 +349,34 @@ class BasisBank:
         return np.diff(self.offsets)
 
     def _prepare(self) -> None:
-        # Where Mahalanobis d² ≤ R², every |s_i − μ_i| ≤ R √Σ_ii: an axis-aligned box per basis
-        # that skips far bases without their d×d product (padded dims have s − μ = 0 always).
+        # Dimension-major copies: one tick is then a few dozen whole-array operations over all
+        # bases (a Python loop over the ≤ d² entries of the factor, never over bases).
+        self._gather_t = np.ascontiguousarray(self.gather.T)
+        self._means_t = np.ascontiguousarray(self.means.T)
         d = self.gather.shape[1]
-        pad = (self.gather == self.n_vars).astype(float)
-        prec = np.einsum("bij,bkj->bik", self.prec_chol, self.prec_chol)
-        cov_diag = np.diagonal(np.linalg.inv(prec + pad[:, :, None] * np.eye(d)), axis1=1, axis2=2)
-        self._half = (np.sqrt(SKIP_D2 * cov_diag) * (1 - pad) + pad).astype(np.float32)
-        self._means32 = self.means.astype(np.float32)
+        chol = self.prec_chol
+        self._terms = [
+            (i, j, np.ascontiguousarray(chol[:, i, j]))
+            for j in range(d)
+            for i in range(d)
+            if np.any(chol[:, i, j] != 0.0)
+        ]
 
     def raw(self, x: np.ndarray) -> np.ndarray:
-        """Raw affiliations (total_bases,) of one system-variable vector x.
+        """Raw affiliations (total_bases,) of one system-variable vector x (Eq. 10).
 
-        Bases outside their box (affiliation < e^−SKIP_D2/2 ≈ 1e-4) are 0; the box test runs in
-        float32 over all bases, the exact form in float64 only on the rest.
+        exp(−d²/2) with d² the Mahalanobis distance to each basis; beyond d² = SKIP_D2
+        (affiliation < 1e-4) it is 0, so far bases carry no weight.
         """
-        if not hasattr(self, "_half"):
+        if not hasattr(self, "_terms"):
             self._prepare()
         xe = np.append(np.asarray(x, dtype=float), 0.0)
-        diff = xe.astype(np.float32)[self.gather] - self._means32
-        near = np.flatnonzero((np.abs(diff) <= self._half).all(axis=1))
-        out = np.zeros(len(self.gather))
-        if len(near):
-            dd = xe[self.gather[near]] - self.means[near]
-            y = np.einsum("bi,bij->bj", dd, self.prec_chol[near])
-            out[near] = np.exp(-0.5 * np.einsum("bj,bj->b", y, y))
-        return out
+        diff = xe[self._gather_t] - self._means_t  # (d, total); padded dims are 0 − 0
+        y = np.zeros_like(diff)
+        for i, j, c in self._terms:  # y_j = Σ_i diff_i L_ij
+            y[j] += diff[i] * c
+        d2 = np.einsum("jb,jb->b", y, y)
+        return np.where(d2 <= SKIP_D2, np.exp(-0.5 * np.minimum(d2, SKIP_D2 + 1.0)), 0.0)
 
     def group_sum(self, v: np.ndarray) -> np.ndarray:
         """Σ over each group's rows of v (total,) or (total, k)."""
