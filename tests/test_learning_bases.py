@@ -65,7 +65,7 @@ def test_bank_matches_per_function():
     raw = bank.raw(probe)
     full1 = g1.affiliations(probe[[0, 3]][None], top=len(g1)).toarray().ravel()
     near = full1 > 1e-3  # far bases are screened out (affiliation < 1e-4 → 0)
-    np.testing.assert_allclose(raw[: len(g1)][near], full1[near], rtol=1e-9)
+    np.testing.assert_allclose(raw[: len(g1)][near], full1[near], rtol=1e-5)  # float32 path
     np.testing.assert_allclose(raw[: len(g1)], full1, atol=1.1e-4)
     lone = probe.copy()
     lone[0] = x[:, 0].max() + 1.0  # beyond most bases of g1 along one variable

@@ -349,14 +349,15 @@ class BasisBank:
         return np.diff(self.offsets)
 
     def _prepare(self) -> None:
-        # Dimension-major copies: one tick is then a few dozen whole-array operations over all
-        # bases (a Python loop over the ≤ d² entries of the factor, never over bases).
+        # Dimension-major float32 copies: one tick is then a few dozen whole-array operations
+        # over all bases (a Python loop over the ≤ d² entries of the factor, never over bases);
+        # float32 halves the memory traffic and costs < 1e-6 in an affiliation.
         self._gather_t = np.ascontiguousarray(self.gather.T)
-        self._means_t = np.ascontiguousarray(self.means.T)
+        self._means_t = np.ascontiguousarray(self.means.T, dtype=np.float32)
         d = self.gather.shape[1]
         chol = self.prec_chol
         self._terms = [
-            (i, j, np.ascontiguousarray(chol[:, i, j]))
+            (i, j, np.ascontiguousarray(chol[:, i, j], dtype=np.float32))
             for j in range(d)
             for i in range(d)
             if np.any(chol[:, i, j] != 0.0)
@@ -370,12 +371,14 @@ class BasisBank:
         """
         if not hasattr(self, "_terms"):
             self._prepare()
-        xe = np.append(np.asarray(x, dtype=float), 0.0)
+        xe = np.append(np.asarray(x, dtype=np.float32), np.float32(0.0))
         diff = xe[self._gather_t] - self._means_t  # (d, total); padded dims are 0 − 0
         y = np.zeros_like(diff)
+        tmp = np.empty_like(diff[0])
         for i, j, c in self._terms:  # y_j = Σ_i diff_i L_ij
-            y[j] += diff[i] * c
-        d2 = np.einsum("jb,jb->b", y, y)
+            np.multiply(diff[i], c, out=tmp)
+            y[j] += tmp
+        d2 = np.einsum("jb,jb->b", y, y).astype(np.float64)
         return np.where(d2 <= SKIP_D2, np.exp(-0.5 * np.minimum(d2, SKIP_D2 + 1.0)), 0.0)
 
     def group_sum(self, v: np.ndarray) -> np.ndarray:
