@@ -107,6 +107,9 @@ def load_trace(path: str | Path) -> Trace:
     """Read a trace; a file that is not one (or is truncated) raises ValueError naming it."""
     path = Path(path)
     try:
+        with path.open("rb") as fh:
+            if fh.read(4) != b"PK\x03\x04":  # every npz is a zip archive
+                raise ValueError("not an npz archive")
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
             arrays = {name: z[name] for name in Trace.ARRAYS}

@@ -99,6 +99,9 @@ def test_a_truncated_trace_is_named_in_the_error(tmp_path):
     path.write_bytes(data[: len(data) // 2])
     with pytest.raises(ValueError, match="t.npz"):
         load_trace(path)
+    path.write_bytes(b"\x93NUMPY garbage")
+    with pytest.raises(ValueError, match="t.npz.*not an npz archive"):
+        load_trace(path)
 
 
 def test_verification_seeds_must_avoid_the_training_seeds():
