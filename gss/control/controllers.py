@@ -238,7 +238,8 @@ class BalanceController:
         rec.ddtheta = self.ddtheta.copy()
         rec.q = q
         rec.cond, rec.rejected = sol.cond, sol.rejected
-        rec.limit_swaps = int(np.count_nonzero(~np.isin(chosen, base)))
+        # (sets, not np.isin: 12 elements, and isin's overhead was a sixth of a tick)
+        rec.limit_swaps = len(set(chosen.tolist()) - set(base.tolist()))
         self.tick += 1
 
     def _integrate(self, ddtheta: np.ndarray) -> None:

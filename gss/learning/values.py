@@ -151,7 +151,7 @@ def action_values(v: np.ndarray, supported: np.ndarray) -> tuple[np.ndarray, np.
     """
     vm = np.where(supported, v, -np.inf)
     k = np.argmax(vm, axis=-1)
-    va = np.take_along_axis(vm, k[..., None], axis=-1)[..., 0]
+    va = vm.max(axis=-1)
     return va, np.where(np.isfinite(va), k, -1)
 
 
