@@ -500,7 +500,10 @@ def test_features_heatmap_matches_the_model(report, run_dir):
         chosen = {v for j, v in enumerate(fig.data["variables"]) if fig.data["matrix"][i, j]}
         assert chosen == set(vf[f])
     md = (run_dir / "report" / "report.md").read_text()
-    assert "selected state variables" in md and "com_x        torso.th1" in md
+    from gss.learning.train import table7
+
+    com_x = next(line for line in table7(model).splitlines() if line.startswith("com_x "))
+    assert "selected state variables" in md and com_x in md  # the model's own Table 7 row
 
 
 # ---------------------------------------------------------------------------- files
