@@ -564,6 +564,21 @@ def test_damaged_run_is_reported_not_fatal(run_dir, tmp_path):
         assert verify(fig.view).ok
 
 
+def test_traces_without_a_row_are_named_and_left_out(run_dir, tmp_path):
+    root = tmp_path / "run"
+    shutil.copytree(run_dir, root, ignore=shutil.ignore_patterns("report*"))
+    cell = root / "simulation" / "traces" / "single" / "platform" / "gss"
+    tr = load_trace(next(cell.glob("episode_*.npz")))
+    tr.meta["seed"] = 1077  # an episode that episodes.csv does not list
+    save_trace(cell / "episode_001077.npz", tr)
+    report = build_report(root)
+    probs = "\n".join(report.problems)
+    assert "simulation/traces: 1 traces have no row in episodes.csv" in probs
+    assert "gss single platform seed 1077" in probs
+    for fig in report.figures.values():
+        assert all(e.seed != 1077 for e in fig.episodes)
+
+
 def test_cli_writes_the_report(run_dir, tmp_path, capsys):
     out = tmp_path / "rep"
     rc = main(["report", str(run_dir), "--out", str(out), "--episodes-per-motion", "1", "--quiet"])

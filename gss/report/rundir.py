@@ -280,20 +280,32 @@ def _index_traces(part: Part, run: RunDir, listed: set[Path], progress) -> list[
 
 
 def _check_inventory(part: Part, run: RunDir) -> None:
-    """Episodes in episodes.csv without a trace are named, so no figure hides them."""
+    """Episodes in episodes.csv without a trace are named, so no figure hides them; traces
+    without a row (e.g. left by an interrupted larger rerun) are named and left out."""
     if part.episodes is None:
         return
     have = {(r.controller, r.motion, r.impact, r.seed) for r in part.refs}
-    errors, missing = [], []
+    errors, missing, listed = [], [], set()
     for row in part.episodes:
         try:
             key = (row["controller"], row["motion"], row.get("impact") or "none", int(row["seed"]))
         except (KeyError, TypeError, ValueError):
             continue
+        listed.add(key)
         if str(row.get("failure_reason", "")).startswith("error"):
             errors.append(key)
         elif key not in have:
             missing.append(key)
+    orphans = [r for r in part.refs if (r.controller, r.motion, r.impact, r.seed) not in listed]
+    if orphans:
+        part.refs = [r for r in part.refs if r not in orphans]
+        names = "; ".join(
+            f"{r.controller} {r.motion} {r.impact} seed {r.seed}" for r in orphans[:5]
+        )
+        run.problems.append(
+            f"{part.name}/traces: {len(orphans)} traces have no row in episodes.csv (left out of "
+            f"the figures): {names}" + (" …" if len(orphans) > 5 else "")
+        )
     for what, keys in (("ended in an error (no trace)", errors), ("have no trace", missing)):
         if keys:
             names = "; ".join(f"{c} {m} {i} seed {s}" for c, m, i, s in keys[:5])
