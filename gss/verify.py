@@ -17,6 +17,7 @@ cells a full recording, so `gss report` can draw the paper's figures from the ru
 
 from __future__ import annotations
 
+import csv
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -50,6 +51,11 @@ class VerifyConfig:
     @property
     def gss(self) -> str:
         return "gss" if self.model is None else f"gss:{self.model}"
+
+    @property
+    def all_controllers(self) -> list[str]:
+        """Every controller each cell runs: the learned stabilizer, Table 5's, the baselines."""
+        return [self.gss, *self.controllers, *self.baselines]
 
     def validate(self) -> None:
         get_preset(self.preset)
@@ -103,7 +109,7 @@ def run_verify(
     cfg.validate()
     disjoint = check_disjoint(cfg, training_seeds(cfg.model))
     out.mkdir(parents=True, exist_ok=True)
-    controllers = [cfg.gss, *cfg.controllers, *cfg.baselines]
+    controllers = cfg.all_controllers
     info: dict = {
         "version": VERIFY_VERSION,
         "model": cfg.model,
@@ -169,7 +175,7 @@ def run_verify(
 
 def episode_count(cfg: VerifyConfig) -> int:
     """Episodes the run will hold (cells a controller does not apply to are not run)."""
-    controllers = [cfg.gss, *cfg.controllers, *cfg.baselines]
+    controllers = cfg.all_controllers
     per_motion = {m: sum(applies(c, m) for c in controllers) for m in cfg.motions}
     sim = 2 * cfg.episodes * sum(per_motion.values())
     return sim + cfg.experiment_episodes * sum(per_motion.values())
@@ -177,8 +183,6 @@ def episode_count(cfg: VerifyConfig) -> int:
 
 def experiment_counts(run_dir: Path) -> list[dict]:
     """Table 9-style success/overall per motion and controller: episodes and 3 s windows."""
-    import csv
-
     exp = run_dir / "experiment"
     if not (exp / "episodes.csv").exists():
         return []
