@@ -209,11 +209,9 @@ def test_controller_keeps_double_stance_20_s_on_static_platform(name):
         assert plant.truth.support_margin > 0.05
 
 
-# Which (controller, motion) pairs hold 20 s on a static platform. The foot families act through
-# the swing foot only in single support and hand it back to its plan LANDING_GUARD_S (0.4 s)
-# before touchdown. Known exception: FE in stepping leaves all six swing rows free, the foot
-# drifts ~5 cm in 0.4 s, and the robot falls while TE pulls it back (second step, 3.8 s).
-KNOWN_FAILING = {("FE", "stepping")}
+# Every (controller, motion) pair it applies to holds 20 s on a static platform. The foot families
+# act through the swing foot only in single support and hand it back to its plan, blended, their
+# landing guard before touchdown (FE: 0.7 s; with 0.4 s FE fell on the second step, 3.8 s).
 
 
 def _static_episode(name: str, motion: str, seconds: float = 20.0):
@@ -230,9 +228,6 @@ def _static_episode(name: str, motion: str, seconds: float = 20.0):
 @pytest.mark.parametrize("family", ["TC", "FC", "TE", "FE", "TB", "FB"])
 def test_level2_controllers_keep_single_stance_and_stepping_on_static_platform(family, motion):
     res = _static_episode(f"{family}2", motion)
-    if (family, motion) in KNOWN_FAILING:  # a known limitation: this fails loudly once fixed
-        assert not res.success
-        return
     assert res.success, f"{family}2 {motion}: fell at {res.failure_time} ({res.failure_reason})"
 
 
@@ -243,34 +238,34 @@ def test_every_controller_keeps_every_motion_it_applies_to(name, motion):
     if not applies(name, motion):
         pytest.skip("does not apply")
     res = _static_episode(name, motion)
-    if (name[:2], motion) in KNOWN_FAILING:
-        assert not res.success
-    else:
-        assert res.success, f"{name} {motion}: fell at {res.failure_time}"
+    assert res.success, f"{name} {motion}: fell at {res.failure_time}"
 
 
-def test_the_swing_foot_is_free_in_single_support_until_the_landing_guard():
-    from gss.control.targets import LANDING_GUARD_S, MotionTargets
+@pytest.mark.parametrize("family", ["FC", "FE", "FB"])
+def test_the_swing_foot_is_free_in_single_support_until_the_landing_guard(family):
+    from gss.control.controllers import LANDING_GUARD_S, swing_free
+    from gss.control.targets import MotionTargets
     from gss.motions import make_motion
 
     step = MotionTargets(make_motion("stepping", np.random.default_rng(3), 8.0))
-    free = np.array([step.target(k).swing_free for k in range(step.n)])
+    free = np.array([swing_free(family, step.target(k)) for k in range(step.n)])
     single = np.array([len(step.target(k).stance) == 1 for k in range(step.n)])
     assert not free[~single].any() and free.any()
+    guard = round(LANDING_GUARD_S[family] / 0.005)
     for fs in step.motion.footsteps:
         if fs.tick_land < step.n:
-            guard = round(LANDING_GUARD_S / 0.005)
+            assert step.target(fs.tick_land - 10).touchdown_in == pytest.approx(0.05)
             assert free[fs.tick_lift + 2 : fs.tick_land - guard - 1].all()
             assert not free[fs.tick_land - guard + 1 : fs.tick_land].any()
     one = MotionTargets(make_motion("single", np.random.default_rng(3), 6.0))
-    free1 = np.array([one.target(k).swing_free for k in range(one.n)])
+    free1 = np.array([swing_free(family, one.target(k)) for k in range(one.n)])
     single1 = np.array([len(one.target(k).stance) == 1 for k in range(one.n)])
     assert (free1 == single1).all() and free1[-1]  # a foot never put down stays free
     double = MotionTargets(make_motion("double", np.random.default_rng(3), 2.0))
-    assert not any(double.target(k).swing_free for k in range(double.n))
+    assert not any(swing_free(family, double.target(k)) for k in range(double.n))
 
 
-@pytest.mark.parametrize("name", ["track2", "TB2", "FC2"])
+@pytest.mark.parametrize("name", ["track2", "TB2", "FC2", "TE2", "TC2"])
 def test_stepping_lands_each_foot_within_1_cm_of_the_plan(name):
     from gss.control.targets import MotionTargets
     from gss.motions import make_motion

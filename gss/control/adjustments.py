@@ -41,9 +41,9 @@ class Target:
     zmp_ref: np.ndarray  # (2,) the motion's ZMP: P_0 of Eq. 7
     ang_momentum_ref: np.ndarray  # the motion's own angular momentum about its CoM and its rate
     ang_momentum_rate_ref: np.ndarray
-    # The swing foot is free to balance with (the foot families' actions): in single support,
-    # and not in the last LANDING_GUARD_S before a planned touchdown (it must land on the plan).
-    swing_free: bool = False
+    # Seconds to the next planned touchdown (0 in double support, inf if none is planned): the
+    # foot families balance with the swing foot only while enough is left (controllers.py).
+    touchdown_in: float = 0.0
 
 
 def limit_compensation(x: np.ndarray, lo: np.ndarray, hi: np.ndarray, k: float, eps: float):

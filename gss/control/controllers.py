@@ -32,6 +32,7 @@ from gss.control.actions import (
 from gss.control.adjustments import JointLimits, adjustments
 from gss.control.control_law import joints_near_limits, replace_for_limits, solve
 from gss.control.gains import gains
+from gss.control.handback import SwingHandback
 from gss.control.targets import motion_targets
 from gss.control.task_model import PlatformKinematics, TaskModel
 from robot_io.kinematics import RobotKinematics
@@ -52,6 +53,24 @@ _SELECTIONS: dict[str, np.ndarray] = {
     "FB": np.concatenate([TORSO, ZMP, SWING[2:3], SWING_ROT]),
 }
 _TORSO_COUNTERPART = {"FC": "TC", "FE": "TE", "FB": "TB"}
+# Before a planned touchdown a foot family hands the swing foot back to its plan (it acts as its
+# torso counterpart, as in double support) so the foot lands where the step was planned; the
+# hand-back is blended (gss.control.handback). FE leaves all six swing rows free and carries F
+# and M with the swing leg alone (AB condition ~6e4 in single stance, so the damped solve): its
+# foot drifts ~6 cm and 10° in 0.35 s of a 0.8 s swing, and with a 0.4 s or 0.55 s guard it fell
+# on the static platform within 10 s; with 0.7 s FE1–3 keep stepping for 20 s (measured).
+LANDING_GUARD_S = {"FC": 0.4, "FE": 0.7, "FB": 0.4}
+
+
+def swing_free(family: str, target) -> bool:
+    """Whether a foot family may balance with the swing foot at this target: single support
+    with more than its landing guard left before the next planned touchdown."""
+    return len(target.stance) == 1 and target.touchdown_in > LANDING_GUARD_S[family]
+
+
+def usable_families(target) -> tuple[str, ...]:
+    """The families that may act at this target (a foot family needs a free swing foot)."""
+    return tuple(f for f in FAMILIES if f not in FOOT_FAMILIES or swing_free(f, target))
 
 
 def selection(family: str) -> np.ndarray:
@@ -66,6 +85,13 @@ def selection(family: str) -> np.ndarray:
 # "?selection=families&mapping=learned&omega=0.2" (see gss.learning.stabilizer).
 LEARNED = "gss"
 SWITCH = "switch"  # random switches between the Table 5 controllers (data generation)
+
+
+def swing_rows_tracked(selected: np.ndarray) -> np.ndarray:
+    """(6,) bool: which swing-foot rows a selection of actions tracks."""
+    mask = np.zeros(N_ACTIONS, dtype=bool)
+    mask[selected] = True
+    return mask[SWING]
 
 
 def parse_controller(name: str) -> tuple[str, int]:
@@ -126,9 +152,11 @@ class BalanceController:
         self.dt = dt
         self.g = p.gravity
         self.last = TickRecord()
+        self.handback = SwingHandback(dt)
         self.reset()
 
     def reset(self, rng: np.random.Generator | None = None) -> None:
+        self.handback.reset()
         target = self.motion.target(0)
         self.theta = np.array(target.theta, dtype=float)
         self.dtheta = np.zeros(12)
@@ -170,11 +198,12 @@ class BalanceController:
         """
         self.last_x = x
         target, platform, state = self.task_state(platform_pose, platform_vel, platform_acc)
-        q = self.adjust(state, target, platform, self.gains)
         family = self.family
-        if family in FOOT_FAMILIES and not target.swing_free:
+        if family in FOOT_FAMILIES and not swing_free(family, target):
             family = _TORSO_COUNTERPART[family]
         base = selection(family)
+        target = self.handback.target(target, state, swing_rows_tracked(base))
+        q = self.adjust(state, target, platform, self.gains)
         self.apply(base, np.full(N_ACTIONS, self.level), q, state.B, state.offset)
         return self.theta.copy(), self.dtheta.copy()
 

@@ -19,9 +19,6 @@ LEGS = ("L", "R")
 # Stance configurations as one number per tick (recorded, and keys of the learned mappings: B
 # differs with the constraint): reference leg first.
 STANCES: tuple[tuple[str, ...], ...] = (("L", "R"), ("R", "L"), ("L",), ("R",))
-# Before a planned touchdown the foot families hand the swing foot back to its plan (they act as
-# their torso counterparts, as in double support), so it lands where the step was planned.
-LANDING_GUARD_S = 0.4
 
 
 def stance_code(stance: tuple[str, ...]) -> int:
@@ -60,18 +57,18 @@ class MotionTargets:
         self.joints = arr.joints
         self.com, self.com_vel, self.com_acc = arr.com, arr.com_vel, arr.com_acc
         self.zmp = arr.zmp[:, :2]
-        self.swing_free = self._swing_free(arr.dt)
+        self.touchdown_in = self._touchdown_in(arr.dt)
         self.ang, self.ang_rate = self._reference_momentum(arr)
 
-    def _swing_free(self, dt: float) -> np.ndarray:
-        """Per tick: single support with more than LANDING_GUARD_S left before the next
-        touchdown (a foot that is never put down again is free all along)."""
+    def _touchdown_in(self, dt: float) -> np.ndarray:
+        """Per tick: seconds left before the next touchdown; 0 in double support, inf for a foot
+        that is never put down again (the foot families' landing guard is measured by it)."""
         double = np.array([len(STANCE[int(p)]) == 2 for p in self.phase])
         ticks = np.arange(self.n)
         nxt = np.flatnonzero(double)
         j = np.searchsorted(nxt, ticks)  # the first double-support tick at or after each tick
         left = np.where(j < len(nxt), (nxt[np.minimum(j, len(nxt) - 1)] - ticks) * dt, np.inf)
-        return ~double & (left > LANDING_GUARD_S)
+        return np.where(double, 0.0, left)
 
     def _reference_momentum(self, arr) -> tuple[np.ndarray, np.ndarray]:
         """The motion's centroidal angular momentum per tick (zero for a motion at rest)."""
@@ -136,7 +133,7 @@ class MotionTargets:
             zmp_ref=self.zmp[k],
             ang_momentum_ref=self.ang[k] if momentum else np.zeros(3),
             ang_momentum_rate_ref=self.ang_rate[k] if momentum else np.zeros(3),
-            swing_free=bool(self.swing_free[k]),
+            touchdown_in=float(self.touchdown_in[k]),
         )
 
 

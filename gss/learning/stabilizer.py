@@ -17,7 +17,12 @@ import numpy as np
 
 from gss.control.actions import N_ACTIONS, N_LEVELS, SWING
 from gss.control.control_law import mutual_influence
-from gss.control.controllers import FAMILIES, FOOT_FAMILIES, BalanceController, selection
+from gss.control.controllers import (
+    BalanceController,
+    selection,
+    swing_rows_tracked,
+    usable_families,
+)
 from gss.control.gains import gains
 from gss.control.targets import stance_code
 from gss.learning.model import GssModel
@@ -112,15 +117,16 @@ class GlobalStabilizer(BalanceController):
             b, offset, avail = state.B, state.offset, np.ones(N_ACTIONS, dtype=bool)
         va = np.where(avail, va, -np.inf)
         double = len(target.stance) == 2
-        no_swing = not target.swing_free  # no foot family without a free swing foot
+        families = usable_families(target)  # no foot family without a free swing foot
         levels = np.where(formula >= 0, formula + 1, DEFAULT_LEVEL)
         if self.selection_kind == "controllers":
-            choice, level = self._best_controller(v, b, no_swing)
+            choice, level = self._best_controller(v, b, families)
             levels = np.full(N_ACTIONS, level)
         elif self.selection_kind == "families":
-            choice = best_family(va, b, self.omega, no_swing)
+            choice = best_family(va, b, self.omega, families)
         else:
             choice = select_actions(va, b, 12, omega=self.omega, required=SWING if double else None)
+        target = self.handback.target(target, state, swing_rows_tracked(choice.selected))
         used = np.unique(levels)  # "controllers" uses one level: one evaluation, not three
         q = np.zeros(N_ACTIONS)
         for lv in used:  # ≤ 3 levels
@@ -136,14 +142,14 @@ class GlobalStabilizer(BalanceController):
         d.supported = int(np.isfinite(va).sum())
         return self.theta.copy(), self.dtheta.copy()
 
-    def _best_controller(self, v: np.ndarray, b: np.ndarray, no_swing: bool) -> tuple[Choice, int]:
+    def _best_controller(
+        self, v: np.ndarray, b: np.ndarray, families: tuple[str, ...]
+    ) -> tuple[Choice, int]:
         """The Table 5 controller with the largest Σ V_jk − ω sᵀCs, with hysteresis."""
         c = mutual_influence(b)
         vv = np.where(np.isfinite(v), v, -UNSUPPORTED)
         scores: dict[tuple[str, int], float] = {}
-        for fam in FAMILIES:
-            if no_swing and fam in FOOT_FAMILIES:
-                continue
+        for fam in families:
             sel = selection(fam)
             penalty = self.omega * float(c[np.ix_(sel, sel)].sum())
             for level in range(1, N_LEVELS + 1):
@@ -159,13 +165,11 @@ class GlobalStabilizer(BalanceController):
         return Choice(selection(best[0]), scores[best], 1.0, True), best[1]
 
 
-def best_family(va: np.ndarray, b: np.ndarray, omega: float, no_swing: bool) -> Choice:
-    """Eq. 16 over the Table 5 selections (the foot families only with a free swing foot)."""
+def best_family(va: np.ndarray, b: np.ndarray, omega: float, families: tuple[str, ...]) -> Choice:
+    """Eq. 16 over the given Table 5 selections (`usable_families`)."""
     c = mutual_influence(b)
     best: Choice | None = None
-    for fam in FAMILIES:
-        if no_swing and fam in FOOT_FAMILIES:
-            continue
+    for fam in families:
         sel = selection(fam)  # in Table 5 order, so the limit rule breaks ties as TC1 etc. do
         e = objective(np.where(np.isfinite(va), va, -1e6), c, sel, omega)
         if best is None or e > best.objective:
