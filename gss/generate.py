@@ -14,6 +14,8 @@ from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import numpy as np
+
 from gss.control.controllers import CONTROLLER_NAMES, SWITCH, applies
 from gss.episode import EpisodeSpec, run_episode
 from gss.runner import Task, run_tasks
@@ -30,7 +32,9 @@ class Job:
 
 
 def episode_dir(out: Path, spec: EpisodeSpec) -> Path:
-    return out / spec.preset / spec.motion / (spec.impact or "none") / spec.controller
+    """'switch?dither=0.1' is filed as 'switch-dither0.1' (no query characters in paths)."""
+    name = spec.controller.replace("?", "-").replace("=", "").replace("&", "-")
+    return out / spec.preset / spec.motion / (spec.impact or "none") / name
 
 
 def plan(
@@ -43,16 +47,23 @@ def plan(
     seed: int,
     duration: float,
     controllers: list[str] | None = None,
+    dither: float = 0.0,
 ) -> list[Job]:
-    """Every episode of a generation run; seeds are shared across controllers of a cell."""
+    """Every episode of a generation run; seeds are shared across controllers of a cell.
+
+    dither > 0: the switching episodes dither their action targets (gss.control.switching).
+    """
     if episodes < 0 or switching < 0 or episodes + switching == 0:
         raise ValueError("need a positive number of episodes")
+    if not (np.isfinite(dither) and dither >= 0):
+        raise ValueError(f"dither must be a finite number ≥ 0, got {dither}")
+    switch = f"{SWITCH}?dither={dither:g}" if dither > 0 else SWITCH
     jobs = []
     for motion in motions:
         for impact in impacts:
             names = [c for c in (controllers or CONTROLLER_NAMES) if applies(c, motion)]
             runs = [(c, seed + i) for c in names for i in range(episodes)]
-            runs += [(SWITCH, seed + i) for i in range(switching)]
+            runs += [(switch, seed + i) for i in range(switching)]
             for ctrl, s in runs:
                 spec = EpisodeSpec(preset, s, duration, impact, True, True, ctrl, motion, True)
                 spec.validate()

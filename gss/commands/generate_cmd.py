@@ -27,6 +27,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=12,
         help="episodes per cell that switch controllers and levels at random",
     )
+    p.add_argument(
+        "--dither",
+        type=float,
+        default=0.0,
+        help="noise on the switching episodes' action targets, so the joint mapping is "
+        "identifiable (0.1 measured well; 0: none)",
+    )
     p.add_argument("--seed", type=int, default=0, help="first training seed (evaluate from 1000)")
     p.add_argument("--duration", type=float, default=20.0, help="simulated seconds per episode")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
@@ -56,6 +63,7 @@ def _run(args: argparse.Namespace) -> int:
         args.seed,
         args.duration,
         controllers,
+        args.dither,
     )
     outcome: Counter[str] = Counter()
     for s in generate(jobs, args.workers, args.address):

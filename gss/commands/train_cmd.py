@@ -34,6 +34,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=d.width,
         help="basis width as a fraction of each variable's spread",
     )
+    p.add_argument(
+        "--map-features",
+        type=int,
+        default=d.map_features,
+        help="joint angles per joint-mapping network (1 fitted the analytic rows best here)",
+    )
     p.add_argument("--omega", type=float, default=d.omega, help="ω_C of Eq. 16")
     p.add_argument(
         "--max-bases",
@@ -49,6 +55,7 @@ def _run(args: argparse.Namespace) -> int:
     cfg = TrainConfig(
         horizon=args.horizon,
         value_features=args.features,
+        map_features=args.map_features,
         threshold=args.threshold,
         width=args.width,
         omega=args.omega,

@@ -96,8 +96,11 @@ def swing_rows_tracked(selected: np.ndarray) -> np.ndarray:
 
 def parse_controller(name: str) -> tuple[str, int]:
     """'TB2' → ('TB', 2); also 'track1'..'track3' (tracking selection only), 'fixed',
-    'switch' (random switching, for data) and 'gss' / 'gss:MODEL.npz' (the learned stabilizer)."""
-    if name in ("fixed", SWITCH, LEARNED) or name.startswith((LEARNED + ":", LEARNED + "?")):
+    'switch' / 'switch?dither=0.1' (random switching, for data) and 'gss' / 'gss:MODEL.npz'
+    (the learned stabilizer)."""
+    if name in ("fixed", SWITCH, LEARNED) or name.startswith(
+        (LEARNED + ":", LEARNED + "?", SWITCH + "?")
+    ):
         return name.split(":", 1)[0].split("?", 1)[0], 0
     m = re.fullmatch(r"(TC|FC|TE|FE|TB|FB|track)([123])", name)
     if not m:
@@ -309,9 +312,9 @@ def make_controller(name: str, kin: RobotKinematics | None = None, motion=None):
         return FixedPosture(kin, motion)
     motion = motion or motion_targets("double")
     if family == SWITCH:
-        from gss.control.switching import SwitchingController
+        from gss.control.switching import SwitchingController, parse_switch
 
-        return SwitchingController(motion.motion.name, kin, motion)
+        return SwitchingController(motion.motion.name, kin, motion, **parse_switch(name))
     if family == LEARNED:
         from gss.learning.stabilizer import GlobalStabilizer, parse_learned
 

@@ -4,17 +4,55 @@ Values learned from whole episodes of one controller are valid only where that c
 (DESIGN §20); switching inside episodes gives the learner transitions where one controller takes
 over from another's state. The switch times and choices come from the episode's controller
 generator, so an episode is reproducible from its seed.
+
+Optional dither ("switch?dither=0.1"): small white noise on the targets q of the selected
+actions, so that θ̈ also varies in directions the controllers' own feedback never takes. Without
+it the joint mapping is poorly identifiable from the data: θ̈ is computed to cancel the state-
+dependent offsets, so it is correlated with what the local fits cannot see. Measured on Table 9
+row 2 (12 switching episodes per motion, 10 s, map_features 3), median cosine of learned to
+analytic rows on held-out episodes: 0.57 / 0.48 / 0.46 (double / single / stepping) without
+dither, 0.97 / 0.96 / 0.95 with 0.1 (falls 26 of 36 episodes, against 27 without); 0.3 felled
+32 of 36. On `sim-tilt`, where nearly every episode falls within 3 s, 60 and 180 dithered
+episodes gave 0.87 / 0.85 / 0.86 and 0.74 / 0.72 / 0.86, against 0.82 / 0.75 / 0.74 for the
+embedded model's 636 undithered ones: better, not reliably, and short of 0.98 there.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from gss.control.controllers import CONTROLLER_NAMES, BalanceController, applies
+from gss.control.actions import COM, FORCE, JOINT, MOMENT, N_ACTIONS, SWING, TORSO, ZMP
+from gss.control.controllers import CONTROLLER_NAMES, SWITCH, BalanceController, applies
 from robot_io.kinematics import RobotKinematics
 
 MEAN_HOLD_S = 1.0  # mean time between switches
 MIN_HOLD_S = 0.25  # shortest stretch of one controller
+
+# Dither of 1.0 in each action's own unit: m/s² or rad/s² (torso, swing, CoM), N (force, about
+# the robot's weight × 0.1 g), N·m (moment) and m (ZMP); single-joint actions are never dithered.
+DITHER_SCALE = np.zeros(N_ACTIONS)
+DITHER_SCALE[np.concatenate([TORSO, SWING, COM])] = 1.0
+DITHER_SCALE[FORCE], DITHER_SCALE[MOMENT], DITHER_SCALE[ZMP] = 30.0, 3.0, 0.01
+assert not DITHER_SCALE[JOINT].any()
+
+
+def parse_switch(name: str) -> dict:
+    """'switch' or 'switch?dither=0.1' → the SwitchingController's options."""
+    base, _, query = name.partition("?")
+    if base != SWITCH:
+        raise ValueError(f"not a switching controller: {name!r}")
+    options: dict = {}
+    for item in filter(None, query.split("&")):
+        key, _, value = item.partition("=")
+        if key != "dither":
+            raise ValueError(f"unknown option {key!r} in {name!r} (dither)")
+        try:
+            options["dither"] = float(value)
+        except ValueError:
+            raise ValueError(f"dither must be a number, got {value!r} in {name!r}") from None
+        if not (np.isfinite(options["dither"]) and options["dither"] >= 0):
+            raise ValueError(f"dither must be a finite number ≥ 0, got {value!r}")
+    return options
 
 
 def switch_candidates(motion_stance: str) -> list[str]:
@@ -33,9 +71,14 @@ class SwitchingController(BalanceController):
         dt: float = 0.005,
         mean_hold: float = MEAN_HOLD_S,
         min_hold: float = MIN_HOLD_S,
+        dither: float = 0.0,
     ) -> None:
         if not (mean_hold > 0 and 0 < min_hold <= mean_hold):
             raise ValueError("need 0 < min_hold <= mean_hold")
+        if not (np.isfinite(dither) and dither >= 0):
+            raise ValueError(f"dither must be a finite number ≥ 0, got {dither}")
+        self.dither = float(dither)
+        self._dither_rng: np.random.Generator | None = None
         self.candidates = switch_candidates(motion_name)
         self.mean_hold, self.min_hold = mean_hold, min_hold
         self._rng = np.random.default_rng(0)
@@ -48,6 +91,9 @@ class SwitchingController(BalanceController):
         super().reset(rng)
         self._rng = rng if rng is not None else np.random.default_rng(0)
         self.history = []
+        # its own stream, drawn only when dithering: undithered episodes keep their switch times
+        if self.dither > 0:
+            self._dither_rng = np.random.default_rng(int(self._rng.integers(2**63)))
         self._pick()
 
     def _pick(self) -> None:
@@ -62,3 +108,12 @@ class SwitchingController(BalanceController):
         if self.tick >= self._next_switch:
             self._pick()
         return super().command(platform_pose, platform_vel, platform_acc, x)
+
+    def apply(self, base, levels, q, b, offset) -> None:
+        if self.dither > 0 and self._dither_rng is not None:
+            noise = np.zeros(N_ACTIONS)
+            noise[base] = (
+                self.dither * DITHER_SCALE[base] * self._dither_rng.standard_normal(len(base))
+            )
+            q = q + noise  # recorded as the target the control law realised
+        super().apply(base, levels, q, b, offset)
