@@ -19,11 +19,12 @@ def test_switch_names_parse_and_bad_dither_is_refused():
     assert parse_switch("switch") == {}
     assert parse_switch("switch?dither=0.1") == {"dither": 0.1}
     assert applies("switch?dither=0.1", "stepping")
-    for bad in ("switch?dither=-1", "switch?dither=x", "switch?dither=nan", "switch?gain=1"):
+    for bad in ("switch?dither=x", "switch?gain=1"):
         with pytest.raises(ValueError, match="dither"):
             parse_switch(bad)
-    with pytest.raises(ValueError, match="dither"):
-        SwitchingController("double", dither=float("inf"))
+    for bad in ("switch?dither=-1", "switch?dither=nan", "switch?dither=inf"):
+        with pytest.raises(ValueError, match="dither must be a finite number"):
+            make_controller(bad, motion=motion_targets("double", duration=1.0))
 
 
 def _tc1(name: str, seed: int = 4) -> SwitchingController:

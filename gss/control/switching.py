@@ -47,11 +47,9 @@ def parse_switch(name: str) -> dict:
         if key != "dither":
             raise ValueError(f"unknown option {key!r} in {name!r} (dither)")
         try:
-            options["dither"] = float(value)
+            options["dither"] = float(value)  # its range is checked by SwitchingController
         except ValueError:
             raise ValueError(f"dither must be a number, got {value!r} in {name!r}") from None
-        if not (np.isfinite(options["dither"]) and options["dither"] >= 0):
-            raise ValueError(f"dither must be a finite number ≥ 0, got {value!r}")
     return options
 
 
