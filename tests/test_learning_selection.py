@@ -60,3 +60,32 @@ def test_required_actions_match_exhaustive(m, n):
         ref = exhaustive(v, b, n, omega=0.3, required=req)
         assert set(req) <= set(got.selected)
         assert got.objective == pytest.approx(ref.objective, abs=1e-9)
+
+
+def test_controller_scores_equal_a_plain_sum_over_every_family_and_level():
+    """The stabilizer's vectorised "controllers" selection against the sums written out."""
+    from types import SimpleNamespace
+
+    from gss.control.controllers import FAMILIES, selection
+    from gss.learning.stabilizer import UNSUPPORTED, GlobalStabilizer
+
+    rng = np.random.default_rng(11)
+    for trial in range(200):
+        v = rng.normal(size=(35, 3))
+        v[rng.random((35, 3)) < 0.1] = -np.inf
+        b = rng.normal(size=(35, 12))
+        families = FAMILIES if trial % 2 else ("TC", "TE", "TB")
+        c = mutual_influence(b)
+        vv = np.where(np.isfinite(v), v, -UNSUPPORTED)
+        plain = {
+            (f, lv): vv[selection(f), lv - 1].sum()
+            - 0.1 * c[np.ix_(selection(f), selection(f))].sum()
+            for f in families
+            for lv in (1, 2, 3)
+        }
+        want = max(plain, key=plain.__getitem__)
+        me = SimpleNamespace(omega=0.1, margin=0.5, dwell_ticks=1, current=None, _held=0)
+        choice, level = GlobalStabilizer._best_controller(me, v, b, families)
+        assert (me.current, level) == (want, want[1])
+        assert choice.objective == pytest.approx(plain[want])
+        assert list(choice.selected) == list(selection(want[0]))

@@ -18,6 +18,7 @@ import numpy as np
 from gss.control.actions import N_ACTIONS, N_LEVELS, SWING
 from gss.control.control_law import mutual_influence
 from gss.control.controllers import (
+    FAMILIES,
     BalanceController,
     selection,
     swing_rows_tracked,
@@ -52,6 +53,9 @@ DEFAULT_MARGIN = 0.5
 # remade every tick chatters between formulas, which no controller in the data ever did.
 DEFAULT_DWELL = 0.25
 UNSUPPORTED = 1e3  # value of a pair with no data support at x (never preferred)
+# 0/1 selection rows of the Table 5 families (the "controllers" selection scores them at once)
+_FAMILY_INDEX = {f: i for i, f in enumerate(FAMILIES)}
+_FAMILY_MASK = np.array([np.isin(np.arange(N_ACTIONS), selection(f)) for f in FAMILIES], float)
 
 
 @dataclass
@@ -145,24 +149,26 @@ class GlobalStabilizer(BalanceController):
     def _best_controller(
         self, v: np.ndarray, b: np.ndarray, families: tuple[str, ...]
     ) -> tuple[Choice, int]:
-        """The Table 5 controller with the largest Σ V_jk − ω sᵀCs, with hysteresis."""
+        """The Table 5 controller with the largest Σ V_jk − ω sᵀCs, with hysteresis.
+
+        All (family, level) scores at once: s is a family's 0/1 selection row, so Σ V_jk = s·V
+        and sᵀCs is the selection's mutual influence (two small matrix products per tick).
+        """
         c = mutual_influence(b)
         vv = np.where(np.isfinite(v), v, -UNSUPPORTED)
-        scores: dict[tuple[str, int], float] = {}
-        for fam in families:
-            sel = selection(fam)
-            penalty = self.omega * float(c[np.ix_(sel, sel)].sum())
-            for level in range(1, N_LEVELS + 1):
-                scores[(fam, level)] = float(vv[sel, level - 1].sum()) - penalty
-        best = max(scores, key=scores.__getitem__)
+        s = _FAMILY_MASK[[_FAMILY_INDEX[f] for f in families]]  # (k, 35)
+        penalty = self.omega * np.einsum("ij,ij->i", s @ c, s)
+        scores = s @ vv - penalty[:, None]  # (k, levels), families in Table 5 order
+        i, j = np.unravel_index(int(np.argmax(scores)), scores.shape)  # first maximum
+        best = (families[i], int(j) + 1)
         cur = self.current
-        if cur in scores and (
-            self._held < self.dwell_ticks or scores[best] <= scores[cur] + self.margin
-        ):
-            best = cur
+        if cur is not None and cur[0] in families:
+            cur_score = scores[families.index(cur[0]), cur[1] - 1]
+            if self._held < self.dwell_ticks or scores[i, j] <= cur_score + self.margin:
+                best, i, j = cur, families.index(cur[0]), cur[1] - 1
         self._held = self._held + 1 if best == cur else 1
         self.current = best
-        return Choice(selection(best[0]), scores[best], 1.0, True), best[1]
+        return Choice(selection(best[0]), float(scores[i, j]), 1.0, True), best[1]
 
 
 def best_family(va: np.ndarray, b: np.ndarray, omega: float, families: tuple[str, ...]) -> Choice:
