@@ -89,3 +89,33 @@ def test_controller_scores_equal_a_plain_sum_over_every_family_and_level():
         assert (me.current, level) == (want, want[1])
         assert choice.objective == pytest.approx(plain[want])
         assert list(choice.selected) == list(selection(want[0]))
+
+
+def test_controller_selection_holds_the_current_one_within_its_margin_and_dwell():
+    from types import SimpleNamespace
+
+    from gss.control.controllers import FAMILIES, selection
+    from gss.learning.stabilizer import GlobalStabilizer
+
+    rng = np.random.default_rng(12)
+    kept = switched = 0
+    for _ in range(300):
+        v, b = rng.normal(scale=0.3, size=(35, 3)), rng.normal(size=(35, 12))
+        c = mutual_influence(b)
+        plain = {
+            (f, lv): v[selection(f), lv - 1].sum()
+            - 0.1 * c[np.ix_(selection(f), selection(f))].sum()
+            for f in FAMILIES
+            for lv in (1, 2, 3)
+        }
+        best = max(plain, key=plain.__getitem__)
+        cur = list(plain)[rng.integers(len(plain))]
+        held = int(rng.integers(0, 6))
+        me = SimpleNamespace(omega=0.1, margin=0.5, dwell_ticks=3, current=cur, _held=held)
+        GlobalStabilizer._best_controller(me, v, b, FAMILIES)
+        stay = held < 3 or plain[best] <= plain[cur] + 0.5
+        assert me.current == (cur if stay else best)
+        assert me._held == (held + 1 if me.current == cur else 1)
+        kept += stay and cur != best
+        switched += not stay
+    assert kept > 20 and switched > 20  # both branches were exercised
