@@ -14,9 +14,8 @@ from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import numpy as np
-
 from gss.control.controllers import CONTROLLER_NAMES, SWITCH, applies
+from gss.control.switching import check_dither
 from gss.episode import EpisodeSpec, run_episode
 from gss.runner import Task, run_tasks
 
@@ -55,9 +54,7 @@ def plan(
     """
     if episodes < 0 or switching < 0 or episodes + switching == 0:
         raise ValueError("need a positive number of episodes")
-    if not (np.isfinite(dither) and dither >= 0):
-        raise ValueError(f"dither must be a finite number ≥ 0, got {dither}")
-    switch = f"{SWITCH}?dither={dither:g}" if dither > 0 else SWITCH
+    switch = f"{SWITCH}?dither={check_dither(dither):g}" if dither != 0 else SWITCH
     jobs = []
     for motion in motions:
         for impact in impacts:

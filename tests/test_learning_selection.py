@@ -62,12 +62,26 @@ def test_required_actions_match_exhaustive(m, n):
         assert got.objective == pytest.approx(ref.objective, abs=1e-9)
 
 
+def _plain_scores(v: np.ndarray, b: np.ndarray, families) -> dict:
+    """Σ V_jk − ω Σ c_ij (ω = 0.1) of every (family, level), written out with indexed sums."""
+    from gss.control.controllers import selection
+    from gss.learning.stabilizer import UNSUPPORTED
+
+    c = mutual_influence(b)
+    vv = np.where(np.isfinite(v), v, -UNSUPPORTED)
+    return {
+        (f, lv): vv[selection(f), lv - 1].sum() - 0.1 * c[np.ix_(selection(f), selection(f))].sum()
+        for f in families
+        for lv in (1, 2, 3)
+    }
+
+
 def test_controller_scores_equal_a_plain_sum_over_every_family_and_level():
     """The stabilizer's vectorised "controllers" selection against the sums written out."""
     from types import SimpleNamespace
 
     from gss.control.controllers import FAMILIES, selection
-    from gss.learning.stabilizer import UNSUPPORTED, GlobalStabilizer
+    from gss.learning.stabilizer import GlobalStabilizer
 
     rng = np.random.default_rng(11)
     for trial in range(200):
@@ -75,14 +89,7 @@ def test_controller_scores_equal_a_plain_sum_over_every_family_and_level():
         v[rng.random((35, 3)) < 0.1] = -np.inf
         b = rng.normal(size=(35, 12))
         families = FAMILIES if trial % 2 else ("TC", "TE", "TB")
-        c = mutual_influence(b)
-        vv = np.where(np.isfinite(v), v, -UNSUPPORTED)
-        plain = {
-            (f, lv): vv[selection(f), lv - 1].sum()
-            - 0.1 * c[np.ix_(selection(f), selection(f))].sum()
-            for f in families
-            for lv in (1, 2, 3)
-        }
+        plain = _plain_scores(v, b, families)
         want = max(plain, key=plain.__getitem__)
         me = SimpleNamespace(omega=0.1, margin=0.5, dwell_ticks=1, current=None, _held=0)
         choice, level = GlobalStabilizer._best_controller(me, v, b, families)
@@ -94,20 +101,14 @@ def test_controller_scores_equal_a_plain_sum_over_every_family_and_level():
 def test_controller_selection_holds_the_current_one_within_its_margin_and_dwell():
     from types import SimpleNamespace
 
-    from gss.control.controllers import FAMILIES, selection
+    from gss.control.controllers import FAMILIES
     from gss.learning.stabilizer import GlobalStabilizer
 
     rng = np.random.default_rng(12)
     kept = switched = 0
     for _ in range(300):
         v, b = rng.normal(scale=0.3, size=(35, 3)), rng.normal(size=(35, 12))
-        c = mutual_influence(b)
-        plain = {
-            (f, lv): v[selection(f), lv - 1].sum()
-            - 0.1 * c[np.ix_(selection(f), selection(f))].sum()
-            for f in FAMILIES
-            for lv in (1, 2, 3)
-        }
+        plain = _plain_scores(v, b, FAMILIES)
         best = max(plain, key=plain.__getitem__)
         cur = list(plain)[rng.integers(len(plain))]
         held = int(rng.integers(0, 6))

@@ -36,6 +36,13 @@ DITHER_SCALE[FORCE], DITHER_SCALE[MOMENT], DITHER_SCALE[ZMP] = 30.0, 3.0, 0.01
 assert not DITHER_SCALE[JOINT].any()
 
 
+def check_dither(dither: float) -> float:
+    """The dither as a float, or a ValueError naming what is wrong with it."""
+    if not (np.isfinite(dither) and dither >= 0):
+        raise ValueError(f"dither must be a finite number ≥ 0, got {dither}")
+    return float(dither)
+
+
 def parse_switch(name: str) -> dict:
     """'switch' or 'switch?dither=0.1' → the SwitchingController's options."""
     base, _, query = name.partition("?")
@@ -73,9 +80,7 @@ class SwitchingController(BalanceController):
     ) -> None:
         if not (mean_hold > 0 and 0 < min_hold <= mean_hold):
             raise ValueError("need 0 < min_hold <= mean_hold")
-        if not (np.isfinite(dither) and dither >= 0):
-            raise ValueError(f"dither must be a finite number ≥ 0, got {dither}")
-        self.dither = float(dither)
+        self.dither = check_dither(dither)
         self._dither_rng: np.random.Generator | None = None
         self.candidates = switch_candidates(motion_name)
         self.mean_hold, self.min_hold = mean_hold, min_hold
