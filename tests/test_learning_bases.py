@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import scipy.sparse as sp
 
 from gss.learning.bases import BasisBank, GaussianBases
@@ -74,3 +75,20 @@ def test_bank_matches_per_function():
     assert np.count_nonzero(screened) < np.count_nonzero(exact)  # the screen skipped some
     np.testing.assert_allclose(screened, exact, atol=1.1e-4)
     assert bank.group_sum(raw).shape == (2,)
+
+
+def test_bank_round_trips_and_rejects_mixed_features():
+    """A group's bases share one feature list (raw() gathers x per group); a file that breaks
+    that is refused, not evaluated wrongly."""
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(2000, 4))
+    g1 = GaussianBases(np.full(2, 0.5)).fit(x[:, [0, 1]])
+    g2 = GaussianBases(np.full(2, 0.5)).fit(x[:, [2, 3]])
+    bank = BasisBank([([0, 1], g1), ([2, 3], g2)], n_vars=4)
+    again = BasisBank.from_arrays(**bank.to_arrays(), n_vars=4)
+    np.testing.assert_array_equal(again.raw(x[5]), bank.raw(x[5]))
+    arrays = bank.to_arrays()
+    arrays["gather"] = arrays["gather"].copy()
+    arrays["gather"][1] = [2, 3]  # second basis of group 0 reads group 1's variables
+    with pytest.raises(ValueError, match="inconsistent basis bank"):
+        BasisBank.from_arrays(**arrays, n_vars=4)

@@ -327,6 +327,9 @@ class BasisBank:
             or np.any(np.diff(self.offsets) <= 0)
             or self.gather.min(initial=0) < 0
             or self.gather.max(initial=0) > self.n_vars
+            or np.any(
+                self.gather != np.repeat(self.gather[self.offsets[:-1]], np.diff(self.offsets), 0)
+            )
         ):
             raise ValueError("inconsistent basis bank arrays")
         self.starts = self.offsets[:-1]
@@ -349,19 +352,27 @@ class BasisBank:
         return np.diff(self.offsets)
 
     def _prepare(self) -> None:
-        # Dimension-major float32 copies: one tick is then a few dozen whole-array operations
-        # over all bases (a Python loop over the ≤ d² entries of the factor, never over bases);
-        # float32 halves the memory traffic and costs < 1e-6 in an affiliation.
-        self._gather_t = np.ascontiguousarray(self.gather.T)
+        # Dimension-major float32 copies and preallocated buffers: one tick is then a few dozen
+        # whole-array operations over all bases (a Python loop over the ≤ d² entries of the
+        # factor, never over bases); float32 halves the memory traffic and costs < 1e-6 in an
+        # affiliation. A group's bases share its features, so x is gathered per group (G × d)
+        # and repeated over the group's bases rather than indexed per basis.
+        d, total = self.gather.shape[1], int(self.offsets[-1])
+        self._group_feat_t = np.ascontiguousarray(self.gather[self.starts].T)  # (d, G)
         self._means_t = np.ascontiguousarray(self.means.T, dtype=np.float32)
-        d = self.gather.shape[1]
         chol = self.prec_chol
-        self._terms = [
-            (i, j, np.ascontiguousarray(chol[:, i, j], dtype=np.float32))
-            for j in range(d)
-            for i in range(d)
-            if np.any(chol[:, i, j] != 0.0)
-        ]
+        terms: dict[int, list[tuple[int, np.ndarray]]] = {}
+        for j in range(d):  # y_j = Σ_i diff_i L_ij over the non-zero entries of the factor
+            for i in range(d):
+                if np.any(chol[:, i, j] != 0.0):
+                    c = np.ascontiguousarray(chol[:, i, j], dtype=np.float32)
+                    terms.setdefault(j, []).append((i, c))
+        self._terms = terms
+        self._diff = np.empty((d, total), dtype=np.float32)
+        self._y = np.empty(total, dtype=np.float32)
+        self._tmp = np.empty(total, dtype=np.float32)
+        self._d2 = np.empty(total, dtype=np.float32)
+        self._sizes = np.diff(self.offsets)
 
     def raw(self, x: np.ndarray) -> np.ndarray:
         """Raw affiliations (total_bases,) of one system-variable vector x (Eq. 10).
@@ -372,14 +383,25 @@ class BasisBank:
         if not hasattr(self, "_terms"):
             self._prepare()
         xe = np.append(np.asarray(x, dtype=np.float32), np.float32(0.0))
-        diff = xe[self._gather_t] - self._means_t  # (d, total); padded dims are 0 − 0
-        y = np.zeros_like(diff)
-        tmp = np.empty_like(diff[0])
-        for i, j, c in self._terms:  # y_j = Σ_i diff_i L_ij
-            np.multiply(diff[i], c, out=tmp)
-            y[j] += tmp
-        d2 = np.einsum("jb,jb->b", y, y).astype(np.float64)
-        return np.where(d2 <= SKIP_D2, np.exp(-0.5 * np.minimum(d2, SKIP_D2 + 1.0)), 0.0)
+        xg = xe[self._group_feat_t]  # (d, G); padded dims read the appended 0
+        diff, y, tmp, d2 = self._diff, self._y, self._tmp, self._d2
+        for i in range(len(diff)):
+            np.subtract(np.repeat(xg[i], self._sizes), self._means_t[i], out=diff[i])
+        d2.fill(0.0)
+        for terms in self._terms.values():
+            (i0, c0), rest = terms[0], terms[1:]
+            np.multiply(diff[i0], c0, out=y)
+            for i, c in rest:
+                np.multiply(diff[i], c, out=tmp)
+                y += tmp
+            np.multiply(y, y, out=tmp)
+            d2 += tmp
+        far = d2 > SKIP_D2
+        np.minimum(d2, np.float32(SKIP_D2 + 1.0), out=d2)
+        d2 *= np.float32(-0.5)
+        out = np.exp(d2).astype(np.float64)
+        out[far] = 0.0
+        return out
 
     def group_sum(self, v: np.ndarray) -> np.ndarray:
         """Σ over each group's rows of v (total,) or (total, k)."""
