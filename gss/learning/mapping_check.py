@@ -28,8 +28,9 @@ class MappingReport:
     projected: np.ndarray  # same, in the identifiable subspace (double stance), else raw
 
     def medians(self) -> dict[str, tuple[float, float]]:
+        """Per action (raw, in N); NaN in N for the constraint rows themselves (double stance)."""
         return {
-            a: (float(np.nanmedian(self.raw[:, i])), float(np.nanmedian(self.projected[:, i])))
+            a: (_median(self.raw[:, i]), _median(self.projected[:, i]))
             for i, a in enumerate(self.actions)
             if np.isfinite(self.raw[:, i]).any()
         }
@@ -41,6 +42,11 @@ class MappingReport:
             f"{'median':14s} {np.nanmedian(self.raw):8.3f} {np.nanmedian(self.projected):8.3f}"
         )
         return "\n".join(lines)
+
+
+def _median(v: np.ndarray) -> float:
+    v = v[np.isfinite(v)]
+    return float(np.median(v)) if len(v) else float("nan")
 
 
 def check_mapping(model: GssModel, specs: list[EpisodeSpec]) -> MappingReport:
