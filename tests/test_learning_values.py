@@ -134,3 +134,51 @@ def test_fit_pairs_end_to_end():
     out = fit_pairs(x, xn, r, np.zeros(n, bool), ind, shares, [[0, 1], [2]], np.full(5, 0.5), 0.9)
     assert all(p is not None and p.converged for row in out for p in row)
     assert out[0][0].q.shape == (len(out[0][0].bases),)
+
+
+def _countdown_values(weight: float, horizon: float = 0.5) -> tuple[np.ndarray, float]:
+    """A stiff controller that tracks perfectly (Eq. 19 r = 1) and falls after k ticks, and a
+    balancing one that moves its joints (r = 0.87, DESIGN §20) and never falls: their values at
+    k ticks from the stiff one's fall, learned tabularly from the weighted reward."""
+    from gss.learning.train import weighted_reward
+
+    gamma = discount(horizon)
+    k = np.arange(1, 801, dtype=float)  # ticks to the fall: up to 4 s
+    term = k == 1
+    r = weighted_reward(np.where(term, FAIL_REWARD, 1.0), term, weight)
+    x, xn = k[:, None], np.maximum(k - 1, 1)[:, None]
+    bases = GaussianBases([0.1], threshold=0.3).fit(x)
+    q, _, _, ok = learn_values(x, xn, r, term, bases, gamma, max_iter=100_000)
+    assert ok
+    stiff, _ = evaluate(q, bases, x)
+    rb = weighted_reward(np.full(1, 0.87), np.zeros(1, bool), weight)[0]
+    return stiff, rb / (1 - gamma)
+
+
+def test_value_ranks_balancing_above_stiff_before_a_fall():
+    """Eq. 19 as printed (weight 1) prefers the stiff controller until ~1.4 s before its fall at
+    a 0.5 s horizon; weighting tracking by 0.1 makes the balancing one rank higher from ~2.5 s
+    out (hand-computed: V_stiff = (1 − γᵏ)/(1 − γ) − 100 γᵏ, V_bal = r'/(1 − γ))."""
+    gamma = discount(0.5)
+    ticks = np.arange(1, 801)
+    for weight in (1.0, 0.1):
+        stiff, balancing = _countdown_values(weight)
+        hand = (1 - gamma ** (ticks - 1)) / (1 - gamma) - 100 * gamma ** (ticks - 1)
+        np.testing.assert_allclose(stiff, hand, atol=1e-2)
+        prefers_balancing = ticks[stiff < balancing] * 0.005  # seconds before the fall
+        if weight == 1.0:
+            assert 1.2 < prefers_balancing.max() < 1.6
+        else:
+            assert 2.3 < prefers_balancing.max() < 2.8
+
+
+def test_weighted_reward_keeps_failures_and_eq19_at_weight_one():
+    from gss.learning.train import TrainConfig, weighted_reward
+
+    r = np.array([0.9, 0.5, FAIL_REWARD])
+    term = np.array([False, False, True])
+    np.testing.assert_array_equal(weighted_reward(r, term, 1.0), r)
+    np.testing.assert_allclose(weighted_reward(r, term, 0.1), [0.99, 0.95, FAIL_REWARD])
+    np.testing.assert_allclose(weighted_reward(r, term, 0.0), [1.0, 1.0, FAIL_REWARD])
+    with pytest.raises(ValueError):
+        TrainConfig(tracking_weight=1.5).validate()

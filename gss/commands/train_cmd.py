@@ -20,6 +20,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=Path("recordings/model.npz"), help="model file")
     p.add_argument("--horizon", type=float, default=d.horizon, help="look-ahead in seconds")
     p.add_argument(
+        "--tracking-weight",
+        type=float,
+        default=d.tracking_weight,
+        help="weight of joint tracking against staying up in the reward (1: Eq. 19 as printed)",
+    )
+    p.add_argument(
         "--features", type=int, default=d.value_features, help="variables per value function (≤ 12)"
     )
     p.add_argument(
@@ -54,6 +60,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     cfg = TrainConfig(
         horizon=args.horizon,
+        tracking_weight=args.tracking_weight,
         value_features=args.features,
         map_features=args.map_features,
         threshold=args.threshold,

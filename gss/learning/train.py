@@ -42,6 +42,9 @@ THETA = np.arange(GROUPS["theta"].start, GROUPS["theta"].stop)
 @dataclass
 class TrainConfig:
     horizon: float = 0.5  # s of look-ahead; γ = exp(−dt/horizon) (DESIGN §20)
+    # Weight of joint tracking in the per-tick reward against staying up (DESIGN §20: Eq. 19
+    # pays for not moving): r' = 1 − w (1 − r) while standing, −100 at a fall. 1 is Eq. 19.
+    tracking_weight: float = 1.0
     value_features: int = 4  # ≤ 12 variables per value function (Table 7 averages 5)
     map_features: int = 3  # joint angles per mapping network
     threshold: float = 0.1  # affiliation below which a sample grows a new basis
@@ -56,6 +59,7 @@ class TrainConfig:
     def validate(self) -> None:
         if not (
             self.horizon > 0
+            and 0 <= self.tracking_weight <= 1
             and 1 <= self.value_features <= 12
             and self.map_features >= 1
             and 0 < self.threshold < 1
@@ -129,6 +133,12 @@ def fit_mappings(
     return out, feats, b_sel
 
 
+def weighted_reward(reward: np.ndarray, terminal: np.ndarray, weight: float) -> np.ndarray:
+    """r' = 1 − w (1 − r) for a tick standing, the failure reward unchanged (TrainConfig)."""
+    r = np.asarray(reward, dtype=float)
+    return np.where(np.asarray(terminal, dtype=bool), r, 1.0 - weight * (1.0 - r))
+
+
 def reward_shares_batched(b: np.ndarray, tr: Transitions, ind: np.ndarray, chunk: int = 20_000):
     """Eq. 21 shares (n, 35, 3) from the learned rows b (n, 35, 12), chunk by chunk."""
     out = np.zeros(ind.shape, dtype=np.float32)
@@ -156,7 +166,8 @@ def train(
     shares = reward_shares_batched(b_sel, tr, ind)
     del b_sel
     gamma = discount(cfg.horizon)
-    ret = discounted_returns(tr.reward, tr.episode, gamma)
+    reward = weighted_reward(tr.reward, tr.terminal, cfg.tracking_weight)
+    ret = discounted_returns(reward, tr.episode, gamma)
     rng = np.random.default_rng(cfg.seed)
     cand = np.flatnonzero(varies)
     features: list[list[int]] = []
@@ -175,7 +186,7 @@ def train(
     pv = fit_pairs(
         tr.x,
         tr.x_next,
-        tr.reward,
+        reward,
         tr.terminal,
         ind * keep[None],
         shares.astype(float),
