@@ -92,7 +92,9 @@ def test_controller_scores_equal_a_plain_sum_over_every_family_and_level():
         plain = _plain_scores(v, b, families)
         want = max(plain, key=plain.__getitem__)
         me = SimpleNamespace(omega=0.1, margin=0.5, dwell_ticks=1, current=None, _held=0)
-        choice, level = GlobalStabilizer._best_controller(me, v, b, families)
+        choice, level = GlobalStabilizer._best_controller(
+            me, v, np.ones((35, 3), bool), b, families
+        )
         assert (me.current, level) == (want, want[1])
         assert choice.objective == pytest.approx(plain[want])
         assert list(choice.selected) == list(selection(want[0]))
@@ -113,10 +115,39 @@ def test_controller_selection_holds_the_current_one_within_its_margin_and_dwell(
         cur = list(plain)[rng.integers(len(plain))]
         held = int(rng.integers(0, 6))
         me = SimpleNamespace(omega=0.1, margin=0.5, dwell_ticks=3, current=cur, _held=held)
-        GlobalStabilizer._best_controller(me, v, b, FAMILIES)
+        GlobalStabilizer._best_controller(me, v, np.ones((35, 3), bool), b, FAMILIES)
         stay = held < 3 or plain[best] <= plain[cur] + 0.5
         assert me.current == (cur if stay else best)
         assert me._held == (held + 1 if me.current == cur else 1)
         kept += stay and cur != best
         switched += not stay
     assert kept > 20 and switched > 20  # both branches were exercised
+
+
+def test_controller_selection_needs_data_support_to_switch():
+    """A controller whose values lack support at x is never switched to, an unsupported
+    current one is kept, and with nothing supported the plain largest score decides."""
+    from types import SimpleNamespace
+
+    from gss.control.controllers import selection
+    from gss.learning.stabilizer import GlobalStabilizer
+
+    rng = np.random.default_rng(13)
+    fams = ("TC", "TE", "TB")
+    for _ in range(100):
+        v, b = rng.normal(size=(35, 3)), rng.normal(size=(35, 12))
+        plain = _plain_scores(v, b, fams)
+        best = max(plain, key=plain.__getitem__)
+        sup = np.ones((35, 3), bool)
+        sup[selection(best[0])[rng.integers(12)], best[1] - 1] = False  # one value unsupported
+        me = SimpleNamespace(omega=0.1, margin=0.0, dwell_ticks=1, current=None, _held=0)
+        GlobalStabilizer._best_controller(me, v, sup, b, fams)
+        rest = {k: x for k, x in plain.items() if sup[selection(k[0]), k[1] - 1].all()}
+        assert best not in rest
+        assert me.current == max(rest, key=rest.__getitem__)  # the best supported one
+        me.current, me._held = best, 5  # now running the unsupported one: it is kept
+        GlobalStabilizer._best_controller(me, v, sup, b, fams)
+        assert me.current == best
+        me.current = None
+        GlobalStabilizer._best_controller(me, v, np.zeros((35, 3), bool), b, fams)
+        assert me.current == best

@@ -124,7 +124,7 @@ class GlobalStabilizer(BalanceController):
         families = usable_families(target)  # no foot family without a free swing foot
         levels = np.where(formula >= 0, formula + 1, DEFAULT_LEVEL)
         if self.selection_kind == "controllers":
-            choice, level = self._best_controller(v, b, families)
+            choice, level = self._best_controller(v, sup, b, families)
             levels = np.full(N_ACTIONS, level)
         elif self.selection_kind == "families":
             choice = best_family(va, b, self.omega, families)
@@ -147,25 +147,36 @@ class GlobalStabilizer(BalanceController):
         return self.theta.copy(), self.dtheta.copy()
 
     def _best_controller(
-        self, v: np.ndarray, b: np.ndarray, families: tuple[str, ...]
+        self, v: np.ndarray, sup: np.ndarray, b: np.ndarray, families: tuple[str, ...]
     ) -> tuple[Choice, int]:
         """The Table 5 controller with the largest Σ V_jk − ω sᵀCs, with hysteresis.
 
         All (family, level) scores at once: s is a family's 0/1 selection row, so Σ V_jk = s·V
         and sᵀCs is the selection's mutual influence (two small matrix products per tick).
+        Only a controller whose every value has data support at x (`sup`, DESIGN §20) can be
+        switched to, and an unsupported current one is kept: a value extrapolated past the
+        data is no evidence for leaving a controller or for taking another. With no supported
+        controller at all (and none chosen yet) the largest score decides.
         """
         c = mutual_influence(b)
         vv = np.where(np.isfinite(v), v, -UNSUPPORTED)
         s = _FAMILY_MASK[[_FAMILY_INDEX[f] for f in families]]  # (k, 35)
         penalty = self.omega * np.einsum("ij,ij->i", s @ c, s)
         scores = s @ vv - penalty[:, None]  # (k, levels), families in Table 5 order
-        i, j = np.unravel_index(int(np.argmax(scores)), scores.shape)  # first maximum
+        ok = s @ (~(sup & np.isfinite(v))) == 0  # (k, levels): every selected value supported
+        pick = np.where(ok, scores, -np.inf) if ok.any() else scores
+        i, j = np.unravel_index(int(np.argmax(pick)), pick.shape)  # first maximum
         best = (families[i], int(j) + 1)
         cur = self.current
         if cur is not None and cur[0] in families:
-            cur_score = scores[families.index(cur[0]), cur[1] - 1]
-            if self._held < self.dwell_ticks or scores[i, j] <= cur_score + self.margin:
-                best, i, j = cur, families.index(cur[0]), cur[1] - 1
+            ci, cj = families.index(cur[0]), cur[1] - 1
+            if (
+                self._held < self.dwell_ticks
+                or not ok[ci, cj]
+                or not ok[i, j]
+                or scores[i, j] <= scores[ci, cj] + self.margin
+            ):
+                best, i, j = cur, ci, cj
         self._held = self._held + 1 if best == cur else 1
         self.current = best
         return Choice(selection(best[0]), float(scores[i, j]), 1.0, True), best[1]
