@@ -147,7 +147,9 @@ def test_train_cli_and_gss_controller_name(data_dir, tmp_path, capsys):
                 "--threshold",
                 "0.1",
                 "--map-features",
-                "1",
+                "2",
+                "--tracking-weight",
+                "0.5",
             ]
         )
         == 0
@@ -156,8 +158,8 @@ def test_train_cli_and_gss_controller_name(data_dir, tmp_path, capsys):
     assert "transitions from 6 episodes" in text and "wrote" in text
     meta = GssModel.load(out).meta
     assert meta["episodes"] == 6 and json.dumps(meta)
-    assert meta["config"]["map_features"] == 1
-    assert all(len(f) == 1 for m in meta["mapping_features"].values() for f in m.values())
+    assert meta["config"]["map_features"] == 2 and meta["config"]["tracking_weight"] == 0.5
+    assert all(len(f) == 2 for m in meta["mapping_features"].values() for f in m.values())
     c = make_controller(f"gss:{out}", motion=motion_targets("double", duration=1.0))
     assert isinstance(c, GlobalStabilizer)
     with pytest.raises(ValueError, match="needs the system variables"):
