@@ -8,7 +8,7 @@ import pytest
 
 from gss.control.actions import COM, FORCE, JOINT, MOMENT, N_ACTIONS, SWING, TORSO, ZMP
 from gss.control.adjustments import JointLimits, Target, adjustments, limit_compensation
-from gss.control.control_law import mutual_influence, replace_for_limits, solve
+from gss.control.control_law import DAMPING, mutual_influence, replace_for_limits, solve
 from gss.control.controllers import (
     CONTROLLER_NAMES,
     BalanceController,
@@ -167,6 +167,10 @@ def test_solve_is_exact_when_well_conditioned_and_damped_when_not():
     b[1] = b[0]  # two identical rows: AB singular
     sol = solve(b, sel, q, np.zeros(N_ACTIONS))
     assert sol.rejected and np.all(np.isfinite(sol.ddtheta))
+    ab = b[sel]  # damped least squares written out: ABᵀ (AB ABᵀ + λ²I)⁻¹ q, λ = 0.01 σ_max
+    lam2 = (DAMPING * np.linalg.norm(ab, 2)) ** 2
+    want = ab.T @ np.linalg.solve(ab @ ab.T + lam2 * np.eye(12), q[sel])
+    np.testing.assert_allclose(sol.ddtheta, want, rtol=1e-8, atol=1e-10)
 
 
 def test_mutual_influence_eq15_and_limit_replacement():

@@ -34,16 +34,18 @@ def solve(b: np.ndarray, selected: np.ndarray, q: np.ndarray, offset: np.ndarray
     """Joint accelerations realising the selected actions' targets q (Eq. 14).
 
     Each action is affine in θ̈: value_j = b_j·θ̈ + offset_j, so AB θ̈ = A(q − offset).
+    One SVD AB = U S Vᵀ gives both the condition number and the solution: θ̈ = V S⁻¹ Uᵀ r, or
+    when AB is rejected the damped least squares ABᵀ(AB ABᵀ + λ²I)⁻¹ r = V S (S² + λ²)⁻¹ Uᵀ r.
     """
     ab = b[selected]
     rhs = q[selected] - offset[selected]
-    s = np.linalg.svd(ab, compute_uv=False)
+    u, s, vt = np.linalg.svd(ab)
     cond = float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
+    ur = u.T @ rhs
     if cond <= COND_MAX:
-        return Solution(np.linalg.solve(ab, rhs), cond, False)
+        return Solution(vt.T @ (ur / s), cond, False)
     lam2 = (DAMPING * s[0]) ** 2
-    dd = ab.T @ np.linalg.solve(ab @ ab.T + lam2 * np.eye(len(selected)), rhs)
-    return Solution(dd, cond, True)
+    return Solution(vt.T @ (ur * s / (s * s + lam2)), cond, True)
 
 
 def joints_near_limits(

@@ -137,7 +137,8 @@ class TaskModel:
         ag = pin.computeCentroidalMap(model, data, q)
         vj = self.vj
         # Base twist induced by the joints with the reference sole fixed: v_b = N θ̇.
-        n_map = -np.linalg.solve(j_ref[:, :6], j_ref[:, vj])
+        base_inv = np.linalg.inv(j_ref[:, :6])  # used twice: velocities and drift
+        n_map = -base_inv @ j_ref[:, vj]
 
         def constrained(j: np.ndarray) -> np.ndarray:
             return j[:, :6] @ n_map + j[:, vj]
@@ -164,7 +165,7 @@ class TaskModel:
         a = np.zeros(model.nv)
         pin.forwardKinematics(model, data, q, v, a)
         sole_drift = pin.getFrameClassicalAcceleration(model, data, self.sole_fid[ref], LWA)
-        a[:6] = -np.linalg.solve(j_ref[:, :6], sole_drift.vector)
+        a[:6] = -base_inv @ sole_drift.vector
         pin.forwardKinematics(model, data, q, v, a)
         torso_drift = pin.getFrameClassicalAcceleration(model, data, self.torso_fid, LWA).vector
         other_drift = pin.getFrameClassicalAcceleration(
