@@ -91,7 +91,9 @@ def test_controller_scores_equal_a_plain_sum_over_every_family_and_level():
         families = FAMILIES if trial % 2 else ("TC", "TE", "TB")
         plain = _plain_scores(v, b, families)
         want = max(plain, key=plain.__getitem__)
-        me = SimpleNamespace(omega=0.1, margin=0.5, dwell_ticks=1, current=None, _held=0)
+        me = SimpleNamespace(
+            omega=0.1, margin=0.5, dwell_ticks=1, current=None, _held=0, require_support=False
+        )
         choice, level = GlobalStabilizer._best_controller(
             me, v, np.ones((35, 3), bool), b, families
         )
@@ -114,7 +116,9 @@ def test_controller_selection_holds_the_current_one_within_its_margin_and_dwell(
         best = max(plain, key=plain.__getitem__)
         cur = list(plain)[rng.integers(len(plain))]
         held = int(rng.integers(0, 6))
-        me = SimpleNamespace(omega=0.1, margin=0.5, dwell_ticks=3, current=cur, _held=held)
+        me = SimpleNamespace(
+            omega=0.1, margin=0.5, dwell_ticks=3, current=cur, _held=held, require_support=False
+        )
         GlobalStabilizer._best_controller(me, v, np.ones((35, 3), bool), b, FAMILIES)
         stay = held < 3 or plain[best] <= plain[cur] + 0.5
         assert me.current == (cur if stay else best)
@@ -125,8 +129,9 @@ def test_controller_selection_holds_the_current_one_within_its_margin_and_dwell(
 
 
 def test_controller_selection_needs_data_support_to_switch():
-    """A controller whose values lack support at x is never switched to, an unsupported
-    current one is kept, and with nothing supported the plain largest score decides."""
+    """A controller whose values lack support at x is never switched to, an unsupported current
+    one is left for the best supported one, with nothing supported the current one is kept,
+    and before any choice the plain largest score decides."""
     from types import SimpleNamespace
 
     from gss.control.controllers import selection
@@ -140,14 +145,32 @@ def test_controller_selection_needs_data_support_to_switch():
         best = max(plain, key=plain.__getitem__)
         sup = np.ones((35, 3), bool)
         sup[selection(best[0])[rng.integers(12)], best[1] - 1] = False  # one value unsupported
-        me = SimpleNamespace(omega=0.1, margin=0.0, dwell_ticks=1, current=None, _held=0)
+        me = SimpleNamespace(
+            omega=0.1, margin=0.0, dwell_ticks=1, current=None, _held=0, require_support=True
+        )
         GlobalStabilizer._best_controller(me, v, sup, b, fams)
         rest = {k: x for k, x in plain.items() if sup[selection(k[0]), k[1] - 1].all()}
         assert best not in rest
         assert me.current == max(rest, key=rest.__getitem__)  # the best supported one
-        me.current, me._held = best, 5  # now running the unsupported one: it is kept
-        GlobalStabilizer._best_controller(me, v, sup, b, fams)
-        assert me.current == best
+        me.current, me._held, me.margin = best, 5, 1e6  # running the unsupported one: it is
+        GlobalStabilizer._best_controller(me, v, sup, b, fams)  # left, whatever the margin
+        assert me.current == max(rest, key=rest.__getitem__)
+        me._held = 5
+        GlobalStabilizer._best_controller(me, v, np.zeros((35, 3), bool), b, fams)
+        assert me.current == max(rest, key=rest.__getitem__)  # nothing supported: kept
         me.current = None
         GlobalStabilizer._best_controller(me, v, np.zeros((35, 3), bool), b, fams)
         assert me.current == best
+
+
+def test_learned_stabilizer_options_parse_and_bad_ones_are_refused():
+    from gss.learning.stabilizer import parse_learned
+
+    path, opts = parse_learned("gss:m.npz?selection=controllers&margin=2&dwell=0.1&support=1")
+    assert path == "m.npz"
+    assert opts == {"selection": "controllers", "margin": 2.0, "dwell": 0.1, "support": True}
+    assert parse_learned("gss?support=0") == (None, {"support": False})
+    with pytest.raises(ValueError, match="support must be 0 or 1"):
+        parse_learned("gss?support=yes")
+    with pytest.raises(ValueError, match="unknown option"):
+        parse_learned("gss?speed=3")

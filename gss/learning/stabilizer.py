@@ -84,6 +84,7 @@ class GlobalStabilizer(BalanceController):
         selection: str | None = None,
         margin: float = DEFAULT_MARGIN,
         dwell: float = DEFAULT_DWELL,
+        support: bool = False,
     ) -> None:
         if mapping not in MAPPINGS:
             raise ValueError(f"mapping must be one of {MAPPINGS}, got {mapping!r}")
@@ -92,6 +93,7 @@ class GlobalStabilizer(BalanceController):
         self.omega = float(self.learned.meta.get("omega", 0.1) if omega is None else omega)
         self.selection_kind = selection or self.learned.meta.get("selection", "controllers")
         self.margin = float(margin)
+        self.require_support = bool(support)
         self.dwell_ticks = max(1, int(round(float(dwell) / dt)))
         self._held = 0
         self.current: tuple[str, int] | None = None  # (family, level) in "controllers" mode
@@ -153,17 +155,22 @@ class GlobalStabilizer(BalanceController):
 
         All (family, level) scores at once: s is a family's 0/1 selection row, so Σ V_jk = s·V
         and sᵀCs is the selection's mutual influence (two small matrix products per tick).
-        Only a controller whose every value has data support at x (`sup`, DESIGN §20) can be
-        switched to, and an unsupported current one is kept: a value extrapolated past the
-        data is no evidence for leaving a controller or for taking another. With no supported
-        controller at all (and none chosen yet) the largest score decides.
+        With `require_support` (run-time option `support=1`; off by default, see the issue notes
+        for what it did) only a controller whose every value has data support at x (`sup`,
+        DESIGN §20) can be switched to, as an extrapolated value is no evidence for taking it. A
+        current controller that has left its data's support is then left for the best supported
+        one (after the dwell) without the margin; with nothing supported the current one is
+        kept, and before any choice the largest score decides.
         """
         c = mutual_influence(b)
         vv = np.where(np.isfinite(v), v, -UNSUPPORTED)
         s = _FAMILY_MASK[[_FAMILY_INDEX[f] for f in families]]  # (k, 35)
         penalty = self.omega * np.einsum("ij,ij->i", s @ c, s)
         scores = s @ vv - penalty[:, None]  # (k, levels), families in Table 5 order
-        ok = s @ (~(sup & np.isfinite(v))) == 0  # (k, levels): every selected value supported
+        if self.require_support:  # (k, levels): every selected value supported
+            ok = s @ (~(sup & np.isfinite(v))) == 0
+        else:
+            ok = np.ones(scores.shape, dtype=bool)
         pick = np.where(ok, scores, -np.inf) if ok.any() else scores
         i, j = np.unravel_index(int(np.argmax(pick)), pick.shape)  # first maximum
         best = (families[i], int(j) + 1)
@@ -172,9 +179,8 @@ class GlobalStabilizer(BalanceController):
             ci, cj = families.index(cur[0]), cur[1] - 1
             if (
                 self._held < self.dwell_ticks
-                or not ok[ci, cj]
-                or not ok[i, j]
-                or scores[i, j] <= scores[ci, cj] + self.margin
+                or not ok[i, j]  # nothing is supported: no evidence for any switch
+                or (ok[ci, cj] and scores[i, j] <= scores[ci, cj] + self.margin)
             ):
                 best, i, j = cur, ci, cj
         self._held = self._held + 1 if best == cur else 1
@@ -196,7 +202,7 @@ def best_family(va: np.ndarray, b: np.ndarray, omega: float, families: tuple[str
 
 
 def parse_learned(name: str) -> tuple[str | None, dict]:
-    """'gss[:PATH][?selection=…&mapping=…&omega=…&margin=…]' → (model path, options)."""
+    """'gss[:PATH][?selection=…&mapping=…&omega=…&margin=…&dwell=…&support=0|1]' → options."""
     rest = name[len("gss") :]
     rest, _, query = rest.partition("?")
     path = rest[1:] if rest.startswith(":") else None
@@ -211,8 +217,13 @@ def parse_learned(name: str) -> tuple[str | None, dict]:
             options[key] = float(value)
         elif key in ("selection", "mapping"):
             options[key] = value
+        elif key == "support":
+            if value not in ("0", "1"):
+                raise ValueError(f"support must be 0 or 1 in {name!r}")
+            options[key] = value == "1"
         else:
             raise ValueError(
-                f"unknown option {key!r} in {name!r} (selection, mapping, omega, margin, dwell)"
+                f"unknown option {key!r} in {name!r} "
+                "(selection, mapping, omega, margin, dwell, support)"
             )
     return path or None, options
