@@ -167,11 +167,9 @@ class GlobalStabilizer(BalanceController):
         s = _FAMILY_MASK[[_FAMILY_INDEX[f] for f in families]]  # (k, 35)
         penalty = self.omega * np.einsum("ij,ij->i", s @ c, s)
         scores = s @ vv - penalty[:, None]  # (k, levels), families in Table 5 order
-        if self.require_support:  # (k, levels): every selected value supported
-            ok = s @ (~(sup & np.isfinite(v))) == 0
-        else:
-            ok = np.ones(scores.shape, dtype=bool)
-        pick = np.where(ok, scores, -np.inf) if ok.any() else scores
+        # (k, levels): every selected value supported; None = support not required
+        ok = s @ (~(sup & np.isfinite(v))) == 0 if self.require_support else None
+        pick = scores if ok is None or not ok.any() else np.where(ok, scores, -np.inf)
         i, j = np.unravel_index(int(np.argmax(pick)), pick.shape)  # first maximum
         best = (families[i], int(j) + 1)
         cur = self.current
@@ -179,8 +177,8 @@ class GlobalStabilizer(BalanceController):
             ci, cj = families.index(cur[0]), cur[1] - 1
             if (
                 self._held < self.dwell_ticks
-                or not ok[i, j]  # nothing is supported: no evidence for any switch
-                or (ok[ci, cj] and scores[i, j] <= scores[ci, cj] + self.margin)
+                or (ok is not None and not ok[i, j])  # nothing supported: no evidence to switch
+                or ((ok is None or ok[ci, cj]) and scores[i, j] <= scores[ci, cj] + self.margin)
             ):
                 best, i, j = cur, ci, cj
         self._held = self._held + 1 if best == cur else 1
