@@ -7,7 +7,11 @@ Episodes are independent and each worker writes its own files and returns only a
 The runner keeps a bounded number in flight (memory stays flat for 10⁴ episodes), retries an
 episode that raised once and then reports it as failed with its error (never dropped), and
 journals every finished result to a JSON-lines file so an interrupted run resumes where it
-stopped without redoing finished episodes. Progress shows episodes/s and the time left.
+stopped without redoing finished episodes. A worker process that dies (a segfault in the
+physics, the OOM killer) breaks a local pool: the pool is started afresh and the episodes that
+were in flight are rerun one at a time, so a crash is charged only to the episode that crashes
+alone (retried once, then reported), never to the others or to the run. Progress shows
+episodes/s and the time left.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ import os
 import traceback
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,6 +30,7 @@ from typing import Any
 from tqdm import tqdm
 
 RETRIES = 1
+DIED = "worker died: the process running this episode ended abruptly (twice, alone)"
 
 
 @dataclass(frozen=True)
@@ -67,7 +73,13 @@ class _LocalPool:
     """submit/wait over a spawn process pool."""
 
     def __init__(self, workers: int) -> None:
+        self.workers = workers
         self.pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"))
+
+    def restart(self) -> None:
+        """A fresh pool after a worker died (a broken pool accepts no more work)."""
+        self.pool.shutdown(wait=True, cancel_futures=True)
+        self.pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"))
 
     def submit(self, fn, arg):
         return self.pool.submit(_call, fn, arg)
@@ -112,6 +124,9 @@ class _RayPool:
     def result(self, handle) -> dict:
         return self.ray.get(handle)
 
+    def restart(self) -> None:
+        pass  # Ray reports a dead worker per task; nothing is broken for the others
+
     def close(self) -> None:
         pass  # the cluster is not ours to stop
 
@@ -152,31 +167,57 @@ def run_tasks(
     if journal is not None:
         journal.parent.mkdir(parents=True, exist_ok=True)
     pending = list(reversed(todo))
+    solo: list[Task] = []  # in flight when a pool broke: rerun alone, so a crash names its task
     attempts: dict[str, int] = {}
     running: dict[Any, Task] = {}
     fh = journal.open("a") if journal is not None else None
+
+    def finish(t: Task, out: dict):
+        rec = {"key": t.key, **out, "attempts": attempts[t.key]}
+        if fh is not None:
+            fh.write(json.dumps(rec) + "\n")
+            fh.flush()
+        bar.update(1)
+        return {**rec, "resumed": False}
+
     try:
         with tqdm(total=len(tasks), initial=len(tasks) - len(todo), unit="ep", desc=desc) as bar:
-            while pending or running:
-                while pending and len(running) < limit:
+            while pending or running or solo:
+                alone = bool(solo)
+                if solo and not running:
+                    t = solo.pop()
+                    attempts[t.key] = attempts.get(t.key, 0) + 1
+                    running[pool.submit(fn, t.arg)] = t
+                while not solo and pending and len(running) < limit:
                     t = pending.pop()
                     attempts[t.key] = attempts.get(t.key, 0) + 1
                     running[pool.submit(fn, t.arg)] = t
+                broken = False
                 for handle in pool.wait(running):
                     t = running.pop(handle)
                     try:
                         out = pool.result(handle)
-                    except Exception as exc:  # the worker process itself died
-                        out = {"ok": False, "error": f"worker died: {exc}"}
+                    except BrokenProcessPool:  # some worker of the pool died
+                        broken = True
+                        running[handle] = t  # sorted out below with the rest in flight
+                        continue
+                    except Exception as exc:  # the worker process itself died (Ray)
+                        out = {"ok": False, "error": f"worker died: {exc!r}"}
                     if not out["ok"] and attempts[t.key] <= RETRIES:
                         pending.append(t)  # once more, then it is reported
                         continue
-                    rec = {"key": t.key, **out, "attempts": attempts[t.key]}
-                    if fh is not None:
-                        fh.write(json.dumps(rec) + "\n")
-                        fh.flush()
-                    bar.update(1)
-                    yield {**rec, "resumed": False}
+                    yield finish(t, out)
+                if broken:
+                    for t in running.values():
+                        if not alone:  # one of several died: not proven guilty, no attempt
+                            attempts[t.key] -= 1
+                            solo.append(t)
+                        elif attempts[t.key] <= RETRIES:
+                            solo.append(t)  # it died alone: that was one attempt
+                        else:
+                            yield finish(t, {"ok": False, "error": DIED})
+                    running.clear()
+                    pool.restart()
     finally:
         pool.close()
         if fh is not None:

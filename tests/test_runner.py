@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -24,6 +25,18 @@ def test_a_raising_episode_is_retried_then_reported(tmp_path):
     assert out["t1"]["ok"] and out["t1"]["attempts"] == 2  # retried once and then fine
     assert not out["t2"]["ok"] and out["t2"]["attempts"] == 2
     assert "always raises" in out["t2"]["error"] and "RuntimeError" in out["t2"]["traceback"]
+
+
+def test_a_worker_that_dies_costs_its_episode_not_the_run(tmp_path):
+    journal = tmp_path / "journal.jsonl"
+    tasks = _tasks(tmp_path, ["ok", "crash", "ok", "ok", "once", "ok"])
+    out = {r["key"]: r for r in run_tasks(tasks, flaky_task.run, workers=2, journal=journal)}
+    assert set(out) == {t.key for t in tasks}  # nothing dropped, the run went on
+    assert not out["t1"]["ok"] and "worker died" in out["t1"]["error"]
+    assert out["t1"]["attempts"] == 2  # retried once, like an episode that raised
+    assert all(out[k]["ok"] for k in ("t0", "t2", "t3", "t4", "t5"))
+    lines = [json.loads(s)["key"] for s in journal.read_text().splitlines()]
+    assert sorted(lines) == sorted(out)  # each journalled once, the crash too
 
 
 def test_an_interrupted_run_resumes_without_redoing_finished_episodes(tmp_path):

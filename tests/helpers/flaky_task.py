@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import os
+import signal
 from pathlib import Path
 
 
 def run(arg: tuple[str, str]) -> dict:
     mode, marker = arg
     path = Path(marker)
+    if mode == "crash":  # the worker process dies as in a segfault, every time
+        os.kill(os.getpid(), signal.SIGKILL)
     if mode == "always":
         raise RuntimeError("this episode always raises")
     if mode == "once" and not path.exists():
