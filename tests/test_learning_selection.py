@@ -92,7 +92,13 @@ def test_controller_scores_equal_a_plain_sum_over_every_family_and_level():
         plain = _plain_scores(v, b, families)
         want = max(plain, key=plain.__getitem__)
         me = SimpleNamespace(
-            omega=0.1, margin=0.5, dwell_ticks=1, current=None, _held=0, require_support=False
+            omega=0.1,
+            margin=0.5,
+            dwell_ticks=1,
+            current=None,
+            _held=0,
+            require_support=False,
+            floor_value=None,
         )
         choice, level = GlobalStabilizer._best_controller(
             me, v, np.ones((35, 3), bool), b, families
@@ -117,7 +123,13 @@ def test_controller_selection_holds_the_current_one_within_its_margin_and_dwell(
         cur = list(plain)[rng.integers(len(plain))]
         held = int(rng.integers(0, 6))
         me = SimpleNamespace(
-            omega=0.1, margin=0.5, dwell_ticks=3, current=cur, _held=held, require_support=False
+            omega=0.1,
+            margin=0.5,
+            dwell_ticks=3,
+            current=cur,
+            _held=held,
+            require_support=False,
+            floor_value=None,
         )
         GlobalStabilizer._best_controller(me, v, np.ones((35, 3), bool), b, FAMILIES)
         stay = held < 3 or plain[best] <= plain[cur] + 0.5
@@ -146,7 +158,13 @@ def test_controller_selection_needs_data_support_to_switch():
         sup = np.ones((35, 3), bool)
         sup[selection(best[0])[rng.integers(12)], best[1] - 1] = False  # one value unsupported
         me = SimpleNamespace(
-            omega=0.1, margin=0.0, dwell_ticks=1, current=None, _held=0, require_support=True
+            omega=0.1,
+            margin=0.0,
+            dwell_ticks=1,
+            current=None,
+            _held=0,
+            require_support=True,
+            floor_value=None,
         )
         GlobalStabilizer._best_controller(me, v, sup, b, fams)
         rest = {k: x for k, x in plain.items() if sup[selection(k[0]), k[1] - 1].all()}
@@ -163,6 +181,53 @@ def test_controller_selection_needs_data_support_to_switch():
         assert me.current == best
 
 
+def test_controller_selection_keeps_a_current_controller_above_the_floor():
+    """At or above the floor the current controller is kept whatever the others score; below
+    it the margin rule decides, and before any choice the largest score does."""
+    from types import SimpleNamespace
+
+    from gss.control.controllers import FAMILIES
+    from gss.learning.stabilizer import GlobalStabilizer
+
+    rng = np.random.default_rng(14)
+    kept_high = switched_low = 0
+    for _ in range(300):
+        v, b = rng.normal(scale=0.3, size=(35, 3)), rng.normal(size=(35, 12))
+        plain = _plain_scores(v, b, FAMILIES)
+        best = max(plain, key=plain.__getitem__)
+        cur = list(plain)[rng.integers(len(plain))]
+        floor = plain[cur] + rng.choice([-1e-6, 1e-6])  # just below or just above
+        me = SimpleNamespace(
+            omega=0.1,
+            margin=0.5,
+            dwell_ticks=1,
+            current=cur,
+            _held=5,
+            require_support=False,
+            floor_value=floor,
+        )
+        GlobalStabilizer._best_controller(me, v, np.ones((35, 3), bool), b, FAMILIES)
+        stay = plain[cur] >= floor or plain[best] <= plain[cur] + 0.5
+        assert me.current == (cur if stay else best)
+        kept_high += plain[cur] >= floor and plain[best] > plain[cur] + 0.5
+        switched_low += not stay
+        me.current = None
+        GlobalStabilizer._best_controller(me, v, np.ones((35, 3), bool), b, FAMILIES)
+        assert me.current == best
+    assert kept_high > 20 and switched_low > 20  # both branches were exercised
+
+
+def test_the_floor_is_a_fraction_of_the_standing_return():
+    from gss.learning.stabilizer import GlobalStabilizer
+
+    g = GlobalStabilizer(floor=0.7)
+    assert g.floor_value == pytest.approx(0.7 / (1.0 - g.learned.meta["gamma"]))
+    assert GlobalStabilizer().floor_value is None
+    for bad in (0.0, 1.0, 70.0, -0.5):
+        with pytest.raises(ValueError, match="floor is a fraction"):
+            GlobalStabilizer(floor=bad)
+
+
 def test_learned_stabilizer_options_parse_and_bad_ones_are_refused():
     from gss.learning.stabilizer import parse_learned
 
@@ -170,6 +235,7 @@ def test_learned_stabilizer_options_parse_and_bad_ones_are_refused():
     assert path == "m.npz"
     assert opts == {"selection": "controllers", "margin": 2.0, "dwell": 0.1, "support": True}
     assert parse_learned("gss?support=0") == (None, {"support": False})
+    assert parse_learned("gss?floor=0.7") == (None, {"floor": 0.7})
     with pytest.raises(ValueError, match="support must be 0 or 1"):
         parse_learned("gss?support=yes")
     with pytest.raises(ValueError, match="unknown option"):

@@ -85,6 +85,7 @@ class GlobalStabilizer(BalanceController):
         margin: float = DEFAULT_MARGIN,
         dwell: float = DEFAULT_DWELL,
         support: bool = False,
+        floor: float | None = None,
     ) -> None:
         if mapping not in MAPPINGS:
             raise ValueError(f"mapping must be one of {MAPPINGS}, got {mapping!r}")
@@ -94,6 +95,11 @@ class GlobalStabilizer(BalanceController):
         self.selection_kind = selection or self.learned.meta.get("selection", "controllers")
         self.margin = float(margin)
         self.require_support = bool(support)
+        if floor is not None and not 0.0 < float(floor) < 1.0:
+            raise ValueError(f"floor is a fraction of the standing return, in (0, 1); got {floor}")
+        # the score below which the current controller is no longer trusted (None: always open)
+        stand = 1.0 / (1.0 - float(self.learned.meta.get("gamma", 0.99)))
+        self.floor_value = None if floor is None else float(floor) * stand
         self.dwell_ticks = max(1, int(round(float(dwell) / dt)))
         self._held = 0
         self.current: tuple[str, int] | None = None  # (family, level) in "controllers" mode
@@ -161,6 +167,12 @@ class GlobalStabilizer(BalanceController):
         current controller that has left its data's support is then left for the best supported
         one (after the dwell) without the margin; with nothing supported the current one is
         kept, and before any choice the largest score decides.
+
+        With a `floor` (option `floor=f`, a fraction of the return of standing at full reward,
+        1/(1 − γ)), a current controller whose score is at or above f/(1 − γ) is kept whatever
+        the others score: its value predicts no fall within the horizon, and the gaps between
+        controllers there are within the values' noise (DESIGN §20, "ranking is harder than
+        predicting failure"). Below the floor the rule above decides.
         """
         c = mutual_influence(b)
         vv = np.where(np.isfinite(v), v, -UNSUPPORTED)
@@ -177,6 +189,7 @@ class GlobalStabilizer(BalanceController):
             ci, cj = families.index(cur[0]), cur[1] - 1
             if (
                 self._held < self.dwell_ticks
+                or (self.floor_value is not None and scores[ci, cj] >= self.floor_value)
                 or (ok is not None and not ok[i, j])  # nothing supported: no evidence to switch
                 or ((ok is None or ok[ci, cj]) and scores[i, j] <= scores[ci, cj] + self.margin)
             ):
@@ -200,7 +213,10 @@ def best_family(va: np.ndarray, b: np.ndarray, omega: float, families: tuple[str
 
 
 def parse_learned(name: str) -> tuple[str | None, dict]:
-    """'gss[:PATH][?selection=…&mapping=…&omega=…&margin=…&dwell=…&support=0|1]' → options."""
+    """'gss[:PATH][?selection=…&mapping=…&omega=…&margin=…&dwell=…&support=0|1&floor=f]'.
+
+    Returns the model path (None: the embedded model) and the GlobalStabilizer options.
+    """
     rest = name[len("gss") :]
     rest, _, query = rest.partition("?")
     path = rest[1:] if rest.startswith(":") else None
@@ -211,7 +227,7 @@ def parse_learned(name: str) -> tuple[str | None, dict]:
         key, _, value = item.partition("=")
         if key == "omega":
             options[key] = float(value)
-        elif key in ("margin", "dwell"):
+        elif key in ("margin", "dwell", "floor"):
             options[key] = float(value)
         elif key in ("selection", "mapping"):
             options[key] = value
@@ -222,6 +238,6 @@ def parse_learned(name: str) -> tuple[str | None, dict]:
         else:
             raise ValueError(
                 f"unknown option {key!r} in {name!r} "
-                "(selection, mapping, omega, margin, dwell, support)"
+                "(selection, mapping, omega, margin, dwell, support, floor)"
             )
     return path or None, options
