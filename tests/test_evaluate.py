@@ -66,6 +66,20 @@ def test_evaluate_writes_summary_csv_and_marks_cells_that_do_not_apply(tmp_path,
     assert any(r["success"] == "False" and float(r["failure_time"]) > 0 for r in fixed)
 
 
+def test_impact_only_runs_just_the_impact_cells(tmp_path):
+    from gss.commands.evaluate_cmd import impact_cells
+
+    assert impact_cells(False, False, "platform") == [None]
+    assert impact_cells(True, False, "push") == [None, "push"]
+    assert impact_cells(False, True, "platform") == impact_cells(True, True, "platform")
+    assert impact_cells(False, True, "push") == ["push"]
+    out = tmp_path / "ev"
+    args = ["evaluate", "--controller", "fixed", "--episodes", "1", "--duration", "0.5"]
+    assert main([*args, "--impact-only", "--workers", "1", "--out", str(out)]) == 0
+    rows = list(csv.DictReader((out / "episodes.csv").open()))
+    assert [r["impact"] for r in rows] == ["platform"]
+
+
 def test_evaluate_rejects_bad_arguments(tmp_path):
     assert main(["evaluate", "--controller", "ZZ1", "--out", str(tmp_path)]) == 2
     assert main(["evaluate", "--episodes", "0", "--out", str(tmp_path)]) == 2

@@ -23,6 +23,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--impact", action="store_true", help="also run every cell with platform impacts"
     )
+    p.add_argument(
+        "--impact-only",
+        action="store_true",
+        help="run only the cells with impacts (where the controllers differ most)",
+    )
     p.add_argument("--impact-kind", choices=["platform", "push"], default="platform")
     p.add_argument("--episodes", type=int, default=10, help="episodes per cell")
     p.add_argument("--seed", type=int, default=1000, help="first seed; cells share the seeds")
@@ -38,6 +43,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_run)
 
 
+def impact_cells(impact: bool, only: bool, kind: str) -> list[str | None]:
+    """The impact settings to run: none, none and `kind`, or `kind` alone."""
+    if only:
+        return [kind]
+    return [None, kind] if impact else [None]
+
+
 def _run(args: argparse.Namespace) -> int:
     if args.episodes < 1:
         raise ValueError("--episodes must be at least 1")
@@ -46,7 +58,7 @@ def _run(args: argparse.Namespace) -> int:
     controllers = expand(args.controller, CONTROLLER_NAMES, "controller")
     motions = expand(args.motion, MOTIONS, "motion")
     presets = expand(args.preset, PRESETS, "preset")
-    impacts = [None, args.impact_kind] if args.impact else [None]
+    impacts = impact_cells(args.impact, args.impact_only, args.impact_kind)
     cells = all_cells(controllers, motions, presets, impacts)
     summary = evaluate(
         cells,
