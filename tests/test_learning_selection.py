@@ -222,8 +222,9 @@ def test_the_floor_is_a_fraction_of_the_standing_return():
 
     g = GlobalStabilizer(floor=0.7)
     assert g.floor_value == pytest.approx(0.7 / (1.0 - g.learned.meta["gamma"]))
-    assert GlobalStabilizer().floor_value is None
-    for bad in (0.0, 1.0, 70.0, -0.5):
+    assert GlobalStabilizer(floor=0).floor_value is None  # off
+    assert GlobalStabilizer().floor_value == pytest.approx(0.6 / (1.0 - g.learned.meta["gamma"]))
+    for bad in (1.0, 70.0, -0.5):
         with pytest.raises(ValueError, match="floor is a fraction"):
             GlobalStabilizer(floor=bad)
 

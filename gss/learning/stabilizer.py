@@ -52,6 +52,13 @@ DEFAULT_MARGIN = 0.5
 # that ran for at least the data's shortest stretch (gss.control.switching.MIN_HOLD_S); a choice
 # remade every tick chatters between formulas, which no controller in the data ever did.
 DEFAULT_DWELL = 0.25
+# Keep the current controller while its score is at least this fraction of the standing return
+# 1/(1 − γ), i.e. while its value predicts no fall within the horizon: there the gaps between
+# controllers are within the values' noise, and the plain rule's short excursions to other
+# families were what made it fall (measured, issue 6 notes: Table 9 row 4 with impacts, 50
+# seeds, 16/50 without the floor and 28/50 with 0.6; sim-tilt double 8/50 and 2/50 without,
+# 9/50 and 4/50 with). 0 switches it off.
+DEFAULT_FLOOR = 0.6
 UNSUPPORTED = 1e3  # value of a pair with no data support at x (never preferred)
 # 0/1 selection rows of the Table 5 families (the "controllers" selection scores them at once)
 _FAMILY_INDEX = {f: i for i, f in enumerate(FAMILIES)}
@@ -85,7 +92,7 @@ class GlobalStabilizer(BalanceController):
         margin: float = DEFAULT_MARGIN,
         dwell: float = DEFAULT_DWELL,
         support: bool = False,
-        floor: float | None = None,
+        floor: float = DEFAULT_FLOOR,
     ) -> None:
         if mapping not in MAPPINGS:
             raise ValueError(f"mapping must be one of {MAPPINGS}, got {mapping!r}")
@@ -95,11 +102,13 @@ class GlobalStabilizer(BalanceController):
         self.selection_kind = selection or self.learned.meta.get("selection", "controllers")
         self.margin = float(margin)
         self.require_support = bool(support)
-        if floor is not None and not 0.0 < float(floor) < 1.0:
-            raise ValueError(f"floor is a fraction of the standing return, in (0, 1); got {floor}")
-        # the score below which the current controller is no longer trusted (None: always open)
+        if not 0.0 <= float(floor) < 1.0:
+            raise ValueError(
+                f"floor is a fraction of the standing return in [0, 1) (0: off); got {floor}"
+            )
+        # the score below which the current controller is no longer trusted (None: off)
         stand = 1.0 / (1.0 - float(self.learned.meta.get("gamma", 0.99)))
-        self.floor_value = None if floor is None else float(floor) * stand
+        self.floor_value = float(floor) * stand if floor > 0 else None
         self.dwell_ticks = max(1, int(round(float(dwell) / dt)))
         self._held = 0
         self.current: tuple[str, int] | None = None  # (family, level) in "controllers" mode
