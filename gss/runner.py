@@ -182,13 +182,15 @@ def run_tasks(
 
     try:
         with tqdm(total=len(tasks), initial=len(tasks) - len(todo), unit="ep", desc=desc) as bar:
+            alone = False  # a task from `solo` is running and nothing else is
             while pending or running or solo:
-                alone = bool(solo)
-                if solo and not running:
-                    t = solo.pop()
-                    attempts[t.key] = attempts.get(t.key, 0) + 1
-                    running[pool.submit(fn, t.arg)] = t
-                while not solo and pending and len(running) < limit:
+                if not running:
+                    alone = bool(solo)
+                    if alone:
+                        t = solo.pop()
+                        attempts[t.key] = attempts.get(t.key, 0) + 1
+                        running[pool.submit(fn, t.arg)] = t
+                while not alone and pending and len(running) < limit:
                     t = pending.pop()
                     attempts[t.key] = attempts.get(t.key, 0) + 1
                     running[pool.submit(fn, t.arg)] = t

@@ -181,7 +181,8 @@ class GlobalStabilizer(BalanceController):
         1/(1 − γ)), a current controller whose score is at or above f/(1 − γ) is kept whatever
         the others score: its value predicts no fall within the horizon, and the gaps between
         controllers there are within the values' noise (DESIGN §20, "ranking is harder than
-        predicting failure"). Below the floor the rule above decides.
+        predicting failure"), and this is checked before the support rule. Below the floor
+        the rule above decides.
         """
         c = mutual_influence(b)
         vv = np.where(np.isfinite(v), v, -UNSUPPORTED)
