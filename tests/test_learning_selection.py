@@ -62,6 +62,14 @@ def test_required_actions_match_exhaustive(m, n):
         assert got.objective == pytest.approx(ref.objective, abs=1e-9)
 
 
+def _selector(**state):
+    """The attributes GlobalStabilizer._best_controller reads, defaults overridden by `state`."""
+    from types import SimpleNamespace
+
+    base = dict(omega=0.1, margin=0.5, dwell_ticks=1, current=None, _held=0, require_support=False)
+    return SimpleNamespace(**{**base, "floor_value": None, **state})
+
+
 def _plain_scores(v: np.ndarray, b: np.ndarray, families) -> dict:
     """Σ V_jk − ω Σ c_ij (ω = 0.1) of every (family, level), written out with indexed sums."""
     from gss.control.controllers import selection
@@ -78,8 +86,6 @@ def _plain_scores(v: np.ndarray, b: np.ndarray, families) -> dict:
 
 def test_controller_scores_equal_a_plain_sum_over_every_family_and_level():
     """The stabilizer's vectorised "controllers" selection against the sums written out."""
-    from types import SimpleNamespace
-
     from gss.control.controllers import FAMILIES, selection
     from gss.learning.stabilizer import GlobalStabilizer
 
@@ -91,15 +97,7 @@ def test_controller_scores_equal_a_plain_sum_over_every_family_and_level():
         families = FAMILIES if trial % 2 else ("TC", "TE", "TB")
         plain = _plain_scores(v, b, families)
         want = max(plain, key=plain.__getitem__)
-        me = SimpleNamespace(
-            omega=0.1,
-            margin=0.5,
-            dwell_ticks=1,
-            current=None,
-            _held=0,
-            require_support=False,
-            floor_value=None,
-        )
+        me = _selector()
         choice, level = GlobalStabilizer._best_controller(
             me, v, np.ones((35, 3), bool), b, families
         )
@@ -109,8 +107,6 @@ def test_controller_scores_equal_a_plain_sum_over_every_family_and_level():
 
 
 def test_controller_selection_holds_the_current_one_within_its_margin_and_dwell():
-    from types import SimpleNamespace
-
     from gss.control.controllers import FAMILIES
     from gss.learning.stabilizer import GlobalStabilizer
 
@@ -122,15 +118,7 @@ def test_controller_selection_holds_the_current_one_within_its_margin_and_dwell(
         best = max(plain, key=plain.__getitem__)
         cur = list(plain)[rng.integers(len(plain))]
         held = int(rng.integers(0, 6))
-        me = SimpleNamespace(
-            omega=0.1,
-            margin=0.5,
-            dwell_ticks=3,
-            current=cur,
-            _held=held,
-            require_support=False,
-            floor_value=None,
-        )
+        me = _selector(dwell_ticks=3, current=cur, _held=held)
         GlobalStabilizer._best_controller(me, v, np.ones((35, 3), bool), b, FAMILIES)
         stay = held < 3 or plain[best] <= plain[cur] + 0.5
         assert me.current == (cur if stay else best)
@@ -144,8 +132,6 @@ def test_controller_selection_needs_data_support_to_switch():
     """A controller whose values lack support at x is never switched to, an unsupported current
     one is left for the best supported one, with nothing supported the current one is kept,
     and before any choice the plain largest score decides."""
-    from types import SimpleNamespace
-
     from gss.control.controllers import selection
     from gss.learning.stabilizer import GlobalStabilizer
 
@@ -157,15 +143,7 @@ def test_controller_selection_needs_data_support_to_switch():
         best = max(plain, key=plain.__getitem__)
         sup = np.ones((35, 3), bool)
         sup[selection(best[0])[rng.integers(12)], best[1] - 1] = False  # one value unsupported
-        me = SimpleNamespace(
-            omega=0.1,
-            margin=0.0,
-            dwell_ticks=1,
-            current=None,
-            _held=0,
-            require_support=True,
-            floor_value=None,
-        )
+        me = _selector(margin=0.0, require_support=True)
         GlobalStabilizer._best_controller(me, v, sup, b, fams)
         rest = {k: x for k, x in plain.items() if sup[selection(k[0]), k[1] - 1].all()}
         assert best not in rest
@@ -184,8 +162,6 @@ def test_controller_selection_needs_data_support_to_switch():
 def test_controller_selection_keeps_a_current_controller_above_the_floor():
     """At or above the floor the current controller is kept whatever the others score; below
     it the margin rule decides, and before any choice the largest score does."""
-    from types import SimpleNamespace
-
     from gss.control.controllers import FAMILIES
     from gss.learning.stabilizer import GlobalStabilizer
 
@@ -197,15 +173,7 @@ def test_controller_selection_keeps_a_current_controller_above_the_floor():
         best = max(plain, key=plain.__getitem__)
         cur = list(plain)[rng.integers(len(plain))]
         floor = plain[cur] + rng.choice([-1e-6, 1e-6])  # just below or just above
-        me = SimpleNamespace(
-            omega=0.1,
-            margin=0.5,
-            dwell_ticks=1,
-            current=cur,
-            _held=5,
-            require_support=False,
-            floor_value=floor,
-        )
+        me = _selector(current=cur, _held=5, floor_value=floor)
         GlobalStabilizer._best_controller(me, v, np.ones((35, 3), bool), b, FAMILIES)
         stay = plain[cur] >= floor or plain[best] <= plain[cur] + 0.5
         assert me.current == (cur if stay else best)
