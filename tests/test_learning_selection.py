@@ -70,6 +70,16 @@ def _selector(**state):
     return SimpleNamespace(**{**base, "floor_value": None, **state})
 
 
+def _random_case(rng: np.random.Generator):
+    """Small random values and rows, the written-out scores, their best and a random current."""
+    from gss.control.controllers import FAMILIES
+
+    v, b = rng.normal(scale=0.3, size=(35, 3)), rng.normal(size=(35, 12))
+    plain = _plain_scores(v, b, FAMILIES)
+    best = max(plain, key=plain.__getitem__)
+    return v, b, plain, best, list(plain)[rng.integers(len(plain))]
+
+
 def _plain_scores(v: np.ndarray, b: np.ndarray, families) -> dict:
     """Σ V_jk − ω Σ c_ij (ω = 0.1) of every (family, level), written out with indexed sums."""
     from gss.control.controllers import selection
@@ -113,10 +123,7 @@ def test_controller_selection_holds_the_current_one_within_its_margin_and_dwell(
     rng = np.random.default_rng(12)
     kept = switched = 0
     for _ in range(300):
-        v, b = rng.normal(scale=0.3, size=(35, 3)), rng.normal(size=(35, 12))
-        plain = _plain_scores(v, b, FAMILIES)
-        best = max(plain, key=plain.__getitem__)
-        cur = list(plain)[rng.integers(len(plain))]
+        v, b, plain, best, cur = _random_case(rng)
         held = int(rng.integers(0, 6))
         me = _selector(dwell_ticks=3, current=cur, _held=held)
         GlobalStabilizer._best_controller(me, v, np.ones((35, 3), bool), b, FAMILIES)
@@ -168,10 +175,7 @@ def test_controller_selection_keeps_a_current_controller_above_the_floor():
     rng = np.random.default_rng(14)
     kept_high = switched_low = 0
     for _ in range(300):
-        v, b = rng.normal(scale=0.3, size=(35, 3)), rng.normal(size=(35, 12))
-        plain = _plain_scores(v, b, FAMILIES)
-        best = max(plain, key=plain.__getitem__)
-        cur = list(plain)[rng.integers(len(plain))]
+        v, b, plain, best, cur = _random_case(rng)
         floor = plain[cur] + rng.choice([-1e-6, 1e-6])  # just below or just above
         me = _selector(current=cur, _held=5, floor_value=floor)
         GlobalStabilizer._best_controller(me, v, np.ones((35, 3), bool), b, FAMILIES)
