@@ -10,15 +10,19 @@ journals every finished result to a JSON-lines file so an interrupted run resume
 stopped without redoing finished episodes. A worker process that dies (a segfault in the
 physics, the OOM killer) breaks a local pool: the pool is started afresh and the episodes that
 were in flight are rerun one at a time, so a crash is charged only to the episode that crashes
-alone (retried once, then reported), never to the others or to the run. Progress shows
+alone (retried once, then reported), never to the others or to the run. A run that is killed
+takes its workers with it (Linux), so no orphaned episode goes on using the cores. Progress shows
 episodes/s and the time left.
 """
 
 from __future__ import annotations
 
+import ctypes
 import json
 import multiprocessing as mp
 import os
+import signal
+import sys
 import traceback
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -69,17 +73,45 @@ def ray_address(address: str | None) -> str | None:
     return address or os.environ.get("RAY_ADDRESS") or None
 
 
+def _die_with_parent(parent: int) -> None:
+    """Pool worker start-up: end when the run that started it ends, however it ends.
+
+    A run stopped by SIGTERM or SIGKILL runs no clean-up, and its workers would go on with
+    their episodes as orphans. On Linux the kernel sends the worker SIGTERM when its parent
+    dies (prctl PR_SET_PDEATHSIG); elsewhere this is a no-op.
+    """
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+        except (OSError, AttributeError):  # no prctl: workers end with their last episode
+            return
+        if os.getppid() != parent:  # the parent died before prctl took effect
+            os._exit(1)
+
+
+_PR_SET_PDEATHSIG = 1
+
+
 class _LocalPool:
-    """submit/wait over a spawn process pool."""
+    """submit/wait over a spawn process pool whose workers end with the run."""
 
     def __init__(self, workers: int) -> None:
         self.workers = workers
-        self.pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"))
+        self.pool = self._start()
+
+    def _start(self) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(
+            self.workers,
+            mp_context=mp.get_context("spawn"),
+            initializer=_die_with_parent,
+            initargs=(os.getpid(),),
+        )
 
     def restart(self) -> None:
         """A fresh pool after a worker died (a broken pool accepts no more work)."""
         self.pool.shutdown(wait=True, cancel_futures=True)
-        self.pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"))
+        self.pool = self._start()
 
     def submit(self, fn, arg):
         return self.pool.submit(_call, fn, arg)

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -37,6 +39,40 @@ def test_a_worker_that_dies_costs_its_episode_not_the_run(tmp_path):
     assert all(out[k]["ok"] for k in ("t0", "t2", "t3", "t4", "t5"))
     lines = [json.loads(s)["key"] for s in journal.read_text().splitlines()]
     assert sorted(lines) == sorted(out)  # each journalled once, the crash too
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_a_killed_run_takes_its_workers_with_it(tmp_path):
+    """SIGKILL runs no clean-up in the parent; its pool workers must still end, not go on."""
+    script = (
+        "import sys; sys.path.insert(0, sys.argv[1]); import flaky_task\n"
+        "from gss.runner import Task, run_tasks\n"
+        "list(run_tasks([Task(str(i), sys.argv[2]) for i in range(2)], flaky_task.sleep, 2))\n"
+    )
+    helpers = str(Path(__file__).parent / "helpers")
+    run = subprocess.Popen([sys.executable, "-c", script, helpers, str(tmp_path)])
+    try:
+        deadline = time.monotonic() + 60
+        while len(list(tmp_path.glob("*.pid"))) < 2 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        workers = [int(p.stem) for p in tmp_path.glob("*.pid")]
+        assert len(workers) == 2, "the workers did not start"
+    finally:
+        run.kill()
+        run.wait()
+    deadline = time.monotonic() + 10
+    while any(_alive(pid) for pid in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(_alive(pid) for pid in workers)
+
+
+def _alive(pid: int) -> bool:
+    """Whether a process of ours is still running (a zombie counts as ended)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+    return state != "Z"
 
 
 def test_an_interrupted_run_resumes_without_redoing_finished_episodes(tmp_path):

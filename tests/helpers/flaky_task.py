@@ -20,3 +20,12 @@ def run(arg: tuple[str, str]) -> dict:
     with path.with_suffix(".runs").open("a") as fh:  # count real executions
         fh.write("x")
     return {"mode": mode}
+
+
+def sleep(arg: str) -> dict:
+    """Write this worker's pid into the folder `arg`, then take a long time."""
+    import time
+
+    Path(arg, f"{os.getpid()}.pid").write_text("")
+    time.sleep(60)
+    return {}
