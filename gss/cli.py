@@ -11,6 +11,7 @@ def build_parser() -> argparse.ArgumentParser:
     # Each subcommand module exposes add_parser(subparsers), which sets `func` on its parser.
     from gss.commands import (
         check_mapping_cmd,
+        check_ranking_cmd,
         dataset_cmd,
         emulate_cmd,
         evaluate_cmd,
@@ -45,6 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
         generate_cmd,
         train_cmd,
         check_mapping_cmd,
+        check_ranking_cmd,
         dataset_cmd,
         view_cmd,
         replay_cmd,

@@ -8,6 +8,7 @@ give, with switchable noise) and, on its own channel, ground truth for evaluatio
 
 from __future__ import annotations
 
+import copy
 import logging
 from dataclasses import dataclass, field
 from functools import partial
@@ -137,6 +138,38 @@ def _quintic_weights(n: int) -> tuple[np.ndarray, np.ndarray]:
     dpowers = np.zeros_like(powers)
     dpowers[:, 1:] = powers[:, :-1] * np.arange(1, 6)
     return powers @ basis.T, dpowers @ basis.T
+
+
+@dataclass
+class PlantSnapshot:
+    """A saved plant state (`PybulletPlant.save`): pybullet's state id and the Python side."""
+
+    state_id: int | None
+    attrs: dict
+
+
+# What changes while the plant runs, besides the simulator (everything else is built once).
+_DYNAMIC_STATE = (
+    "stance",
+    "_rng",
+    "_gyro_bias",
+    "_accel_bias",
+    "_command_pos",
+    "_command_vel",
+    "_platform_prev",
+    "_platform_pose",
+    "_platform_quat",
+    "tick",
+    "sim_time",
+    "_failure_code",
+    "_failure_time",
+    "_airborne_ticks",
+    "_push",
+    "_prev_imu_vel",
+    "_nominal_corners",
+    "_support",
+    "truth",
+)
 
 
 class PybulletPlant:
@@ -557,6 +590,33 @@ class PybulletPlant:
             rot_p[:, 2],
         )
 
+    # ------------------------------------------------------------------------------ snapshots
+
+    def save(self) -> PlantSnapshot:
+        """The plant's whole state now (simulator and sensor model), to branch an episode.
+
+        Studies roll several controllers out from one state (`gss check-ranking`); restoring
+        the snapshot and stepping with the same commands gives the same trajectory (tested).
+        The snapshot holds simulator memory until `discard`.
+        """
+        attrs = {name: copy.deepcopy(getattr(self, name)) for name in _DYNAMIC_STATE}
+        return PlantSnapshot(self._client.saveState(), attrs)
+
+    def restore(self, snapshot: PlantSnapshot) -> None:
+        """Put the plant back in a saved state; the snapshot stays valid for more restores."""
+        if snapshot.state_id is None:
+            raise ValueError("this plant snapshot has been discarded")
+        self._client.restoreState(stateId=snapshot.state_id)
+        for name, value in snapshot.attrs.items():
+            setattr(self, name, copy.deepcopy(value))
+        self._apply_command()  # motor targets are not part of pybullet's saved state
+
+    def discard(self, snapshot: PlantSnapshot) -> None:
+        """Free a snapshot's simulator memory."""
+        if snapshot.state_id is not None:
+            self._client.removeState(snapshot.state_id)
+            snapshot.state_id = None
+
     @property
     def bullet(self) -> BulletClient:
         """The underlying pybullet client, for tests and tools that add bodies."""
@@ -568,6 +628,7 @@ __all__ = [
     "FAILURE_REASONS",
     "GroundTruth",
     "PlantConfig",
+    "PlantSnapshot",
     "PybulletPlant",
     "SensorReading",
 ]

@@ -66,8 +66,12 @@ def _selector(**state):
     """The attributes GlobalStabilizer._best_controller reads, defaults overridden by `state`."""
     from types import SimpleNamespace
 
+    from gss.learning.stabilizer import GlobalStabilizer
+
     base = dict(omega=0.1, margin=0.5, dwell_ticks=1, current=None, _held=0, require_support=False)
-    return SimpleNamespace(**{**base, "floor_value": None, **state})
+    me = SimpleNamespace(**{**base, "floor_value": None, **state})
+    me.controller_scores = lambda v, b, fams: GlobalStabilizer.controller_scores(me, v, b, fams)
+    return me
 
 
 def _random_case(rng: np.random.Generator):
@@ -114,6 +118,10 @@ def test_controller_scores_equal_a_plain_sum_over_every_family_and_level():
         assert (me.current, level) == (want, want[1])
         assert choice.objective == pytest.approx(plain[want])
         assert list(choice.selected) == list(selection(want[0]))
+        table = me.controller_scores(v, b, families)  # the whole table, as check-ranking reads it
+        np.testing.assert_allclose(
+            table, [[plain[(f, lv)] for lv in (1, 2, 3)] for f in families], rtol=1e-12
+        )
 
 
 def test_controller_selection_holds_the_current_one_within_its_margin_and_dwell():

@@ -12,6 +12,7 @@ stepping only (in stepping's double-support phases they use their torso counterp
 
 from __future__ import annotations
 
+import copy
 import re
 from dataclasses import dataclass, field
 
@@ -132,6 +133,18 @@ class TickRecord:
     limit_swaps: int = 0
 
 
+@dataclass
+class CommandedState:
+    """A balance controller's state between ticks: its commanded posture, rates and blends."""
+
+    theta: np.ndarray
+    dtheta: np.ndarray
+    ddtheta: np.ndarray
+    tick: int
+    com_height: float
+    handback: SwingHandback
+
+
 class BalanceController:
     """One of the Table 5 controllers (or the plain tracking selection) at one level."""
 
@@ -186,6 +199,31 @@ class BalanceController:
             raise ValueError("cannot switch to the fixed posture")
         self.name, self.family, self.level = name, family, level
         self.gains = gains(level)
+
+    def commanded_state(self) -> CommandedState:
+        """What a controller carries from tick to tick (copies), for `take_over`."""
+        return CommandedState(
+            self.theta.copy(),
+            self.dtheta.copy(),
+            self.ddtheta.copy(),
+            self.tick,
+            self.com_height,
+            copy.deepcopy(self.handback),
+        )
+
+    def take_over(self, state: CommandedState) -> None:
+        """Continue from another controller's commanded state (bumpless, like `switch`).
+
+        Studies branch an episode: several controllers each continue from one saved state
+        (`gss check-ranking`). The state is copied, so it can be handed to many.
+        """
+        self.theta, self.dtheta, self.ddtheta = (
+            state.theta.copy(),
+            state.dtheta.copy(),
+            state.ddtheta.copy(),
+        )
+        self.tick, self.com_height = state.tick, state.com_height
+        self.handback = copy.deepcopy(state.handback)
 
     def command(
         self,

@@ -163,13 +163,26 @@ class GlobalStabilizer(BalanceController):
         d.supported = int(np.isfinite(va).sum())
         return self.theta.copy(), self.dtheta.copy()
 
+    def controller_scores(
+        self, v: np.ndarray, b: np.ndarray, families: tuple[str, ...]
+    ) -> np.ndarray:
+        """(families, levels): Σ V_jk − ω sᵀCs of each Table 5 controller (Eq. 16).
+
+        v (35, levels) are the pair values at x (`GssModel.action_values`); an unsupported
+        value counts as −UNSUPPORTED. s is a family's 0/1 selection row, so Σ V_jk = s·V and
+        sᵀCs is the selection's mutual influence: two small matrix products for all of them.
+        """
+        c = mutual_influence(b)
+        vv = np.where(np.isfinite(v), v, -UNSUPPORTED)
+        s = _FAMILY_MASK[[_FAMILY_INDEX[f] for f in families]]  # (k, 35)
+        penalty = self.omega * np.einsum("ij,ij->i", s @ c, s)
+        return s @ vv - penalty[:, None]  # families in the given (Table 5) order
+
     def _best_controller(
         self, v: np.ndarray, sup: np.ndarray, b: np.ndarray, families: tuple[str, ...]
     ) -> tuple[Choice, int]:
-        """The Table 5 controller with the largest Σ V_jk − ω sᵀCs, with hysteresis.
+        """The Table 5 controller with the largest score (`controller_scores`), with hysteresis.
 
-        All (family, level) scores at once: s is a family's 0/1 selection row, so Σ V_jk = s·V
-        and sᵀCs is the selection's mutual influence (two small matrix products per tick).
         With `require_support` (run-time option `support=1`; off by default, see the issue notes
         for what it did) only a controller whose every value has data support at x (`sup`,
         DESIGN §20) can be switched to, as an extrapolated value is no evidence for taking it. A
@@ -184,11 +197,8 @@ class GlobalStabilizer(BalanceController):
         predicting failure"), and this is checked before the support rule. Below the floor
         the rule above decides.
         """
-        c = mutual_influence(b)
-        vv = np.where(np.isfinite(v), v, -UNSUPPORTED)
+        scores = self.controller_scores(v, b, families)
         s = _FAMILY_MASK[[_FAMILY_INDEX[f] for f in families]]  # (k, 35)
-        penalty = self.omega * np.einsum("ij,ij->i", s @ c, s)
-        scores = s @ vv - penalty[:, None]  # (k, levels), families in Table 5 order
         # (k, levels): every selected value supported; None = support not required
         ok = s @ (~(sup & np.isfinite(v))) == 0 if self.require_support else None
         pick = scores if ok is None or not ok.any() else np.where(ok, scores, -np.inf)
