@@ -18,6 +18,7 @@ from gss.learning.ranking_check import (
     RankingReport,
     check_episode,
     checkpoints_from_rows,
+    controller_r2,
     discounted_return,
     separation_auc,
     window_ticks,
@@ -63,6 +64,16 @@ def test_checkpoint_metrics_by_hand():
     assert s["critical_random_stands"] == pytest.approx(2 / 3)
     assert s["critical_current_stands"] == 1.0
     assert s["fall_auc"] == 0.0  # the faller has the largest score
+    assert s["critical_best_fixed"] == "TC2" and s["critical_best_fixed_stands"] == 1.0
+
+
+def test_controller_r2_by_hand():
+    """Differences between controllers that are the same in each state: R² 1; others less."""
+    a = _checkpoint([3.0, 1.0], [10.0, 4.0], [False, False])
+    b = _checkpoint([3.0, 1.0], [6.0, 8.0], [False, False])
+    assert controller_r2([a, b], "scores") == pytest.approx(1.0)
+    # returns centred per checkpoint: TC1 {3, −1}, TC2 {−3, 1}; SS_within 8 + 8, SS_total 20
+    assert controller_r2([a, b], "returns") == pytest.approx(1 - 16 / 20)
 
 
 def test_auc_by_hand():

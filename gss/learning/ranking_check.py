@@ -102,6 +102,8 @@ class RankingReport:
         scores = np.concatenate([c.scores for c in cps]) if cps else np.zeros(0)
         fell = np.concatenate([c.fell for c in cps]) if cps else np.zeros(0, bool)
         cur = [c for c in crit if c.current in c.candidates]
+        fixed = _stand_rates(crit)
+        best_fixed = max(fixed, key=fixed.__getitem__) if fixed else None
         return {
             "checkpoints": len(cps),
             "critical": len(crit),
@@ -115,6 +117,13 @@ class RankingReport:
             "critical_current_stands": _mean(
                 [not c.fell[c.candidates.index(c.current)] for c in cur]
             ),
+            # the fair comparison: the one controller that stands most often there
+            "critical_best_fixed": best_fixed,
+            "critical_best_fixed_stands": fixed[best_fixed] if best_fixed else float("nan"),
+            "critical_stand_rates": fixed,
+            # how much of the differences between controllers is state-independent
+            "score_controller_r2": controller_r2(cps, "scores"),
+            "return_controller_r2": controller_r2(cps, "returns"),
         }
 
     def text(self) -> str:
@@ -127,12 +136,17 @@ class RankingReport:
             ("critical_picked_stands", "critical states: the top-scored controller stands"),
             ("critical_random_stands", "critical states: a controller drawn at random stands"),
             ("critical_current_stands", "critical states: the trunk's own choice stands"),
+            ("critical_best_fixed_stands", "critical states: the best single controller stands"),
+            ("score_controller_r2", "scores: controller differences common to every state"),
+            ("return_controller_r2", "returns: controller differences common to every state"),
         )
         lines = [
             f"{s['checkpoints']} checkpoints, {s['critical']} critical "
             "(some controllers fall within the window, some stand)"
         ]
         lines += [f"{text:55s} {s[key]:7.3f}" for key, text in labels]
+        if s["critical_best_fixed"]:
+            lines[-3] += f"  ({s['critical_best_fixed']})"
         return "\n".join(lines)
 
     def rows(self) -> list[dict]:
@@ -178,6 +192,33 @@ class RankingReport:
         fig.tight_layout()
         fig.savefig(path, dpi=110)
         plt.close(fig)
+
+
+def _stand_rates(critical: Sequence[Checkpoint]) -> dict[str, float]:
+    """Per controller, the fraction of the critical states it was tried in where it stood."""
+    tried: dict[str, list[bool]] = {}
+    for c in critical:
+        for name, fell in zip(c.candidates, c.fell, strict=True):
+            tried.setdefault(name, []).append(not fell)
+    return {name: float(np.mean(v)) for name, v in tried.items()}
+
+
+def controller_r2(checkpoints: Sequence[Checkpoint], what: str) -> float:
+    """How much of the differences between controllers is the same in every state.
+
+    `what` ("scores" or "returns") is centred within each checkpoint (what a ranking sees),
+    and this is the R² of the centred values on the controller alone, 1 − SS_within/SS_total.
+    Near 1 for the scores means they rank the controllers the same way whatever the state: a
+    prior, not a judgement of the state; the returns' figure shows how much the state matters.
+    """
+    names = [n for c in checkpoints for n in c.candidates]
+    parts = [getattr(c, what) - getattr(c, what).mean() for c in checkpoints]
+    v = np.concatenate(parts) if parts else np.zeros(0)
+    if len(v) < 2 or np.ptp(v) == 0:
+        return float("nan")
+    _, group = np.unique(names, return_inverse=True)
+    means = np.bincount(group, v) / np.bincount(group)
+    return float(1.0 - ((v - means[group]) ** 2).sum() / ((v - v.mean()) ** 2).sum())
 
 
 def checkpoints_from_rows(rows: Sequence[dict]) -> list[Checkpoint]:
