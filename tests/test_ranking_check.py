@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -20,6 +21,7 @@ from gss.learning.ranking_check import (
     checkpoints_from_rows,
     controller_r2,
     discounted_return,
+    rescore,
     separation_auc,
     window_ticks,
 )
@@ -149,6 +151,32 @@ def test_branching_leaves_the_trunk_unchanged_and_its_own_rollout_is_the_trunk()
         assert len(set(c.returns.round(9))) > 1  # the other controllers really ran
 
 
+def test_before_fall_branches_just_before_the_trunk_falls():
+    """Checkpoints every 0.2 s back from the fall; the trunk's own rollout falls on time."""
+    spec = EpisodeSpec("sim-tilt", 0, 8.0, "platform", True, True, "TB1", "double")
+    job = RankingJob(spec, None, every=0.2, window=0.3, before_fall=0.6)
+    cps, trunk = check_episode(job)
+    assert not trunk.success and trunk.ticks == 1036  # falls at 5.18 s (measured)
+    assert [c.tick for c in cps] == [916, 956, 996]  # 40 ticks apart
+    for c in cps:
+        own = c.candidates.index("TB1")
+        expect = (1036 - c.tick) * 0.005
+        if expect <= 0.3:
+            assert c.fell[own] and c.fall_time[own] == pytest.approx(expect)
+        else:
+            assert not c.fell[own]
+    stood = run_episode(dataclasses.replace(spec, controller="TC1", impact=None, duration=1.0))
+    assert stood.success
+    none = RankingJob(stood.spec, None, before_fall=0.6)
+    assert check_episode(none)[0] == []  # a trunk that stands has no fall to look back from
+
+
+def test_rescoring_refuses_checkpoints_the_trunk_does_not_reach():
+    spec = EpisodeSpec("table9-row1", 0, 0.2, None, True, True, "TC1", "double")
+    with pytest.raises(ValueError, match="does not reach"):
+        rescore([_checkpoint([1.0, 2.0], [3.0, 4.0], [False, False])], spec, None)
+
+
 def test_check_ranking_command_writes_its_report(tmp_path, capsys):
     out = tmp_path / "rank"
     argv = ["check-ranking", "--preset", "table9-row1", "--episodes", "1", "--duration", "1.2"]
@@ -161,5 +189,15 @@ def test_check_ranking_command_writes_its_report(tmp_path, capsys):
     assert (out / "ranking.png").stat().st_size > 0
     rows = (out / "ranking.csv").read_text().splitlines()
     assert len(rows) == 1 + 2 * 9
+    # the same checkpoints rescored by the same model: the rerun trunk reproduces them exactly
+    again = tmp_path / "again"
+    assert main(["check-ranking", "--rescore", str(out), "--out", str(again)]) == 0
+    assert (again / "ranking.csv").read_text() == (out / "ranking.csv").read_text()
+    other = GssModel.load(None)
+    other.meta["gamma"] = 0.995  # a 1 s horizon: its scores are not comparable with the returns
+    other.save(tmp_path / "h1.npz")
+    assert main(["check-ranking", str(tmp_path / "h1.npz"), "--rescore", str(out)]) == 2
+    assert "same horizon" in capsys.readouterr().err
+    assert main(["check-ranking", "--rescore", str(tmp_path), "--out", str(again)]) == 2
     assert main(["check-ranking", "--every", "0", "--out", str(out)]) == 2
     assert main(["check-ranking", str(tmp_path / "missing.npz"), "--out", str(out)]) == 2

@@ -9,11 +9,13 @@ from pathlib import Path
 
 from gss.control.controllers import MOTIONS
 from gss.episode import EpisodeSpec
+from gss.learning.model import GssModel
 from gss.learning.ranking_check import (
     RankingJob,
     RankingReport,
     check_episode,
     checkpoints_from_rows,
+    rescore,
 )
 from gss.runner import Task, run_tasks
 from platform_sim.presets import get_preset
@@ -43,6 +45,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--window", type=float, default=None, help="rollout s (default: until γⁿ ≤ 0.01)"
     )
+    p.add_argument(
+        "--before-fall",
+        type=float,
+        default=None,
+        metavar="S",
+        help="only the last S s before the trunk falls, every --every s back from the fall",
+    )
+    p.add_argument(
+        "--rescore",
+        type=Path,
+        default=None,
+        metavar="RUN_DIR",
+        help="score a finished run's checkpoints with MODEL instead, reusing its rollouts",
+    )
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.add_argument("--out", type=Path, default=Path("recordings/check-ranking"))
     p.set_defaults(func=_run)
@@ -54,16 +70,20 @@ def _run_job(job: RankingJob) -> dict:
 
 
 def _run(args: argparse.Namespace) -> int:
+    model = str(args.model) if args.model is not None else None
+    if model is not None and not Path(model).exists():
+        raise FileNotFoundError(f"no model file {model}")
+    if args.rescore is not None:
+        return _rescore(args, model)
     if args.episodes < 1:
         raise ValueError("--episodes must be at least 1")
     if not (args.duration > 0 and args.every > 0 and args.start > 0):
         raise ValueError("--duration, --every and --start must be positive")
     if args.window is not None and args.window <= 0:
         raise ValueError("--window must be positive")
+    if args.before_fall is not None and args.before_fall <= 0:
+        raise ValueError("--before-fall must be positive")
     get_preset(args.preset)
-    model = str(args.model) if args.model is not None else None
-    if model is not None and not Path(model).exists():
-        raise FileNotFoundError(f"no model file {model}")
     trunk = args.trunk or (f"gss:{model}" if model else "gss")
     impact = "platform" if args.impact else None
     jobs = []
@@ -72,27 +92,78 @@ def _run(args: argparse.Namespace) -> int:
             args.preset, args.seed + i, args.duration, impact, True, True, trunk, args.motion
         )
         spec.validate()
-        jobs.append(RankingJob(spec, model, args.every, args.start, args.window))
+        jobs.append(RankingJob(spec, model, args.every, args.start, args.window, args.before_fall))
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    tasks = [Task(f"{trunk}|{j.spec.seed}", j) for j in jobs]
+    # the key names everything a result depends on, so a changed command never resumes stale work
+    setting = f"{trunk}|{model}|{args.preset}|{args.motion}|{impact}|{args.duration}|"
+    setting += f"{args.every}|{args.start}|{args.window}|{args.before_fall}"
+    tasks = [Task(f"{setting}|{j.spec.seed}", j) for j in jobs]
     rows: list[dict] = []
+    failed = []
     for rec in run_tasks(tasks, _run_job, args.workers, out / "episodes.jsonl", "check-ranking"):
-        if not rec["ok"]:
-            raise RuntimeError(f"episode {rec['key']} failed: {rec['error']}")
-        rows.extend(rec["result"]["rows"])
+        if rec["ok"]:
+            rows.extend(rec["result"]["rows"])
+        else:  # raised twice: named, and the other episodes still count
+            failed.append(f"seed {rec['key'].rsplit('|', 1)[1]}: {rec['error']}")
+    settings = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
+    settings.pop("func", None)
+    settings["trunk"] = trunk
+    _write(out, rows, {"settings": settings, "gamma": _gamma(model)})
+    for line in failed:
+        print(f"failed: {line}")
+    return 1 if failed else 0
+
+
+def _rescore(args: argparse.Namespace, model: str | None) -> int:
+    """Score a finished run's checkpoints with another model, reusing its rollouts."""
+    run: Path = args.rescore
+    try:
+        before = json.loads((run / "summary.json").read_text())
+        with (run / "ranking.csv").open(newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        settings = before["settings"]
+    except (OSError, ValueError, KeyError) as exc:
+        raise ValueError(f"{run} is not a finished check-ranking run: {exc}") from None
+    gamma = _gamma(model)
+    if abs(gamma - float(before["gamma"])) > 1e-12:
+        raise ValueError(
+            f"the rollouts in {run} were discounted with γ = {before['gamma']:.6f}, this model "
+            f"has γ = {gamma:.6f}: rescoring needs a model of the same horizon"
+        )
+    impact = "platform" if settings["impact"] else None
+    spec = EpisodeSpec(
+        settings["preset"],
+        0,
+        settings["duration"],
+        impact,
+        True,
+        True,
+        settings["trunk"],
+        settings["motion"],
+    )
+    checkpoints = rescore(checkpoints_from_rows(rows), spec, model)
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    meta = {"settings": {**settings, "rescored_from": str(run), "model": model}, "gamma": gamma}
+    _write(out, RankingReport(checkpoints).rows(), meta)
+    return 0
+
+
+def _gamma(model: str | None) -> float:
+    return float(GssModel.load(model).meta.get("gamma", 0.99))
+
+
+def _write(out: Path, rows: list[dict], meta: dict) -> None:
+    """ranking.csv, ranking.png, summary.json, and the report on stdout."""
     report = RankingReport(checkpoints_from_rows(rows))
+    out.mkdir(parents=True, exist_ok=True)
     if rows:
         with (out / "ranking.csv").open("w", newline="") as fh:
             writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
             writer.writeheader()
             writer.writerows(rows)
         report.plot(out / "ranking.png")
-    settings = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
-    settings.pop("func", None)
-    (out / "summary.json").write_text(
-        json.dumps({"settings": {**settings, "trunk": trunk}, **report.summary()}, indent=2)
-    )
+    (out / "summary.json").write_text(json.dumps({**meta, **report.summary()}, indent=2))
     print(report.text())
     print(f"\nwrote {out / 'ranking.csv'}, {out / 'ranking.png'} and {out / 'summary.json'}")
-    return 0

@@ -15,6 +15,7 @@ all (checkpoint, controller) pairs: how well the scores separate falls from surv
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -267,6 +268,53 @@ class RankingJob:
     every: float = 1.0  # s between checkpoints
     start: float = 0.5  # s of the first checkpoint
     window: float | None = None  # rollout length in s (None: until γ^n ≤ TAIL)
+    # only the last `before_fall` s before the trunk falls, every `every` s back from the fall
+    # (the trunk is run once first to find it; a trunk that stands gives no checkpoints)
+    before_fall: float | None = None
+
+
+def score_candidates(scorer: GlobalStabilizer, trunk, k: int) -> tuple[list[str], np.ndarray]:
+    """The applicable Table 5 controllers at tick k and their scores, from the trunk's x and B
+    (read right after its tick-k command)."""
+    families = usable_families(trunk.motion.target(k))
+    v, _ = scorer.learned.action_values(trunk.last_x)
+    table = scorer.controller_scores(v, trunk.state.B, families)  # (families, levels)
+    names = [f"{f}{lv}" for f in families for lv in range(1, table.shape[1] + 1)]
+    return names, table.ravel().copy()
+
+
+def rescore(checkpoints: Sequence[Checkpoint], spec: EpisodeSpec, model: str | None):
+    """The same checkpoints scored by another model: the trunk is rerun (it is deterministic)
+    and x and B read at each checkpoint; the rollouts, the expensive part, are reused.
+
+    `spec` is the trunk episode (its seed is each checkpoint's); the returns were discounted
+    with the first model's γ, so the new one must have the same horizon.
+    """
+    scorer = GlobalStabilizer(model)
+    out: list[Checkpoint] = []
+    for seed in sorted({c.seed for c in checkpoints}):
+        mine = {c.tick: c for c in checkpoints if c.seed == seed}
+        new = _scores_along(dataclasses.replace(spec, seed=seed), scorer, set(mine))
+        for k, c in sorted(mine.items()):
+            if k not in new or new[k][0] != c.candidates:
+                raise ValueError(
+                    f"seed {seed} tick {k}: the rerun trunk does not reach this checkpoint "
+                    "as recorded (another trunk, preset or code?)"
+                )
+            out.append(dataclasses.replace(c, scores=new[k][1]))
+    return out
+
+
+def _scores_along(spec: EpisodeSpec, scorer: GlobalStabilizer, ticks: set[int]) -> dict:
+    """{tick: (names, scores)} at the given ticks of one trunk episode."""
+    found: dict[int, tuple[list[str], np.ndarray]] = {}
+
+    def on_control(k: int, trunk) -> None:
+        if k in ticks:
+            found[k] = score_candidates(scorer, trunk, k)
+
+    run_episode(spec, on_control=on_control)
+    return found
 
 
 def check_episode(
@@ -295,9 +343,17 @@ def check_episode(
         )
         n = len(traj.t) - 1
         first, step = max(1, round(job.start / dt)), max(1, round(job.every / dt))
-        marks = set(range(first, n - n_win + 1, step))
+        if job.before_fall is None:
+            marks = set(range(first, n - n_win + 1, step))
+        else:
+            plain = run_episode(spec, plant=plant)
+            if plain.success:
+                return [], plain
+            fall, back = plain.ticks, round(job.before_fall / dt)
+            marks = {k for k in range(fall - step, fall - back - 1, -step) if first <= k}
+            marks = {k for k in marks if k + n_win <= n}
         span = plant.params.upper - plant.params.lower
-        saved: dict[str, CommandedState] = {}
+        saved: dict[int, CommandedState] = {}  # by the checkpoint tick it is for
         found: list[Checkpoint] = []
 
         def rollout(name: str, state: CommandedState, targets, k: int) -> tuple[float, float]:
@@ -325,15 +381,11 @@ def check_episode(
 
         def on_control(k: int, trunk) -> None:
             if k + 1 in marks:  # the trunk's state before its command at the checkpoint
-                saved["state"] = trunk.commanded_state()
-            if k not in marks or "state" not in saved or plant.truth.failed:
+                saved[k + 1] = trunk.commanded_state()
+            if k not in saved or plant.truth.failed:
                 return
-            state, targets = saved.pop("state"), trunk.motion
-            target = targets.target(k)
-            families = usable_families(target)
-            v, _ = learned.action_values(trunk.last_x)
-            table = scorer.controller_scores(v, trunk.state.B, families)  # (families, levels)
-            names = [f"{f}{lv}" for f in families for lv in range(1, table.shape[1] + 1)]
+            state, targets = saved.pop(k), trunk.motion
+            names, scores = score_candidates(scorer, trunk, k)
             snap = plant.save()
             try:
                 results = []
@@ -349,7 +401,7 @@ def check_episode(
                     spec.seed,
                     k,
                     names,
-                    table.ravel().copy(),
+                    scores,
                     np.array([r for r, _ in results]),
                     np.array([not np.isnan(t) for _, t in results]),
                     np.array([t for _, t in results]),
