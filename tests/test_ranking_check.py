@@ -189,6 +189,12 @@ def test_check_ranking_command_writes_its_report(tmp_path, capsys):
     assert (out / "ranking.png").stat().st_size > 0
     rows = (out / "ranking.csv").read_text().splitlines()
     assert len(rows) == 1 + 2 * 9
+    states = np.load(out / "states.npz")
+    assert states["x"].shape == (2, 113) and list(states["tick"]) == [100, 200]
+    two = tmp_path / "two"
+    assert main([*argv[:-1], str(two), "--candidates", "TC1,TC2"]) == 0
+    assert len((two / "ranking.csv").read_text().splitlines()) == 1 + 2 * 2
+    assert main([*argv[:-1], str(two), "--candidates", "FC1"]) == 2  # no swing foot
     # the same checkpoints rescored by the same model: the rerun trunk reproduces them exactly
     again = tmp_path / "again"
     assert main(["check-ranking", "--rescore", str(out), "--out", str(again)]) == 0

@@ -7,8 +7,11 @@ import csv
 import json
 from pathlib import Path
 
-from gss.control.controllers import MOTIONS
+import numpy as np
+
+from gss.control.controllers import CONTROLLER_NAMES, MOTIONS, applies
 from gss.episode import EpisodeSpec
+from gss.evaluate import expand
 from gss.learning.model import GssModel
 from gss.learning.ranking_check import (
     RankingJob,
@@ -53,6 +56,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="only the last S s before the trunk falls, every --every s back from the fall",
     )
     p.add_argument(
+        "--candidates",
+        default=None,
+        help="roll out only these controllers (a list; default: every one that applies)",
+    )
+    p.add_argument(
         "--rescore",
         type=Path,
         default=None,
@@ -66,7 +74,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def _run_job(job: RankingJob) -> dict:
     checkpoints, trunk = check_episode(job)
-    return {"rows": RankingReport(checkpoints).rows(), "trunk_success": trunk.success}
+    return {
+        "rows": RankingReport(checkpoints).rows(),
+        "states": [[c.seed, c.tick, c.x.tolist()] for c in checkpoints if c.x is not None],
+        "trunk_success": trunk.success,
+    }
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -84,6 +96,12 @@ def _run(args: argparse.Namespace) -> int:
     if args.before_fall is not None and args.before_fall <= 0:
         raise ValueError("--before-fall must be positive")
     get_preset(args.preset)
+    candidates = None
+    if args.candidates is not None:
+        candidates = tuple(expand(args.candidates, CONTROLLER_NAMES, "controller"))
+        for name in candidates:
+            if not applies(name, args.motion):
+                raise ValueError(f"{name} does not apply to {args.motion} stance")
     trunk = args.trunk or (f"gss:{model}" if model else "gss")
     impact = "platform" if args.impact else None
     jobs = []
@@ -92,24 +110,37 @@ def _run(args: argparse.Namespace) -> int:
             args.preset, args.seed + i, args.duration, impact, True, True, trunk, args.motion
         )
         spec.validate()
-        jobs.append(RankingJob(spec, model, args.every, args.start, args.window, args.before_fall))
+        jobs.append(
+            RankingJob(
+                spec, model, args.every, args.start, args.window, args.before_fall, candidates
+            )
+        )
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     # the key names everything a result depends on, so a changed command never resumes stale work
     setting = f"{trunk}|{model}|{args.preset}|{args.motion}|{impact}|{args.duration}|"
-    setting += f"{args.every}|{args.start}|{args.window}|{args.before_fall}"
+    setting += f"{args.every}|{args.start}|{args.window}|{args.before_fall}|{candidates}"
     tasks = [Task(f"{setting}|{j.spec.seed}", j) for j in jobs]
     rows: list[dict] = []
+    states: list = []
     failed = []
     for rec in run_tasks(tasks, _run_job, args.workers, out / "episodes.jsonl", "check-ranking"):
         if rec["ok"]:
             rows.extend(rec["result"]["rows"])
+            states.extend(rec["result"].get("states", []))
         else:  # raised twice: named, and the other episodes still count
             failed.append(f"seed {rec['key'].rsplit('|', 1)[1]}: {rec['error']}")
     settings = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
     settings.pop("func", None)
     settings["trunk"] = trunk
     _write(out, rows, {"settings": settings, "gamma": _gamma(model)})
+    if states:  # x at each checkpoint, for studies of what the state says about the choice
+        np.savez(
+            out / "states.npz",
+            seed=np.array([s[0] for s in states]),
+            tick=np.array([s[1] for s in states]),
+            x=np.array([s[2] for s in states]),
+        )
     for line in failed:
         print(f"failed: {line}")
     return 1 if failed else 0

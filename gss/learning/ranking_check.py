@@ -61,6 +61,7 @@ class Checkpoint:
     fell: np.ndarray  # (c,) bool: fell within the window
     fall_time: np.ndarray  # (c,) s after the checkpoint (NaN: stood)
     current: str | None  # the trunk's controller at the checkpoint (learned trunks)
+    x: np.ndarray | None = None  # the 113 system variables there (for studies; not in the CSV)
 
     @property
     def critical(self) -> bool:
@@ -271,6 +272,7 @@ class RankingJob:
     # only the last `before_fall` s before the trunk falls, every `every` s back from the fall
     # (the trunk is run once first to find it; a trunk that stands gives no checkpoints)
     before_fall: float | None = None
+    candidates: tuple[str, ...] | None = None  # roll out only these (None: every one that applies)
 
 
 def score_candidates(scorer: GlobalStabilizer, trunk, k: int) -> tuple[list[str], np.ndarray]:
@@ -386,6 +388,9 @@ def check_episode(
                 return
             state, targets = saved.pop(k), trunk.motion
             names, scores = score_candidates(scorer, trunk, k)
+            if job.candidates is not None:
+                keep = [i for i, name in enumerate(names) if name in job.candidates]
+                names, scores = [names[i] for i in keep], scores[keep]
             snap = plant.save()
             try:
                 results = []
@@ -406,6 +411,7 @@ def check_episode(
                     np.array([not np.isnan(t) for _, t in results]),
                     np.array([t for _, t in results]),
                     f"{current[0]}{current[1]}" if current else None,
+                    np.array(trunk.last_x, dtype=float),
                 )
             )
 
