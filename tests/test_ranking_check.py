@@ -14,16 +14,18 @@ from gss.control.targets import MotionTargets
 from gss.episode import EpisodeSpec, episode_rngs, run_episode
 from gss.learning.model import GssModel
 from gss.learning.ranking_check import (
-    Checkpoint,
     RankingJob,
-    RankingReport,
     check_episode,
-    checkpoints_from_rows,
-    controller_r2,
     discounted_return,
     rescore,
-    separation_auc,
     window_ticks,
+)
+from gss.learning.ranking_report import (
+    Checkpoint,
+    RankingReport,
+    checkpoints_from_rows,
+    controller_r2,
+    separation_auc,
 )
 from gss.motions import make_motion
 from platform_sim.impacts import ImpactConfig

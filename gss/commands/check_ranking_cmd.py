@@ -13,13 +13,8 @@ from gss.control.controllers import CONTROLLER_NAMES, MOTIONS, applies
 from gss.episode import EpisodeSpec
 from gss.evaluate import expand
 from gss.learning.model import GssModel
-from gss.learning.ranking_check import (
-    RankingJob,
-    RankingReport,
-    check_episode,
-    checkpoints_from_rows,
-    rescore,
-)
+from gss.learning.ranking_check import RankingJob, check_episode, rescore
+from gss.learning.ranking_report import RankingReport, checkpoints_from_rows
 from gss.runner import Task, run_tasks
 from platform_sim.presets import get_preset
 
