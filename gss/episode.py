@@ -19,7 +19,7 @@ from gss.control.targets import MotionTargets, stance_code
 from gss.estimation import N_VARIABLES, Estimator
 from gss.motions import make_motion
 from platform_sim.impacts import ImpactConfig
-from platform_sim.motion import generate_motion
+from platform_sim.motion import PlatformTrajectory, generate_motion
 from platform_sim.presets import get_preset
 from robot_io.pybullet_plant import PlantConfig, PybulletPlant
 
@@ -58,6 +58,13 @@ def episode_rngs(seed: int) -> dict[str, np.random.Generator]:
     names = ("platform", "sensors", "plan", "controller")
     children = np.random.SeedSequence(int(seed)).spawn(len(names))
     return {n: np.random.default_rng(s) for n, s in zip(names, children, strict=True)}
+
+
+def platform_trajectory(spec: EpisodeSpec, dt: float) -> PlatformTrajectory:
+    """The platform motion (with its impacts) of an episode, drawn from its seed alone."""
+    impacts = ImpactConfig(kind=spec.impact) if spec.impact else None
+    rng = episode_rngs(spec.seed)["platform"]
+    return generate_motion(spec.preset, rng, spec.duration, dt, impacts)
 
 
 @dataclass
@@ -119,8 +126,7 @@ def run_episode(
     plant = plant or PybulletPlant(PlantConfig(sensor_noise=spec.sensor_noise))
     dt = plant.config.control_dt
     rngs = episode_rngs(spec.seed)
-    impacts = ImpactConfig(kind=spec.impact) if spec.impact else None
-    traj = generate_motion(spec.preset, rngs["platform"], spec.duration, dt, impacts)
+    traj = platform_trajectory(spec, dt)
     n = len(traj.t) - 1
     rec = {
         "t": np.zeros(n + 1),

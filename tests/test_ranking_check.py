@@ -196,6 +196,8 @@ def test_check_ranking_command_writes_its_report(tmp_path, capsys):
     two = tmp_path / "two"
     assert main([*argv[:-1], str(two), "--candidates", "TC1,TC2"]) == 0
     assert len((two / "ranking.csv").read_text().splitlines()) == 1 + 2 * 2
+    assert main(["check-ranking", "--rescore", str(two), "--out", str(tmp_path / "two2")]) == 0
+    assert (tmp_path / "two2" / "ranking.csv").read_text() == (two / "ranking.csv").read_text()
     assert main([*argv[:-1], str(two), "--candidates", "FC1"]) == 2  # no swing foot
     # the same checkpoints rescored by the same model: the rerun trunk reproduces them exactly
     again = tmp_path / "again"

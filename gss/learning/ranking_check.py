@@ -19,13 +19,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from gss.control.controllers import BalanceController, CommandedState, usable_families
-from gss.episode import EpisodeResult, EpisodeSpec, episode_rngs, reward, run_episode
+from gss.episode import EpisodeResult, EpisodeSpec, platform_trajectory, reward, run_episode
 from gss.learning.model import GssModel
 from gss.learning.ranking_report import Checkpoint
 from gss.learning.stabilizer import GlobalStabilizer
 from gss.learning.train import weighted_reward
-from platform_sim.impacts import ImpactConfig
-from platform_sim.motion import generate_motion
 from robot_io.pybullet_plant import PlantConfig, PybulletPlant
 
 TAIL = 0.01  # the default window: until γ^n has fallen to this (99% of the discount mass)
@@ -82,12 +80,14 @@ def rescore(checkpoints: Sequence[Checkpoint], spec: EpisodeSpec, model: str | N
         mine = {c.tick: c for c in checkpoints if c.seed == seed}
         new = _scores_along(dataclasses.replace(spec, seed=seed), scorer, set(mine))
         for k, c in sorted(mine.items()):
-            if k not in new or new[k][0] != c.candidates:
+            scored = dict(zip(*new[k], strict=True)) if k in new else {}
+            if not set(c.candidates) <= set(scored):
                 raise ValueError(
                     f"seed {seed} tick {k}: the rerun trunk does not reach this checkpoint "
                     "as recorded (another trunk, preset or code?)"
                 )
-            out.append(dataclasses.replace(c, scores=new[k][1]))
+            scores = np.array([scored[name] for name in c.candidates])
+            out.append(dataclasses.replace(c, scores=scores))
     return out
 
 
@@ -119,14 +119,7 @@ def check_episode(
         weight = float(learned.meta.get("config", {}).get("tracking_weight", 1.0))
         dt = plant.config.control_dt
         n_win = window_ticks(gamma) if job.window is None else max(1, round(job.window / dt))
-        # the same platform motion run_episode draws from the seed
-        traj = generate_motion(
-            spec.preset,
-            episode_rngs(spec.seed)["platform"],
-            spec.duration,
-            dt,
-            ImpactConfig(kind=spec.impact) if spec.impact else None,
-        )
+        traj = platform_trajectory(spec, dt)  # the one the trunk episode runs on
         n = len(traj.t) - 1
         first, step = max(1, round(job.start / dt)), max(1, round(job.every / dt))
         if job.before_fall is None:
