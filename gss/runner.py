@@ -73,6 +73,9 @@ def ray_address(address: str | None) -> str | None:
     return address or os.environ.get("RAY_ADDRESS") or None
 
 
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
 def _die_with_parent(parent: int) -> None:
     """Pool worker start-up: end when the run that started it ends, however it ends.
 
@@ -88,9 +91,6 @@ def _die_with_parent(parent: int) -> None:
             return
         if os.getppid() != parent:  # the parent died before prctl took effect
             os._exit(1)
-
-
-_PR_SET_PDEATHSIG = 1
 
 
 class _LocalPool:

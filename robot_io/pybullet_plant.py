@@ -148,7 +148,8 @@ class PlantSnapshot:
     attrs: dict
 
 
-# What changes while the plant runs, besides the simulator (everything else is built once).
+# What changes while the plant runs, besides the simulator (everything else is built once). New
+# per-tick state belongs here, or a restored plant diverges (tests/test_ranking_check.py).
 _DYNAMIC_STATE = (
     "stance",
     "_rng",
