@@ -50,7 +50,10 @@ def test_a_killed_run_takes_its_workers_with_it(tmp_path):
         "list(run_tasks([Task(str(i), sys.argv[2]) for i in range(2)], flaky_task.sleep, 2))\n"
     )
     helpers = str(Path(__file__).parent / "helpers")
-    run = subprocess.Popen([sys.executable, "-c", script, helpers, str(tmp_path)])
+    # (its resource tracker warns of the semaphores a killed parent leaves: expected here)
+    run = subprocess.Popen(
+        [sys.executable, "-c", script, helpers, str(tmp_path)], stderr=subprocess.DEVNULL
+    )
     try:
         deadline = time.monotonic() + 60
         while len(list(tmp_path.glob("*.pid"))) < 2 and time.monotonic() < deadline:
