@@ -69,6 +69,8 @@ def test_checkpoint_metrics_by_hand():
     assert s["critical_current_stands"] == 1.0
     assert s["fall_auc"] == 0.0  # the faller has the largest score
     assert s["critical_best_fixed"] == "TC2" and s["critical_best_fixed_stands"] == 1.0
+    named = [line for line in RankingReport([c]).text().splitlines() if "(TC2)" in line]
+    assert len(named) == 1 and "best single controller" in named[0]
 
 
 def test_controller_r2_by_hand():

@@ -116,9 +116,10 @@ class RankingReport:
             f"{s['checkpoints']} checkpoints, {s['critical']} critical "
             "(some controllers fall within the window, some stand)"
         ]
-        lines += [f"{text:55s} {s[key]:7.3f}" for key, text in labels]
-        if s["critical_best_fixed"]:
-            lines[-3] += f"  ({s['critical_best_fixed']})"
+        for key, text in labels:
+            lines.append(f"{text:55s} {s[key]:7.3f}")
+            if key == "critical_best_fixed_stands" and s["critical_best_fixed"]:
+                lines[-1] += f"  ({s['critical_best_fixed']})"
         return "\n".join(lines)
 
     def rows(self) -> list[dict]:
