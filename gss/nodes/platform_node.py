@@ -1,9 +1,9 @@
 """The platform node: answers the plant's sensors(k) with the platform state of tick k+1.
 
-The whole seeded trajectory is generated at start-up (episode_rngs(seed)["platform"], control
-dt), so answering is a table look-up and the motion is the same on every bus. Before the first
-sensors message it repeats platform(0) (the plant resets the robot on that pose), so a route that
-is still forming at start-up loses nothing.
+The whole seeded trajectory is generated at start-up (gss.episode.platform_trajectory at the
+control dt), so answering is a table look-up and the motion is the same on every bus and in a
+one-process episode. Before the first sensors message it repeats platform(0) (the plant resets
+the robot on that pose), so a route that is still forming at start-up loses nothing.
 """
 
 from __future__ import annotations
@@ -12,13 +12,12 @@ import time
 
 import numpy as np
 
-from gss.episode import episode_rngs
+from gss.episode import EpisodeSpec, platform_trajectory
 from gss.nodes import CONTROL_DT, FINAL_KEY, Node
 from gss.run_config import RunConfig
 from gss.schema import PLATFORM, SENSORS, Message, encode
 from gss.transport.bus import Bus
-from platform_sim.impacts import ImpactConfig
-from platform_sim.motion import PlatformTrajectory, generate_motion
+from platform_sim.motion import PlatformTrajectory
 
 REPEAT_S = 0.05  # s between repeats of platform(0) until the plant starts
 
@@ -31,10 +30,11 @@ def platform_rows(traj: PlatformTrajectory) -> np.ndarray:
 
 
 def make_trajectory(cfg: RunConfig) -> PlatformTrajectory:
+    """The run's platform motion, drawn exactly as an in-process episode of the same seed."""
     ep = cfg.episode
-    impacts = None if ep.impact == "none" else ImpactConfig(kind=ep.impact)
-    rng = episode_rngs(ep.seed)["platform"]
-    return generate_motion(ep.preset, rng, ep.duration, CONTROL_DT, impacts)
+    impact = None if ep.impact == "none" else ep.impact
+    spec = EpisodeSpec(preset=ep.preset, seed=ep.seed, duration=ep.duration, impact=impact)
+    return platform_trajectory(spec, CONTROL_DT)
 
 
 class PlatformNode(Node):
