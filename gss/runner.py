@@ -17,12 +17,9 @@ episodes/s and the time left.
 
 from __future__ import annotations
 
-import ctypes
 import json
 import multiprocessing as mp
 import os
-import signal
-import sys
 import traceback
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -32,6 +29,8 @@ from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
+
+from gss.parent_death import die_with_parent
 
 RETRIES = 1
 DIED = "worker died: the process running this episode ended abruptly (twice, alone)"
@@ -73,24 +72,15 @@ def ray_address(address: str | None) -> str | None:
     return address or os.environ.get("RAY_ADDRESS") or None
 
 
-_PR_SET_PDEATHSIG = 1  # linux/prctl.h
-
-
 def _die_with_parent(parent: int) -> None:
     """Pool worker start-up: end when the run that started it ends, however it ends.
 
-    A run stopped by SIGTERM or SIGKILL runs no clean-up, and its workers would go on with
-    their episodes as orphans. On Linux the kernel sends the worker SIGTERM when its parent
-    dies (prctl PR_SET_PDEATHSIG); elsewhere this is a no-op.
+    Without this, a run stopped by SIGTERM or SIGKILL would leave its workers going on with
+    their episodes as orphans. Where the kernel cannot do it, workers end with their last
+    episode.
     """
-    if sys.platform.startswith("linux"):
-        try:
-            libc = ctypes.CDLL(None, use_errno=True)
-            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-        except (OSError, AttributeError):  # no prctl: workers end with their last episode
-            return
-        if os.getppid() != parent:  # the parent died before prctl took effect
-            os._exit(1)
+    if die_with_parent() and os.getppid() != parent:  # it died before the request took effect
+        os._exit(1)
 
 
 class _LocalPool:

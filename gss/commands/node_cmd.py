@@ -8,7 +8,6 @@ SIGTERM/SIGINT), so a killed launcher never leaves children behind.
 from __future__ import annotations
 
 import argparse
-import ctypes
 import logging
 import os
 import resource
@@ -18,6 +17,7 @@ import time
 from pathlib import Path
 
 from gss.nodes import EXIT_STOPPED, LAUNCHER, NODE_NAMES, Node, Peers, make_node
+from gss.parent_death import die_with_parent
 from gss.run_config import RunConfig, load_config
 
 POLL_S = 0.05
@@ -59,15 +59,6 @@ def _run(args: argparse.Namespace) -> int:
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(code)
-
-
-def die_with_parent() -> None:
-    """Ask Linux to send SIGTERM when the parent dies (prctl PR_SET_PDEATHSIG); else no-op."""
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)
-    except (OSError, AttributeError):
-        pass
 
 
 def serve(
