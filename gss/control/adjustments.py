@@ -46,7 +46,9 @@ class Target:
     touchdown_in: float = 0.0
 
 
-def limit_compensation(x: np.ndarray, lo: np.ndarray, hi: np.ndarray, k: float, eps: float):
+def limit_compensation(
+    x: np.ndarray, lo: np.ndarray, hi: np.ndarray, k: float, eps: float
+) -> np.ndarray:
     """L(x, K, ε) of Eq. 2: push back linearly inside the ε-neighbourhood of either limit."""
     return np.where(
         x > hi - eps, -k * (x - hi + eps), np.where(x < lo + eps, k * (lo + eps - x), 0.0)

@@ -30,12 +30,12 @@ from gss.control.actions import (
     TORSO_ROT,
     ZMP,
 )
-from gss.control.adjustments import JointLimits, adjustments
+from gss.control.adjustments import JointLimits, Target, adjustments
 from gss.control.control_law import joints_near_limits, replace_for_limits, solve
-from gss.control.gains import gains
+from gss.control.gains import LevelGains, gains
 from gss.control.handback import SwingHandback
-from gss.control.targets import motion_targets
-from gss.control.task_model import PlatformKinematics, TaskModel
+from gss.control.targets import MotionTargets, motion_targets
+from gss.control.task_model import PlatformKinematics, TaskModel, TaskState
 from robot_io.kinematics import RobotKinematics
 from robot_io.robot_model import JOINT_NAMES
 
@@ -63,13 +63,13 @@ _TORSO_COUNTERPART = {"FC": "TC", "FE": "TE", "FB": "TB"}
 LANDING_GUARD_S = {"FC": 0.4, "FE": 0.7, "FB": 0.4}
 
 
-def swing_free(family: str, target) -> bool:
+def swing_free(family: str, target: Target) -> bool:
     """Whether a foot family may balance with the swing foot at this target: single support
     with more than its landing guard left before the next planned touchdown."""
     return len(target.stance) == 1 and target.touchdown_in > LANDING_GUARD_S[family]
 
 
-def usable_families(target) -> tuple[str, ...]:
+def usable_families(target: Target) -> tuple[str, ...]:
     """The families that may act at this target (a foot family needs a free swing foot)."""
     return tuple(f for f in FAMILIES if f not in FOOT_FAMILIES or swing_free(f, target))
 
@@ -152,7 +152,7 @@ class BalanceController:
         self,
         name: str,
         kin: RobotKinematics | None = None,
-        motion=None,
+        motion: MotionTargets | None = None,
         dt: float = 0.005,
     ) -> None:
         self.name = name
@@ -248,7 +248,9 @@ class BalanceController:
         self.apply(base, np.full(N_ACTIONS, self.level), q, state.B, state.offset)
         return self.theta.copy(), self.dtheta.copy()
 
-    def task_state(self, platform_pose, platform_vel, platform_acc):
+    def task_state(
+        self, platform_pose: np.ndarray, platform_vel: np.ndarray, platform_acc: np.ndarray
+    ) -> tuple[Target, PlatformKinematics, TaskState]:
         """This tick's motion target, platform kinematics and task model (B, offsets)."""
         target = self.motion.target(self.tick)
         platform = PlatformKinematics.from_state(platform_pose, platform_vel, platform_acc, self.g)
@@ -262,7 +264,13 @@ class BalanceController:
         self.state = state
         return target, platform, state
 
-    def adjust(self, state, target, platform, level_gains) -> np.ndarray:
+    def adjust(
+        self,
+        state: TaskState,
+        target: Target,
+        platform: PlatformKinematics,
+        level_gains: LevelGains,
+    ) -> np.ndarray:
         """q (35,): every action's formula (Eq. 1–7) at one parameter level."""
         return adjustments(
             state,
@@ -328,7 +336,9 @@ class FixedPosture:
 
     name = "fixed"
 
-    def __init__(self, kin: RobotKinematics | None = None, motion=None) -> None:
+    def __init__(
+        self, kin: RobotKinematics | None = None, motion: MotionTargets | None = None
+    ) -> None:
         self.kin = kin or RobotKinematics.default()
         self.motion = motion or motion_targets("double")
         self.last = TickRecord()
@@ -337,13 +347,21 @@ class FixedPosture:
     def reset(self, rng: np.random.Generator | None = None) -> None:
         self.tick = 0
 
-    def command(self, platform_pose, platform_vel, platform_acc, x=None):
+    def command(
+        self,
+        platform_pose: np.ndarray,
+        platform_vel: np.ndarray,
+        platform_acc: np.ndarray,
+        x: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         theta = np.array(self.motion.target(self.tick).theta, dtype=float)
         self.tick += 1
         return theta, np.zeros(len(JOINT_NAMES))
 
 
-def make_controller(name: str, kin: RobotKinematics | None = None, motion=None):
+def make_controller(
+    name: str, kin: RobotKinematics | None = None, motion: MotionTargets | None = None
+) -> BalanceController | FixedPosture:
     """A controller by name: TC1 … FB3, track1..3, fixed, switch, gss or gss:MODEL.npz."""
     family, _ = parse_controller(name)
     if family == "fixed":

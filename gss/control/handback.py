@@ -24,7 +24,9 @@ MIN_BLEND_S = 0.05  # a hand-back right at touchdown still gets a few ticks to s
 MAX_BLEND_S = 0.5  # the longest blend (no touchdown ahead, or a long guard)
 
 
-def quintic_decay(d0: np.ndarray, v0: np.ndarray, t: np.ndarray, duration: np.ndarray):
+def quintic_decay(
+    d0: np.ndarray, v0: np.ndarray, t: np.ndarray, duration: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Offset, rate and acceleration of a quintic from (d0, v0, 0) at t=0 to (0, 0, 0) at T.
 
     Vectorised over rows; past T everything is zero.

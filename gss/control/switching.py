@@ -23,6 +23,7 @@ import numpy as np
 
 from gss.control.actions import COM, FORCE, JOINT, MOMENT, N_ACTIONS, SWING, TORSO, ZMP
 from gss.control.controllers import CONTROLLER_NAMES, SWITCH, BalanceController, applies
+from gss.control.targets import MotionTargets
 from robot_io.kinematics import RobotKinematics
 
 MEAN_HOLD_S = 1.0  # mean time between switches
@@ -72,7 +73,7 @@ class SwitchingController(BalanceController):
         self,
         motion_name: str,
         kin: RobotKinematics | None = None,
-        motion=None,
+        motion: MotionTargets | None = None,
         dt: float = 0.005,
         mean_hold: float = MEAN_HOLD_S,
         min_hold: float = MIN_HOLD_S,
@@ -107,12 +108,25 @@ class SwitchingController(BalanceController):
         hold = self.min_hold + self._rng.exponential(self.mean_hold - self.min_hold)
         self._next_switch = self.tick + max(1, int(round(hold / self.dt)))
 
-    def command(self, platform_pose, platform_vel, platform_acc, x=None):
+    def command(
+        self,
+        platform_pose: np.ndarray,
+        platform_vel: np.ndarray,
+        platform_acc: np.ndarray,
+        x: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         if self.tick >= self._next_switch:
             self._pick()
         return super().command(platform_pose, platform_vel, platform_acc, x)
 
-    def apply(self, base, levels, q, b, offset) -> None:
+    def apply(
+        self,
+        base: np.ndarray,
+        levels: np.ndarray,
+        q: np.ndarray,
+        b: np.ndarray,
+        offset: np.ndarray,
+    ) -> None:
         if self.dither > 0 and self._dither_rng is not None:
             noise = np.zeros(N_ACTIONS)
             noise[base] = (

@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -34,6 +35,10 @@ from gss.estimation.system_variables import GROUPS, N_VARIABLES
 from robot_io.contact import SupportZone
 from robot_io.kinematics import RobotKinematics, standing_posture
 from robot_io.robot_model import LEGS, RobotParams, load_params
+
+# What the estimator accepts (duck-typed, so messages, readings and plain arrays all serve):
+PlatformStateLike = Any  # an object with .pose (.vel, .acc), a (pose, vel, acc) array, a pose
+SensorsLike = Any  # a SensorReading, a mapping of its fields or the robot/sensors data vector
 
 # Differentiator channel layout: joints, torso pose, swing-foot pose, CoM height, flip.
 _J, _T, _F, _CZ, _FL = slice(0, 12), slice(12, 18), slice(18, 24), 24, slice(25, 27)
@@ -109,7 +114,9 @@ class EstimatorConfig:
     steady_state_gains: bool = True
 
 
-def _platform_arrays(platform_state) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _platform_arrays(
+    platform_state: PlatformStateLike,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(pose, vel, acc) from a PlatformState-like object, a (pose, vel, acc) tuple or a pose."""
     if platform_state is None:
         return np.zeros(6), np.zeros(6), np.zeros(6)
@@ -127,7 +134,7 @@ def _platform_arrays(platform_state) -> tuple[np.ndarray, np.ndarray, np.ndarray
     raise ValueError(f"platform state must be a pose (6,) or (pose, vel, acc), got {arr.shape}")
 
 
-def _sensor_arrays(reading) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _sensor_arrays(reading: SensorsLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(joint_pos (12,), gyro (3,), ft (2, 6)) from a SensorReading, a mapping or a flat vector.
 
     The flat vector is the `robot/sensors` schema layout (joints, gyro, accel, left, right F/T).
@@ -232,9 +239,9 @@ class Estimator:
 
     def reset(
         self,
-        platform_state=None,
+        platform_state: PlatformStateLike = None,
         stance: tuple[str, ...] = ("L", "R"),
-        reading=None,
+        reading: SensorsLike | None = None,
         support_origin: np.ndarray | None = None,
         reference_yaw: float = 0.0,
     ) -> np.ndarray | None:
@@ -364,7 +371,7 @@ class Estimator:
 
     def update(
         self,
-        reading,
+        reading: SensorsLike,
         platform_pose: np.ndarray,
         platform_vel: np.ndarray,
         platform_acc: np.ndarray,

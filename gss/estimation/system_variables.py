@@ -17,6 +17,7 @@ the world frame exactly as the platform publishes them (Euler-angle rates, not Ï
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 from robot_io.robot_model import JOINT_NAMES
@@ -128,7 +129,7 @@ def index(name: str) -> int:
         raise KeyError(f"unknown system variable {name!r}; groups: {', '.join(GROUPS)}") from None
 
 
-def indices(names) -> list[int]:
+def indices(names: Iterable[str]) -> list[int]:
     """Positions of several variables, in the given order."""
     return [index(n) for n in names]
 

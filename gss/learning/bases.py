@@ -14,6 +14,7 @@ the KD-tree candidates (nearest in whitened Euclidean distance) the right ones t
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -76,7 +77,12 @@ class GaussianBases:
 
     @classmethod
     def from_arrays(
-        cls, means: np.ndarray, cov: np.ndarray, counts: np.ndarray, scale: np.ndarray, **kw
+        cls,
+        means: np.ndarray,
+        cov: np.ndarray,
+        counts: np.ndarray,
+        scale: np.ndarray,
+        **kw: Any,
     ) -> GaussianBases:
         """Rebuild from stored arrays (model file); refinement continues from the counts."""
         self = cls(scale, **kw)

@@ -57,7 +57,9 @@ class RankingJob:
     candidates: tuple[str, ...] | None = None  # roll out only these (None: every one that applies)
 
 
-def score_candidates(scorer: GlobalStabilizer, trunk, k: int) -> tuple[list[str], np.ndarray]:
+def score_candidates(
+    scorer: GlobalStabilizer, trunk: BalanceController, k: int
+) -> tuple[list[str], np.ndarray]:
     """The applicable Table 5 controllers at tick k and their scores, from the trunk's x and B
     (read right after its tick-k command)."""
     families = usable_families(trunk.motion.target(k))
@@ -67,7 +69,9 @@ def score_candidates(scorer: GlobalStabilizer, trunk, k: int) -> tuple[list[str]
     return names, table.ravel().copy()
 
 
-def rescore(checkpoints: Sequence[Checkpoint], spec: EpisodeSpec, model: str | None):
+def rescore(
+    checkpoints: Sequence[Checkpoint], spec: EpisodeSpec, model: str | None
+) -> list[Checkpoint]:
     """The same checkpoints scored by another model: the trunk is rerun (it is deterministic)
     and x and B read at each checkpoint; the rollouts, the expensive part, are reused.
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from scipy.stats import spearmanr
@@ -142,7 +143,7 @@ class RankingReport:
                 )
         return out
 
-    def plot(self, path) -> None:
+    def plot(self, path: str | Path) -> None:
         """Scores against rollout returns (falls marked), and the per-checkpoint ρ."""
         import matplotlib
 

@@ -12,6 +12,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 from gss.learning.bases import GaussianBases
 
@@ -30,7 +31,7 @@ class ActionMap:
 
 
 def fit_local_linear(
-    f, ddtheta: np.ndarray, q: np.ndarray, ridge: float = 1e-6, chunk: int = 50_000
+    f: sp.spmatrix, ddtheta: np.ndarray, q: np.ndarray, ridge: float = 1e-6, chunk: int = 50_000
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Solve Eq. 27 for every basis: [b_Rij v_ij]ᵀ = (Û Uᵀ + λI)⁻¹ Û q_L.
 

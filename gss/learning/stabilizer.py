@@ -25,7 +25,7 @@ from gss.control.controllers import (
     usable_families,
 )
 from gss.control.gains import gains
-from gss.control.targets import stance_code
+from gss.control.targets import MotionTargets, stance_code
 from gss.learning.model import GssModel
 from gss.learning.selection import Choice, objective, select_actions
 from gss.learning.values import action_values
@@ -84,7 +84,7 @@ class GlobalStabilizer(BalanceController):
         self,
         model: GssModel | str | None = None,
         kin: RobotKinematics | None = None,
-        motion=None,
+        motion: MotionTargets | None = None,
         dt: float = 0.005,
         mapping: str = "analytic",
         omega: float | None = None,
@@ -124,7 +124,13 @@ class GlobalStabilizer(BalanceController):
         super().reset(rng)
         self.current, self._held = None, 0
 
-    def command(self, platform_pose, platform_vel, platform_acc, x=None):
+    def command(
+        self,
+        platform_pose: np.ndarray,
+        platform_vel: np.ndarray,
+        platform_acc: np.ndarray,
+        x: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         if x is None:
             raise ValueError("the global self-stabilizer needs the system variables x each tick")
         x = self.last_x = np.asarray(x, dtype=float)

@@ -139,7 +139,9 @@ def weighted_reward(reward: np.ndarray, terminal: np.ndarray, weight: float) -> 
     return np.where(np.asarray(terminal, dtype=bool), r, 1.0 - weight * (1.0 - r))
 
 
-def reward_shares_batched(b: np.ndarray, tr: Transitions, ind: np.ndarray, chunk: int = 20_000):
+def reward_shares_batched(
+    b: np.ndarray, tr: Transitions, ind: np.ndarray, chunk: int = 20_000
+) -> np.ndarray:
     """Eq. 21 shares (n, 35, 3) from the learned rows b (n, 35, 12), chunk by chunk."""
     out = np.zeros(ind.shape, dtype=np.float32)
     for a in range(0, len(tr), chunk):

@@ -22,6 +22,8 @@ from scipy.spatial.transform import Rotation
 from robot_io.kinematics import RobotKinematics
 from robot_io.robot_model import JOINT_KINDS, JOINT_NAMES, LEGS
 
+Pose = pin.SE3 | tuple[np.ndarray, np.ndarray]  # (position, rotation matrix)
+
 LEG_SLICE = {"L": slice(0, 6), "R": slice(6, 12)}
 _AXES = ("JointModelRZ", "JointModelRX", "JointModelRY", "JointModelRY", "JointModelRY")
 _AXES = (*_AXES, "JointModelRX")
@@ -205,7 +207,7 @@ def solve_leg(
     return LegSolution(side, angles, reachable, within & reachable)
 
 
-def as_pos_rot(pose) -> tuple[np.ndarray, np.ndarray]:
+def as_pos_rot(pose: Pose) -> tuple[np.ndarray, np.ndarray]:
     """(position, rotation matrix) from a pin.SE3 or a (position, rotation) pair."""
     if isinstance(pose, pin.SE3):
         return pose.translation.copy(), pose.rotation.copy()
@@ -213,7 +215,9 @@ def as_pos_rot(pose) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(pos, float), np.asarray(rot, float)
 
 
-def leg_ik(side: str, torso_pose, sole_pose, geometry: LegGeometry | None = None) -> np.ndarray:
+def leg_ik(
+    side: str, torso_pose: Pose, sole_pose: Pose, geometry: LegGeometry | None = None
+) -> np.ndarray:
     """The 6 angles of leg `side` (hip yaw … ankle roll); IKError when unreachable or off-limits.
 
     Poses are pin.SE3 or (position, rotation) pairs in the platform frame, batched or not.
@@ -224,7 +228,10 @@ def leg_ik(side: str, torso_pose, sole_pose, geometry: LegGeometry | None = None
 
 
 def whole_body_ik(
-    torso_pose, left_sole_pose, right_sole_pose, geometry: LegGeometry | None = None
+    torso_pose: Pose,
+    left_sole_pose: Pose,
+    right_sole_pose: Pose,
+    geometry: LegGeometry | None = None,
 ) -> np.ndarray:
     """The 12 joint angles (JOINT_NAMES order) putting both soles at their targets."""
     return np.concatenate(
@@ -292,8 +299,8 @@ def com_sensitivity(
 def torso_pose_for_com(
     com_target: np.ndarray,
     torso_rot: np.ndarray,
-    left_sole_pose,
-    right_sole_pose,
+    left_sole_pose: Pose,
+    right_sole_pose: Pose,
     kin: RobotKinematics | None = None,
     tol: float = 1e-10,
     max_iter: int = 30,

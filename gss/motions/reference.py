@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -574,7 +575,9 @@ def _zmp_reference(
 MOTIONS = ("double", "single", "stepping")
 
 
-def make_motion(name: str, rng: np.random.Generator, duration: float, **options) -> ReferenceMotion:
+def make_motion(
+    name: str, rng: np.random.Generator, duration: float, **options: Any
+) -> ReferenceMotion:
     """The motion called `name` ("double", "single", "stepping"); options go to its class.
 
     Only stepping draws from `rng`; the other two are deterministic (rng is accepted for a

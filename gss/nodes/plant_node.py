@@ -36,7 +36,7 @@ from gss.nodes import (
 from gss.run_config import RunConfig, episode_ticks
 from gss.schema import COMMAND, NODE_PEERS, PLATFORM, SENSORS, TRUTH, Message, encode
 from gss.transport.bus import Bus
-from robot_io.plants import make_plant
+from robot_io.plants import Plant, make_plant
 from robot_io.pybullet_plant import GroundTruth, PlantConfig, PybulletPlant, SensorReading
 from robot_io.serial_plant import SerialPlantError
 
@@ -340,7 +340,7 @@ def fill_sensors(buf: np.ndarray, r: SensorReading) -> np.ndarray:
     return buf
 
 
-def device_truth(plant) -> GroundTruth:
+def device_truth(plant: Plant) -> GroundTruth:
     """A truth record for a plant without ground truth: only the failure verdict is known."""
 
     def nan(n: int) -> np.ndarray:

@@ -3,11 +3,16 @@ support zone, platform and flip angles, joint angles against their limits, selec
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from gss.recording import layout as L
 
-
-def default_blueprint():  # noqa: ANN201 - rerun.blueprint.Blueprint, imported lazily
+if TYPE_CHECKING:
     import rerun.blueprint as rrb
+
+
+def default_blueprint() -> rrb.Blueprint:
+    import rerun.blueprint as rrb  # lazily: rerun is slow to import
 
     scene = rrb.Spatial3DView(name="robot on the platform", origin=L.WORLD)
     support = rrb.Spatial2DView(

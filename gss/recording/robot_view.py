@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from functools import cached_property
+from types import ModuleType
 
 import numpy as np
 import pinocchio as pin
@@ -212,7 +213,8 @@ class Scene:
         self.shown = tuple(SOLE_LINKS.values())  # links with geometry (set by `static`)
 
     @cached_property
-    def rr(self):  # noqa: ANN202 - the module
+    def rr(self) -> ModuleType:
+        """The rerun module, imported on first use."""
         import rerun as rr
 
         return rr

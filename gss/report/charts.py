@@ -5,10 +5,14 @@ from __future__ import annotations
 
 from collections import Counter
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from gss.report.common import FigureResult, new_figure, save, short
+
+if TYPE_CHECKING:
+    from gss.learning.model import GssModel
 
 IMPACT_COLOURS = ("#4c72b0", "#dd8452", "#55a868")
 MAX_VARIABLES = 40
@@ -93,7 +97,9 @@ def table8_chart(rows: list[dict], out_dir: Path, name: str = "table8") -> Figur
     )
 
 
-def feature_matrix(value_features: dict[str, list[str]], functions: list[str]):
+def feature_matrix(
+    value_features: dict[str, list[str]], functions: list[str]
+) -> tuple[list[str], np.ndarray, Counter[str]]:
     """(functions, variables, 0/1 matrix): variables ordered by how many functions chose them."""
     count = Counter(v for f in functions for v in value_features.get(f, []))
     variables = [v for v, _ in sorted(count.items(), key=lambda kv: (-kv[1], kv[0]))]
@@ -105,7 +111,7 @@ def feature_matrix(value_features: dict[str, list[str]], functions: list[str]):
     return variables, matrix, count
 
 
-def features_figure(model, out_dir: Path, name: str = "features") -> FigureResult:
+def features_figure(model: GssModel, out_dir: Path, name: str = "features") -> FigureResult:
     """Which system variables each learned value function uses (the functions table7 lists)."""
     vf = model.meta.get("value_features", {})
     nb = model.meta.get("value_bases", {})

@@ -54,7 +54,9 @@ def success_rate_map(
     return rate, den
 
 
-def axis_grid(values: np.ndarray, sigma: float, keep: Sequence[float] = (), n_max: int = 120):
+def axis_grid(
+    values: np.ndarray, sigma: float, keep: Sequence[float] = (), n_max: int = 120
+) -> np.ndarray:
     """Grid over the bulk of the samples (0.5–99.5 percentile) and `keep`, padded by 3σ."""
     lo, hi = np.percentile(values, [0.5, 99.5]) if len(values) else (0.0, 0.0)
     lo, hi = min([lo, *keep]) - 3 * sigma, max([hi, *keep]) + 3 * sigma

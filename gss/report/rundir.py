@@ -143,7 +143,9 @@ class RunDir:
         return out
 
 
-def load_run(root: str | Path, progress: Callable[[Iterable, int, str], Iterable] | None = None):
+def load_run(
+    root: str | Path, progress: Callable[[Iterable, int, str], Iterable] | None = None
+) -> RunDir:
     """Index a run directory; `progress(iterable, total, desc)` may wrap the trace pass."""
     root = Path(root)
     if not root.is_dir():
