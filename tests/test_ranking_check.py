@@ -25,6 +25,7 @@ from gss.learning.ranking_report import (
     RankingReport,
     checkpoints_from_rows,
     controller_r2,
+    score_bias,
     separation_auc,
 )
 from gss.motions import make_motion
@@ -80,6 +81,19 @@ def test_controller_r2_by_hand():
     assert controller_r2([a, b], "scores") == pytest.approx(1.0)
     # returns centred per checkpoint: TC1 {3, −1}, TC2 {−3, 1}; SS_within 8 + 8, SS_total 20
     assert controller_r2([a, b], "returns") == pytest.approx(1 - 16 / 20)
+
+
+def test_score_bias_by_hand():
+    """Median return − score per controller, and the report names the extremes."""
+    a = _checkpoint([3.0, 1.0], [10.0, 4.0], [False, False])  # gaps TC1 7, TC2 3
+    b = _checkpoint([3.0, 1.0], [6.0, 8.0], [False, True])  # gaps TC1 3, TC2 7
+    c = _checkpoint([5.0, 0.0], [5.0, 0.0], [False, True])  # gaps 0, 0
+    assert score_bias([a, b, c]) == {"TC1": 3.0, "TC2": 3.0}
+    d = _checkpoint([100.0, 1.0], [50.0, 9.0], [True, False])  # TC1 over-scored by 50
+    report = RankingReport([a, d])
+    assert report.summary()["score_bias"] == {"TC1": pytest.approx(-21.5), "TC2": 5.5}
+    line = report.text().splitlines()[-1]
+    assert "27.000" in line and "over-scored TC1 -21.5" in line and "under-scored TC2 +5.5" in line
 
 
 def test_auc_by_hand():

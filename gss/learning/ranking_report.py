@@ -6,8 +6,10 @@ the scores' rank correlation with the returns, whether the top-scored controller
 the return it gives up (regret); in "critical" states (some candidates fall within the window,
 some stand) whether the top-scored one stands, against one drawn at random and against the
 single controller that stands there most often; over all pairs, how well the scores separate
-falls from survivals (AUC), and how much of the differences between controllers is the same in
-every state, in scores and in returns.
+falls from survivals (AUC), how much of the differences between controllers is the same in
+every state, in scores and in returns, and each controller's score bias (median return − score):
+Eq. 16 sums per-action shares, and a family whose actions are over-valued is over-scored as a
+whole.
 """
 
 from __future__ import annotations
@@ -97,6 +99,8 @@ class RankingReport:
             # how much of the differences between controllers is state-independent
             "score_controller_r2": controller_r2(cps, "scores"),
             "return_controller_r2": controller_r2(cps, "returns"),
+            # per controller, median(return − score): equal biases would not change a ranking
+            "score_bias": score_bias(cps),
         }
 
     def text(self) -> str:
@@ -121,6 +125,16 @@ class RankingReport:
             lines.append(f"{text:55s} {s[key]:7.3f}")
             if key == "critical_best_fixed_stands" and s["critical_best_fixed"]:
                 lines[-1] += f"  ({s['critical_best_fixed']})"
+        bias = s["score_bias"]
+        if bias:
+            over, under = min(bias, key=bias.__getitem__), max(bias, key=bias.__getitem__)
+            spread = bias[under] - bias[over]
+            label = "controllers' score bias (median return − score), spread"
+            lines.append(
+                f"{label:55s} "
+                f"{spread:7.3f}  (most over-scored {over} {bias[over]:+.1f}, "
+                f"most under-scored {under} {bias[under]:+.1f})"
+            )
         return "\n".join(lines)
 
     def rows(self) -> list[dict]:
@@ -175,6 +189,19 @@ def _stand_rates(critical: Sequence[Checkpoint]) -> dict[str, float]:
         for name, fell in zip(c.candidates, c.fell, strict=True):
             tried.setdefault(name, []).append(not fell)
     return {name: float(np.mean(v)) for name, v in tried.items()}
+
+
+def score_bias(checkpoints: Sequence[Checkpoint]) -> dict[str, float]:
+    """Per controller, the median of rollout return minus score over the states it was tried in.
+
+    A value predicts the return, so each bias should be near 0. Biases that differ between
+    controllers shift the ranking by the controller alone, whatever the state.
+    """
+    gaps: dict[str, list[float]] = {}
+    for c in checkpoints:
+        for name, g in zip(c.candidates, c.returns - c.scores, strict=True):
+            gaps.setdefault(name, []).append(float(g))
+    return {name: float(np.median(v)) for name, v in gaps.items()}
 
 
 def controller_r2(checkpoints: Sequence[Checkpoint], what: str) -> float:
