@@ -1,7 +1,7 @@
 """Co-simulation cost: lock-step ticks/s over Zenoh (4 processes) and in-process, and the
 late-command fraction of a real-time run at 200 Hz, side by side with bare plant stepping.
 
-Run: python benchmarks/cosim_bench.py [--duration 10] [--realtime 60] [--seed 0].
+Run: python benchmarks/cosim_bench.py [--duration 10] [--realtime 60] [--seed 0] [--controller gss].
 Prints figures; asserts nothing (DESIGN section 16 budgets: Zenoh lock-step >= 800 ticks/s).
 """
 
@@ -45,8 +45,17 @@ def main() -> None:
     ap.add_argument("--realtime", type=float, default=60.0, help="s of the real-time run")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--preset", default="table9-row1")
+    ap.add_argument(
+        "--controller",
+        default="fixed",
+        help="the stabilizer node's controller (fixed: the transport alone; gss: a real load)",
+    )
     args = ap.parse_args()
-    episode = {"episode__seed": args.seed, "episode__preset": args.preset}
+    episode = {
+        "episode__seed": args.seed,
+        "episode__preset": args.preset,
+        "episode__controller": args.controller,
+    }
 
     with tempfile.TemporaryDirectory(prefix="cosim-bench-") as tmp:
         out = Path(tmp)
@@ -62,7 +71,10 @@ def main() -> None:
 
     late = rt.summary["late_commands"]
     ticks = rt.summary["ticks"]
-    print(f"co-simulation, {args.duration:g} s simulated lock-step, preset {args.preset}")
+    print(
+        f"co-simulation, {args.duration:g} s simulated lock-step, preset {args.preset}, "
+        f"controller {args.controller}"
+    )
     print(f"{'':34s}{'ticks/s':>10s}{'wall s':>9s}{'start-up s':>12s}")
     print(f"{'bare plant stepping (no bus)':34s}{bare:10.0f}")
     for label, r in (("in-process bus, 4 nodes", local), ("Zenoh, 4 processes", zenoh)):
