@@ -14,7 +14,7 @@ whole.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -182,13 +182,21 @@ class RankingReport:
         plt.close(fig)
 
 
+def _per_controller(
+    checkpoints: Sequence[Checkpoint], values: Callable[[Checkpoint], np.ndarray]
+) -> dict[str, list[float]]:
+    """Each candidate's values (one per checkpoint it was tried in), by controller name."""
+    out: dict[str, list[float]] = {}
+    for c in checkpoints:
+        for name, v in zip(c.candidates, values(c), strict=True):
+            out.setdefault(name, []).append(float(v))
+    return out
+
+
 def _stand_rates(critical: Sequence[Checkpoint]) -> dict[str, float]:
     """Per controller, the fraction of the critical states it was tried in where it stood."""
-    tried: dict[str, list[bool]] = {}
-    for c in critical:
-        for name, fell in zip(c.candidates, c.fell, strict=True):
-            tried.setdefault(name, []).append(not fell)
-    return {name: float(np.mean(v)) for name, v in tried.items()}
+    stood = _per_controller(critical, lambda c: ~c.fell)
+    return {name: float(np.mean(v)) for name, v in stood.items()}
 
 
 def score_bias(checkpoints: Sequence[Checkpoint]) -> dict[str, float]:
@@ -197,10 +205,7 @@ def score_bias(checkpoints: Sequence[Checkpoint]) -> dict[str, float]:
     A value predicts the return, so each bias should be near 0. Biases that differ between
     controllers shift the ranking by the controller alone, whatever the state.
     """
-    gaps: dict[str, list[float]] = {}
-    for c in checkpoints:
-        for name, g in zip(c.candidates, c.returns - c.scores, strict=True):
-            gaps.setdefault(name, []).append(float(g))
+    gaps = _per_controller(checkpoints, lambda c: c.returns - c.scores)
     return {name: float(np.median(v)) for name, v in gaps.items()}
 
 
