@@ -26,6 +26,7 @@ def build_parser() -> argparse.ArgumentParser:
         urdf_cmd,
         verify_cmd,
         view_cmd,
+        workspace_cmd,
     )
 
     parser = argparse.ArgumentParser(
@@ -51,6 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
         view_cmd,
         replay_cmd,
         report_cmd,
+        workspace_cmd,
     )
     for module in modules:
         module.add_parser(sub)
