@@ -69,6 +69,20 @@ def _pose_pd(pos_d, rot_d, vel_d, acc_d, pos, rot, vel, g: LevelGains) -> np.nda
     return g.kp * err + g.kd * (vel_d - vel) + acc_d
 
 
+def _upright_about(
+    r: np.ndarray, v: np.ndarray, a: np.ndarray, platform: PlatformKinematics
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A planned offset r (with its rates v, a) read in world axes and expressed in the platform
+    frame: Rᵀr, with the exact rates the platform's own turning (ω, α, platform axes) adds."""
+    rt = platform.rot.T
+    w, al = platform.omega, platform.alpha
+    pos = rt @ r
+    u = rt @ v
+    vel = u - np.cross(w, pos)
+    acc = rt @ a - 2.0 * np.cross(w, u) - np.cross(al, pos) + np.cross(w, np.cross(w, pos))
+    return pos, vel, acc
+
+
 def adjustments(
     state: TaskState,
     target: Target,
@@ -97,11 +111,22 @@ def adjustments(
     # here: keeping the torso square to the platform instead forces the legs to straighten
     # (singular AB) beyond ≈ 13° of tilt; upright, TC2 held Table 9 row 4 in 3/3 seeds, not 2/3.
     # Seen from the platform that attitude turns back against the platform's own rotation.
+    # The torso's position is read the same way: the sample's offset from the support centre is
+    # taken in world axes, so the whole standing posture is upright about the support centre,
+    # its CoM above it along gravity (as Eq. 5 places the CoM, and as gss.motions.reachability
+    # checks the joint ranges for). Read in platform axes instead, the torso height held by TB's
+    # z̈_T row over-extended the downhill leg: the knee went straight at ~22° of roll (measured).
     torso_rot_d = platform.rot.T @ target.torso_rot
-    torso_vel_d = target.torso_vel - np.concatenate([np.zeros(3), platform.omega])
-    torso_acc_d = target.torso_acc - np.concatenate([np.zeros(3), platform.alpha])
+    torso_pos_d, lin_vel_d, lin_acc_d = _upright_about(
+        target.torso_pos - target.support_centre,
+        target.torso_vel[:3],
+        target.torso_acc[:3],
+        platform,
+    )
+    torso_vel_d = np.concatenate([lin_vel_d, target.torso_vel[3:] - platform.omega])
+    torso_acc_d = np.concatenate([lin_acc_d, target.torso_acc[3:] - platform.alpha])
     q[TORSO] = _pose_pd(
-        target.torso_pos,
+        target.support_centre + torso_pos_d,
         torso_rot_d,
         torso_vel_d,
         torso_acc_d,
