@@ -306,7 +306,8 @@ def run_processes(cfg: RunConfig, progress: Progress | None = None) -> LaunchRes
     sup = Supervisor(out / "logs")
     with ZenohBus(listen=[hub], lease_s=cfg.zenoh.lease) as bus:
         bus.declare_liveliness(LAUNCHER)
-        watch = _Watch(bus, progress, episode_ticks(cfg.episode.duration, CONTROL_DT))
+        ep = cfg.episode
+        watch = _Watch(bus, progress, episode_ticks(ep.duration, CONTROL_DT, ep.motion))
         try:
             for name, port in zip(START_ORDER, ports, strict=False):
                 argv = node_argv(name, config_path, [loopback_endpoint(port)], [hub], os.getpid())

@@ -14,6 +14,8 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+from gss.timeline import platform_start
+
 MOTIONS_AVAILABLE = ("double", "single", "stepping")
 IMPACTS = ("none", "platform", "push")
 MODES = ("lockstep", "realtime")
@@ -166,9 +168,10 @@ def config_from_dict(data: dict[str, Any]) -> RunConfig:
     return cfg
 
 
-def episode_ticks(duration: float, dt: float) -> int:
-    """Control ticks in an episode: the platform trajectory has samples 0..n (generate_motion)."""
-    return int(math.floor(duration / dt + 1e-9))
+def episode_ticks(duration: float, dt: float, motion: str = "double") -> int:
+    """Control ticks in an episode: the platform trajectory has samples 0..n (generate_motion),
+    after the motion's still lead-in (gss.timeline.platform_start)."""
+    return int(math.floor(duration / dt + 1e-9)) + int(round(platform_start(motion) / dt))
 
 
 def _field_names(obj: object) -> set[str]:

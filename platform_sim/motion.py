@@ -248,6 +248,32 @@ def generate_motion(
     return PlatformTrajectory(t, pose, vel, acc, impact, push, dt, schedule.times)
 
 
+def delayed(traj: PlatformTrajectory, samples: int) -> PlatformTrajectory:
+    """`traj` preceded by `samples` samples at rest in its first pose (impact times shift too).
+
+    The first sample of a generated trajectory is at rest (zero rate and acceleration), so the
+    joined trajectory stays consistent in pose, rate and acceleration.
+    """
+    if samples <= 0:
+        return traj
+
+    def pad(a: np.ndarray, value: np.ndarray | float) -> np.ndarray:
+        head = np.broadcast_to(value, (samples, *a.shape[1:])).astype(a.dtype)
+        return np.concatenate([head, a])
+
+    n = traj.t.size + samples
+    return PlatformTrajectory(
+        np.arange(n) * traj.dt,
+        pad(traj.pose, traj.pose[0]),
+        pad(traj.vel, 0.0),
+        pad(traj.acc, 0.0),
+        pad(traj.impact, 0),
+        pad(traj.push, 0.0),
+        traj.dt,
+        traj.impact_times + samples * traj.dt,
+    )
+
+
 class PlatformMotion:
     """A pregenerated platform trajectory served sample by sample (streaming use in a node)."""
 

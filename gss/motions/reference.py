@@ -26,6 +26,7 @@ from scipy.spatial.transform import Rotation
 from gss.motions.leg_ik import default_kinematics, torso_pose_for_com, whole_body_rates
 from gss.motions.lipm import CONTROL_DT, preview_control, preview_gains
 from gss.motions.swing import DEFAULT_STEP_HEIGHT, SwingTrajectory, quintic
+from gss.timeline import SINGLE_HOLD_S, SINGLE_LIFT_S, SINGLE_SHIFT_S
 from platform_sim.motion import (
     euler_rates_to_angular_acceleration,
     euler_rates_to_angular_velocity,
@@ -390,9 +391,9 @@ class SingleStance(ReferenceMotion):
         self,
         side: str = "L",
         duration: float = 20.0,
-        hold: float = 0.5,
-        shift_time: float = 1.5,
-        lift_time: float = 0.5,
+        hold: float = SINGLE_HOLD_S,
+        shift_time: float = SINGLE_SHIFT_S,
+        lift_time: float = SINGLE_LIFT_S,
         lift_height: float = DEFAULT_STEP_HEIGHT,
         dt: float = CONTROL_DT,
         knee: float | None = None,

@@ -33,7 +33,9 @@ def make_trajectory(cfg: RunConfig) -> PlatformTrajectory:
     """The run's platform motion, drawn exactly as an in-process episode of the same seed."""
     ep = cfg.episode
     impact = None if ep.impact == "none" else ep.impact
-    spec = EpisodeSpec(preset=ep.preset, seed=ep.seed, duration=ep.duration, impact=impact)
+    spec = EpisodeSpec(
+        preset=ep.preset, seed=ep.seed, duration=ep.duration, impact=impact, motion=ep.motion
+    )
     return platform_trajectory(spec, CONTROL_DT)
 
 

@@ -187,7 +187,7 @@ class RecorderNode(Node):
         super().__init__(bus, cfg)
         self.path = recording_path(cfg)
         self.writer = writer or default_writer(self.path, cfg)
-        self.n = episode_ticks(cfg.episode.duration, CONTROL_DT)
+        self.n = episode_ticks(cfg.episode.duration, CONTROL_DT, cfg.episode.motion)
         self.counts: Counter[str] = Counter()
         self.rejects: Counter[str] = Counter()
         self.duplicates = 0

@@ -1,0 +1,42 @@
+"""Single-leg stance is a stance: the platform holds still until the robot is on one leg."""
+
+import numpy as np
+
+from gss.episode import EpisodeSpec, platform_trajectory
+from gss.run_config import episode_ticks
+from gss.timeline import SINGLE_HOLD_S, SINGLE_LIFT_S, SINGLE_SHIFT_S, platform_start
+from platform_sim.motion import delayed, generate_motion
+
+DT = 0.005
+
+
+def test_only_single_stance_has_a_lead_in():
+    assert platform_start("double") == platform_start("stepping") == 0.0
+    on_one_leg = SINGLE_HOLD_S + SINGLE_SHIFT_S + SINGLE_LIFT_S
+    assert platform_start("single") > on_one_leg
+
+
+def test_delayed_trajectory_is_still_then_the_same_motion():
+    traj = generate_motion("sim-tilt", np.random.default_rng(3), 2.0, DT, None)
+    late = delayed(traj, 100)
+    assert len(late) == len(traj) + 100
+    assert np.allclose(late.t, np.arange(len(late)) * DT)
+    assert np.all(late.pose[:100] == traj.pose[0])
+    assert not late.vel[:100].any() and not late.acc[:100].any()
+    assert np.array_equal(late.pose[100:], traj.pose)
+    assert np.array_equal(late.vel[100:], traj.vel)
+    assert delayed(traj, 0) is traj
+
+
+def test_single_stance_episode_has_the_full_platform_motion_after_its_lead_in():
+    spec = {"preset": "sim-tilt", "seed": 11, "duration": 4.0, "impact": "platform"}
+    double = platform_trajectory(EpisodeSpec(**spec, motion="double"), DT)
+    single = platform_trajectory(EpisodeSpec(**spec, motion="single"), DT)
+    lead = round(platform_start("single") / DT)
+    assert len(single) == len(double) + lead
+    assert np.array_equal(single.pose[lead:], double.pose)
+    assert np.array_equal(single.impact[lead:], double.impact)
+    assert np.allclose(single.impact_times, double.impact_times + lead * DT)
+    assert np.all(single.pose[:lead] == 0.0)  # the platform starts level and at rest
+    assert episode_ticks(4.0, DT, "single") == len(single) - 1
+    assert episode_ticks(4.0, DT, "double") == len(double) - 1
