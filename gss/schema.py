@@ -26,7 +26,7 @@ from gss.control.actions import ACTION_NAMES
 from gss.estimation.system_variables import VARIABLE_NAMES
 from robot_io.robot_model import JOINT_NAMES
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 MAGIC = b"GS"
 HEADER = struct.Struct("<2sHHHQd")
 HEADER_SIZE = HEADER.size
@@ -67,6 +67,7 @@ class Field:
     name: str
     size: int
     labels: tuple[str, ...] = ()
+    codes: int = 0  # > 0: every value is an integer code in 0..codes-1 (checked on decode)
 
     def __post_init__(self) -> None:
         if not self.name.isidentifier():
@@ -101,6 +102,7 @@ class MessageSpec:
     doc: str = ""
     size: int = field(init=False)
     slices: Mapping[str, slice] = field(init=False, repr=False)
+    coded: tuple[Field, ...] = field(init=False, repr=False)  # the fields of integer codes
 
     def __post_init__(self) -> None:
         _check_key(self.key)
@@ -113,6 +115,7 @@ class MessageSpec:
             start += f.size
         object.__setattr__(self, "size", start)
         object.__setattr__(self, "slices", slices)
+        object.__setattr__(self, "coded", tuple(f for f in self.fields if f.codes))
 
     @property
     def payload_size(self) -> int:
@@ -155,9 +158,15 @@ _TABLE: tuple[MessageSpec, ...] = (
     MessageSpec(
         2,
         "robot/command",
-        (Field("joint_pos", 12, JOINTS), Field("joint_vel", 12, JOINTS)),
+        (
+            Field("joint_pos", 12, JOINTS),
+            Field("joint_vel", 12, JOINTS),
+            Field("stance", 1, codes=4),
+        ),
         finite_required=True,
-        doc="Joint position targets (rad) with velocity feed-forward (rad/s).",
+        doc="Joint position targets (rad) with velocity feed-forward (rad/s), and the stance "
+        "the command acts in (gss.control.targets.STANCES): the controller's contact-gated "
+        "lift-offs and touchdowns decide which soles form the support zone.",
     ),
     MessageSpec(
         3,
@@ -372,4 +381,10 @@ def decode(
     if spec.finite_required and not np.isfinite(data).all():
         bad = _non_finite_fields(spec, data)
         raise SchemaError("non_finite", f"{spec.key}: non-finite values in {bad}")
+    for f in spec.coded:
+        v = data[spec.slices[f.name]]
+        if not (np.all(v == np.round(v)) and np.all((v >= 0) & (v < f.codes))):
+            raise SchemaError(
+                "bad_values", f"{spec.key}.{f.name}: {v} is not a code 0..{f.codes - 1}"
+            )
     return Message(spec, tick, sim_time, data)

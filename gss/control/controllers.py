@@ -33,6 +33,7 @@ from gss.control.actions import (
 from gss.control.adjustments import JointLimits, Target, adjustments
 from gss.control.control_law import joints_near_limits, replace_for_limits, solve
 from gss.control.gains import LevelGains, gains
+from gss.control.gating import GateState, contact_gate
 from gss.control.handback import SwingHandback
 from gss.control.targets import MotionTargets, motion_targets
 from gss.control.task_model import PlatformKinematics, TaskModel, TaskState
@@ -143,6 +144,7 @@ class CommandedState:
     tick: int
     com_height: float
     handback: SwingHandback
+    gate: GateState
 
 
 class BalanceController:
@@ -169,10 +171,14 @@ class BalanceController:
         self.g = p.gravity
         self.last = TickRecord()
         self.handback = SwingHandback(dt)
+        self.gate = contact_gate(self.motion, p)
+        self.loads: np.ndarray | None = None
+        self.last_x: np.ndarray | None = None
         self.reset()
 
     def reset(self, rng: np.random.Generator | None = None) -> None:
         self.handback.reset()
+        self.gate.reset()
         target = self.motion.target(0)
         self.theta = np.array(target.theta, dtype=float)
         self.dtheta = np.zeros(12)
@@ -209,6 +215,7 @@ class BalanceController:
             self.tick,
             self.com_height,
             copy.deepcopy(self.handback),
+            copy.deepcopy(self.gate.state),
         )
 
     def take_over(self, state: CommandedState) -> None:
@@ -224,6 +231,12 @@ class BalanceController:
         )
         self.tick, self.com_height = state.tick, state.com_height
         self.handback = copy.deepcopy(state.handback)
+        self.gate.state = copy.deepcopy(state.gate)
+
+    @property
+    def stance(self) -> tuple[str, ...]:
+        """The stance this tick's command acts in: the motion tick's, after contact gating."""
+        return self.motion.target(self.tick).stance
 
     def command(
         self,
@@ -231,13 +244,15 @@ class BalanceController:
         platform_vel: np.ndarray,
         platform_acc: np.ndarray,
         x: np.ndarray | None = None,
+        loads: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """One control tick: joint position and velocity commands for the servos.
 
         The model-based controllers act on their own commanded state and the platform's; `x`
-        (the estimated system variables) is accepted so every controller has one signature.
+        (the estimated system variables) and `loads` (the soles' measured normal forces, L and
+        R, N) gate the motion's lift-offs and touchdowns (gss.control.gating).
         """
-        self.last_x = x
+        self.last_x, self.loads = x, loads
         target, platform, state = self.task_state(platform_pose, platform_vel, platform_acc)
         family = self.family
         if family in FOOT_FAMILIES and not swing_free(family, target):
@@ -318,7 +333,7 @@ class BalanceController:
         rec.cond, rec.rejected = sol.cond, sol.rejected
         # (sets, not np.isin: 12 elements, and isin's overhead was a sixth of a tick)
         rec.limit_swaps = len(set(chosen.tolist()) - set(base.tolist()))
-        self.tick += 1
+        self.tick = self.gate.advance(self.tick, self.loads, self.last_x)
 
     def _integrate(self, ddtheta: np.ndarray) -> None:
         lim, dt = self.limits, self.dt
@@ -342,10 +357,17 @@ class FixedPosture:
         self.kin = kin or RobotKinematics.default()
         self.motion = motion or motion_targets("double")
         self.last = TickRecord()
+        self.gate = contact_gate(self.motion, self.kin.params)
         self.tick = 0
 
     def reset(self, rng: np.random.Generator | None = None) -> None:
         self.tick = 0
+        self.gate.reset()
+
+    @property
+    def stance(self) -> tuple[str, ...]:
+        """The stance this tick's command acts in (the motion tick's, after contact gating)."""
+        return self.motion.target(self.tick).stance
 
     def command(
         self,
@@ -353,9 +375,11 @@ class FixedPosture:
         platform_vel: np.ndarray,
         platform_acc: np.ndarray,
         x: np.ndarray | None = None,
+        loads: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
+        """The motion's posture at the gated motion tick (see BalanceController.command)."""
         theta = np.array(self.motion.target(self.tick).theta, dtype=float)
-        self.tick += 1
+        self.tick = self.gate.advance(self.tick, loads, x)
         return theta, np.zeros(len(JOINT_NAMES))
 
 

@@ -114,10 +114,11 @@ class SwitchingController(BalanceController):
         platform_vel: np.ndarray,
         platform_acc: np.ndarray,
         x: np.ndarray | None = None,
+        loads: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         if self.tick >= self._next_switch:
             self._pick()
-        return super().command(platform_pose, platform_vel, platform_acc, x)
+        return super().command(platform_pose, platform_vel, platform_acc, x, loads)
 
     def apply(
         self,

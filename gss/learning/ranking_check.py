@@ -145,7 +145,7 @@ def check_episode(
             ctrl.take_over(state)
             rewards = np.zeros(n_win)
             for i, j in enumerate(range(k, k + n_win)):
-                stance = targets.target(j).stance
+                stance = ctrl.stance  # rollouts run the plan's timer (no estimator in them)
                 if set(stance) != set(plant.stance):
                     plant.set_stance(stance)
                 cmd, vel = ctrl.command(traj.pose[j], traj.vel[j], traj.acc[j])
@@ -153,7 +153,8 @@ def check_episode(
                     cmd, vel, traj.pose[j + 1], traj.vel[j + 1], traj.acc[j + 1], traj.push[j]
                 )
                 failed = plant.truth.failed
-                rewards[i] = reward(targets.target(j + 1).theta, reading.joint_pos, span, failed)
+                theta_d = targets.target(ctrl.tick).theta
+                rewards[i] = reward(theta_d, reading.joint_pos, span, failed)
                 if failed:
                     break
             got = rewards[: i + 1]

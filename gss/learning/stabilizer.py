@@ -130,10 +130,12 @@ class GlobalStabilizer(BalanceController):
         platform_vel: np.ndarray,
         platform_acc: np.ndarray,
         x: np.ndarray | None = None,
+        loads: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         if x is None:
             raise ValueError("the global self-stabilizer needs the system variables x each tick")
         x = self.last_x = np.asarray(x, dtype=float)
+        self.loads = loads
         target, platform, state = self.task_state(platform_pose, platform_vel, platform_acc)
         v, sup = self.learned.action_values(x)
         va, formula = action_values(v, sup)

@@ -20,6 +20,8 @@ from gss.schema import STABILIZER, Message
 class Controller(Protocol):
     """Turns sensors(k) and platform(k) into the joint command of tick k."""
 
+    stance_code: int  # the stance the next command acts in (gss.control.targets.STANCES)
+
     def reset(self, rng: np.random.Generator) -> None:
         """Start an episode; ``rng`` is the episode's "controller" generator."""
 
@@ -40,17 +42,21 @@ class ModelBasedController:
     ) -> None:
         from gss.control.controllers import make_controller as make
         from gss.control.targets import MotionTargets
-        from gss.episode import episode_rngs
+        from gss.episode import episode_motion
         from gss.estimation import Estimator
-        from gss.motions import make_motion
 
-        self.targets = MotionTargets(make_motion(motion, episode_rngs(seed)["plan"], duration))
+        self.targets = MotionTargets(episode_motion(motion, seed, duration))
         self.inner = make(name, motion=self.targets)
         self.name = name
         self.estimator = Estimator(self.inner.kin)
         self.record = np.zeros(STABILIZER.size)
         self._stance = self.targets.target(0).stance
         self._started = False
+        self._gated = motion != "double"  # as gss.episode: lift-offs wait for the contact
+
+    @property
+    def stance_code(self) -> int:
+        return stance_code(self.inner.stance)
 
     def reset(self, rng: np.random.Generator) -> None:
         self.inner.reset(rng)
@@ -74,9 +80,9 @@ class ModelBasedController:
             ft,
         )
         x = self.estimator.update(reading, pose, vel, acc, self._stance)
-        target = self.targets.target(sensors.tick)
+        target = self.targets.target(self.inner.tick)  # the contact-gated motion tick
         self._stance = target.stance
-        out = self.inner.command(pose, vel, acc, x)
+        out = self.inner.command(pose, vel, acc, x, ft[:, 2] if self._gated else None)
         last = self.inner.last
         rec, sl = self.record, STABILIZER.slices
         rec[sl["active"]], rec[sl["level"]] = last.active, last.level
@@ -95,6 +101,7 @@ class FixedPosture:
 
         self.posture = standing_posture(RobotKinematics.default())
         self.posture.setflags(write=False)
+        self.stance_code = 0  # double stance on the left sole
         self._zeros = np.zeros_like(self.posture)
         self._zeros.setflags(write=False)
 

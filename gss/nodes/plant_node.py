@@ -19,9 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gss.control.targets import MotionTargets
-from gss.episode import episode_rngs
-from gss.motions import make_motion
+from gss.control.targets import STANCES, MotionTargets
+from gss.episode import episode_motion, episode_rngs
 from gss.nodes import (
     CONTROL_DT,
     EXIT_ABORTED,
@@ -68,7 +67,7 @@ class PlantNode(Node):
         self.dt = self.plant.config.control_dt
         if self.dt != CONTROL_DT:
             raise ValueError(f"plant control_dt {self.dt} s differs from the nodes' {CONTROL_DT} s")
-        self.n = episode_ticks(ep.duration, self.dt)
+        self.n = episode_ticks(ep.duration, self.dt, ep.motion)
         self.realtime = cfg.run.mode == "realtime"
         self.late_commands = 0
         self._lost_peer = ""  # the peer whose loss ended the run, told to the recorder
@@ -77,9 +76,7 @@ class PlantNode(Node):
         self._rng = episode_rngs(ep.seed)["sensors"]
         # The plan's contact phases decide which soles form the support zone (ground truth only;
         # built from the seed exactly as the stabilizer and gss.episode build it).
-        self.targets = MotionTargets(
-            make_motion(ep.motion, episode_rngs(ep.seed)["plan"], ep.duration)
-        )
+        self.targets = MotionTargets(episode_motion(ep.motion, ep.seed, ep.duration))
         self._inbox: queue.SimpleQueue[Message | _Event] = queue.SimpleQueue()
         self._cmd: Message | None = None  # newest command
         self._plat: Message | None = None  # newest platform state
@@ -183,10 +180,10 @@ class PlantNode(Node):
             self._end(EXIT_OK, "")
             return
         assert self._prev_plat is not None
-        stance = self.targets.target(self.tick).stance
-        if hasattr(self.plant, "set_stance") and set(stance) != set(self.plant.stance):
-            self.plant.set_stance(stance)  # lift-off or touchdown in the plan
         cmd, plat = self._cmd, self._plat
+        stance = STANCES[int(cmd["stance"][0])]  # the controller's contact-gated stance
+        if hasattr(self.plant, "set_stance") and set(stance) != set(self.plant.stance):
+            self.plant.set_stance(stance)  # lift-off or touchdown
         try:
             reading = self.plant.step(
                 cmd["joint_pos"],

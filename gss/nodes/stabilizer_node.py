@@ -44,6 +44,7 @@ class StabilizerNode(Node):
         self._buf = COMMAND.zeros()
         self._pos = COMMAND.slices["joint_pos"]
         self._vel = COMMAND.slices["joint_vel"]
+        self._stance = COMMAND.slices["stance"]
 
     def start(self) -> None:
         self.subscribe(SENSORS.key, self._on_sensors)
@@ -66,9 +67,11 @@ class StabilizerNode(Node):
         self.handled += 1
         for old in [t for t in self._platform if t < msg.tick]:
             del self._platform[old]
+        stance = self.controller.stance_code  # the stance this command acts in
         pos, vel = self.controller.command(msg, platform)
         self._buf[self._pos] = pos
         self._buf[self._vel] = np.zeros(12) if vel is None else vel
+        self._buf[self._stance] = stance
         try:
             self._cached = encode(COMMAND, msg.tick, msg.sim_time, self._buf)
         except SchemaError as err:  # a NaN command never leaves the process

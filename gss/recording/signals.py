@@ -26,6 +26,7 @@ SIGNAL_FIELDS: dict[str, tuple[str, str, type]] = {
     "base_quat": (TRUTH.key, "base_quat", np.float64),
     "command_pos": (COMMAND.key, "joint_pos", np.float64),
     "command_vel": (COMMAND.key, "joint_vel", np.float64),
+    "command_stance": (COMMAND.key, "stance", np.int8),
     "platform_pose": (PLATFORM.key, "pose", np.float64),
     "platform_vel": (PLATFORM.key, "vel", np.float64),
     "platform_acc": (PLATFORM.key, "acc", np.float64),

@@ -1,0 +1,102 @@
+"""Contact-gated lift-off and touchdown (gss.control.gating), on a small synthetic motion."""
+
+import numpy as np
+import pytest
+
+from gss.control.gating import ContactGate, GateConfig
+from gss.estimation.system_variables import N_VARIABLES, index
+from gss.motions import DOUBLE, LEFT
+
+DT = 0.005
+WEIGHT = 294.0
+# 10 ticks double, 20 ticks on the left foot, then double again.
+PHASE = np.r_[np.full(10, DOUBLE), np.full(20, LEFT), np.full(10, DOUBLE)]
+N = len(PHASE)
+LIFT, TOUCH = 9, 29  # the last double tick before the lift, the last single tick
+SOLES = {"L": np.tile([0.0, 0.06, 0.0], (N, 1)), "R": np.tile([0.0, -0.06, 0.0], (N, 1))}
+CENTRE = np.where((PHASE == DOUBLE)[:, None], 0.0, SOLES["L"])
+
+
+def _gate(com_plan_y: float = 0.06) -> ContactGate:
+    com_plan = np.tile([0.0, com_plan_y, 0.4], (N, 1))
+    return ContactGate(PHASE, SOLES, CENTRE, com_plan, 0.09, 0.045, WEIGHT, DT, GateConfig())
+
+
+def _x(com=(0.0, 0.06, 0.4), zmp=(0.0, 0.06), roll: float = 0.0) -> np.ndarray:
+    x = np.zeros(N_VARIABLES)
+    for i, a in enumerate("xyz"):
+        x[index(f"com.{a}")] = com[i]
+    x[index("zmp.x")], x[index("zmp.y")] = zmp
+    x[index("platform.th1")] = roll
+    return x
+
+
+UNLOADED = np.array([WEIGHT, 0.0])  # all on the left sole
+LOADED = np.array([WEIGHT - 100.0, 100.0])  # the right sole still carries 100 N (34 %)
+
+
+def test_a_loaded_foot_never_lifts_and_a_late_unload_delays_lift_off():
+    gate = _gate()
+    for _ in range(50):
+        assert gate.advance(LIFT, LOADED, _x()) == LIFT
+    assert gate.state.liftoff_wait == 50
+    assert gate.advance(LIFT, UNLOADED, _x()) == LIFT + 1  # unloaded: the plan goes on
+
+
+def test_lift_off_waits_for_the_com_over_the_stance_sole():
+    gate = _gate()
+    assert gate.advance(LIFT, UNLOADED, _x(com=(0.0, 0.0, 0.4))) == LIFT  # between the feet
+    assert gate.advance(LIFT, UNLOADED, _x(com=(0.0, 0.055, 0.4))) == LIFT + 1
+
+
+def test_the_com_test_is_in_the_gravity_frame_on_a_tilted_platform():
+    """Above the sole in platform axes is not above it on a 15° roll: the projection along
+    gravity lands 0.4 · tan 15° ≈ 107 mm to the side."""
+    gate = _gate()
+    assert gate.advance(LIFT, UNLOADED, _x(roll=np.deg2rad(15))) == LIFT
+    back = 0.06 - 0.4 * np.tan(np.deg2rad(15))  # the wrong way: 214 mm off the sole
+    assert gate.advance(LIFT, UNLOADED, _x(com=(0.0, back, 0.4), roll=np.deg2rad(15))) == LIFT
+    shifted = 0.06 + 0.4 * np.tan(np.deg2rad(15))  # where the CoM must be, in Σ_S axes
+    up_hill = _x(com=(0.0, shifted, 0.4), roll=np.deg2rad(15))
+    assert gate.advance(LIFT, UNLOADED, up_hill) == LIFT + 1
+
+
+def test_a_gait_that_lifts_with_its_com_between_the_feet_is_gated_on_the_zmp():
+    gate = _gate(com_plan_y=0.0)  # the plan's CoM is not over the sole at lift-off
+    assert not gate.quasi_static[LIFT]
+    between = (0.0, 0.0, 0.4)
+    assert gate.advance(LIFT, UNLOADED, _x(com=between, zmp=(0.0, 0.0))) == LIFT
+    assert gate.advance(LIFT, UNLOADED, _x(com=between, zmp=(0.0, 0.05))) == LIFT + 1
+
+
+def test_touchdown_is_taken_from_the_force_sensor():
+    gate = _gate()
+    landed = np.array([200.0, 94.0])  # 32 % on the landing foot
+    early = TOUCH - 10  # 50 ms before the planned touchdown: inside the early window
+    assert gate.advance(early, landed, _x()) == TOUCH + 1
+    assert gate.state.early_touchdowns == 1
+    assert gate.advance(TOUCH - 25, landed, _x()) == TOUCH - 24  # too early to be a landing
+    late = GateConfig().late_wait_s / DT
+    for _ in range(int(late)):
+        assert gate.advance(TOUCH, UNLOADED, _x()) == TOUCH  # not down yet: the plan waits
+    assert gate.advance(TOUCH, UNLOADED, _x()) == TOUCH + 1  # then it goes on
+    assert gate.state.touchdown_wait == int(late)
+
+
+def test_without_measurements_the_plan_runs_on_its_timer():
+    gate = _gate()
+    assert [gate.advance(k, None, None) for k in range(N)] == list(range(1, N + 1))
+
+
+@pytest.mark.parametrize("motion", ["single", "stepping"])
+def test_in_an_episode_no_foot_lifts_while_it_carries_more_than_the_threshold(motion):
+    from gss.episode import EpisodeSpec, run_episode
+
+    spec = EpisodeSpec(preset="static", seed=2, duration=5.0, controller="TC1", motion=motion)
+    res = run_episode(spec)
+    stance, ft = res.signals["stance"], res.signals["ft"]
+    lifts = np.flatnonzero((stance[1:] >= 2) & (stance[:-1] < 2)) + 1
+    assert lifts.size >= 1
+    for k in lifts:
+        swing = 1 if stance[k] == 2 else 0  # stance code 2: on the left, the right swings
+        assert ft[k - 1, swing, 2] < GateConfig().unload * WEIGHT
