@@ -17,10 +17,12 @@ from gss.control.actions import N_ACTIONS
 from gss.control.controllers import applies, make_controller, parse_controller
 from gss.control.targets import MotionTargets, stance_code
 from gss.estimation import N_VARIABLES, Estimator
-from gss.motions import make_motion
+from gss.motions import ReferenceMotion, make_motion
+from gss.timeline import platform_start
 from platform_sim.impacts import ImpactConfig
-from platform_sim.motion import PlatformTrajectory, generate_motion
+from platform_sim.motion import PlatformTrajectory, delayed, generate_motion
 from platform_sim.presets import get_preset
+from robot_io.contact import euler321_matrix
 from robot_io.pybullet_plant import PlantConfig, PybulletPlant
 
 
@@ -61,10 +63,17 @@ def episode_rngs(seed: int) -> dict[str, np.random.Generator]:
 
 
 def platform_trajectory(spec: EpisodeSpec, dt: float) -> PlatformTrajectory:
-    """The platform motion (with its impacts) of an episode, drawn from its seed alone."""
+    """The platform motion (with its impacts) of an episode, drawn from its seed alone, after
+    the motion's still lead-in (gss.timeline: the single-leg stance settles first)."""
     impacts = ImpactConfig(kind=spec.impact) if spec.impact else None
     rng = episode_rngs(spec.seed)["platform"]
-    return generate_motion(spec.preset, rng, spec.duration, dt, impacts)
+    traj = generate_motion(spec.preset, rng, spec.duration, dt, impacts)
+    return delayed(traj, round(platform_start(spec.motion) / dt))
+
+
+def episode_motion(motion: str, seed: int, duration: float) -> ReferenceMotion:
+    """The reference motion of an episode, from its seed, covering the lead-in and `duration`."""
+    return make_motion(motion, episode_rngs(seed)["plan"], duration + platform_start(motion))
 
 
 @dataclass
@@ -76,6 +85,10 @@ class EpisodeResult:
     ticks: int
     wall_time: float
     signals: dict[str, np.ndarray] = field(repr=False)
+    # Ground truth and solver flags for the fall diagnosis (gss.fall_diagnosis), not recorded:
+    # joint_torque (n, 12), sole_platform (n, 2, 3) sole positions in the platform frame,
+    # rejected (n,) the control law's damped fallback.
+    diagnostics: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 
     def summary(self) -> dict:
         s = self.signals
@@ -143,6 +156,7 @@ def run_episode(
         "failed": np.zeros(n + 1, dtype=bool),
         "command_pos": np.zeros((n + 1, 12)),
         "command_vel": np.zeros((n + 1, 12)),
+        "command_stance": np.zeros(n + 1, dtype=np.int8),
         "ddtheta": np.zeros((n + 1, 12)),
         "active": np.zeros((n + 1, N_ACTIONS), dtype=np.int8),
         "level": np.zeros((n + 1, N_ACTIONS), dtype=np.int8),
@@ -153,16 +167,25 @@ def run_episode(
     }
     if spec.estimate:
         rec["x"] = np.zeros((n + 1, N_VARIABLES))
+    diag = {
+        "joint_torque": np.zeros((n + 1, 12)),
+        "sole_world": np.zeros((n + 1, 2, 3)),
+        "rejected": np.zeros(n + 1, dtype=bool),
+    }
     start = time.perf_counter()
     try:
-        targets = MotionTargets(make_motion(spec.motion, rngs["plan"], spec.duration))
+        targets = MotionTargets(episode_motion(spec.motion, spec.seed, spec.duration))
         controller = make_controller(spec.controller, plant.kin, targets)
         controller.reset(rngs["controller"])
         first = targets.target(0)
         reading = plant.reset(
             rngs["sensors"], platform_pose=traj.pose[0], posture=first.theta, stance=first.stance
         )
-        estimator = Estimator(plant.kin, plant.config.control_dt) if spec.estimate else None
+        # The estimator runs when x is recorded or when the motion's lift-offs and touchdowns
+        # are gated on it (gss.control.gating).
+        gated = spec.motion != "double"
+        estimate = spec.estimate or gated
+        estimator = Estimator(plant.kin, plant.config.control_dt) if estimate else None
         if estimator is not None:
             estimator.reset(traj.at(0), first.stance)
         span = plant.params.upper - plant.params.lower
@@ -181,11 +204,16 @@ def run_episode(
             rec["zmp_support"][k] = truth.zmp_support
             rec["support_extent"][k] = truth.support_extent
             rec["failed"][k] = truth.failed
+            diag["joint_torque"][k] = truth.joint_torque
+            diag["sole_world"][k] = truth.sole_pos
+            x_k = None
             if estimator is not None:
-                rec["x"][k] = estimator.update(
+                x_k = estimator.update(
                     reading, traj.pose[k], traj.vel[k], traj.acc[k], plant.stance
                 )
-            target = targets.target(k)
+                if spec.estimate:
+                    rec["x"][k] = x_k
+            target = targets.target(controller.tick)  # the gated motion tick
             theta_d = target.theta
             rec["theta_d"][k] = theta_d
             rec["stance"][k] = stance_code(target.stance)
@@ -193,20 +221,24 @@ def run_episode(
             if k == n or (truth.failed and spec.stop_on_failure):
                 break
             stance = target.stance
-            if set(stance) != set(plant.stance):  # lift-off or touchdown in the plan
+            if set(stance) != set(plant.stance):  # lift-off or touchdown
                 plant.set_stance(stance)
-            x_k = rec["x"][k] if estimator is not None else None
-            cmd_pos, cmd_vel = controller.command(traj.pose[k], traj.vel[k], traj.acc[k], x_k)
+            loads = reading.ft[:, 2] if gated else None
+            cmd_pos, cmd_vel = controller.command(
+                traj.pose[k], traj.vel[k], traj.acc[k], x_k, loads
+            )
             if on_control is not None:
                 on_control(k, controller)
             last = controller.last
             rec["command_pos"][k], rec["command_vel"][k] = cmd_pos, cmd_vel
+            rec["command_stance"][k] = rec["stance"][k]
             rec["ddtheta"][k], rec["active"][k], rec["level"][k], rec["q"][k] = (
                 last.ddtheta,
                 last.active,
                 last.level,
                 last.q,
             )
+            diag["rejected"][k] = last.rejected
             reading = plant.step(
                 cmd_pos, cmd_vel, traj.pose[k + 1], traj.vel[k + 1], traj.acc[k + 1], traj.push[k]
             )
@@ -225,6 +257,23 @@ def run_episode(
         impact=traj.impact[: k + 1],
         push=traj.push[: k + 1],
     )
-    return EpisodeResult(
-        spec, not truth.failed, truth.failure_time, truth.failure_reason, k, wall, signals
+    diagnostics = {key: v[: k + 1] for key, v in diag.items()}
+    diagnostics["sole_platform"] = _in_platform_frame(
+        diagnostics.pop("sole_world"), traj.pose[: k + 1]
     )
+    return EpisodeResult(
+        spec,
+        not truth.failed,
+        truth.failure_time,
+        truth.failure_reason,
+        k,
+        wall,
+        signals,
+        diagnostics,
+    )
+
+
+def _in_platform_frame(points: np.ndarray, platform_pose: np.ndarray) -> np.ndarray:
+    """World points (n, m, 3) in the platform frame of each tick's pose (n, 6)."""
+    rot = euler321_matrix(platform_pose[:, 3:])
+    return np.einsum("nji,nmj->nmi", rot, points - platform_pose[:, None, :3])

@@ -12,16 +12,21 @@ import json
 import re
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass
+from functools import cache
 from itertools import product
 from pathlib import Path
 
+import numpy as np
 from scipy.stats import binomtest
 
 from gss.control.controllers import CONTROLLER_NAMES, MOTIONS, applies, parse_controller
 from gss.episode import EpisodeSpec, run_episode
+from gss.fall_diagnosis import PHASES, SATURATIONS, diagnose
+from gss.fall_diagnosis import count as count_falls
 from gss.runner import Task, run_tasks
 from gss.traces import episode_trace, save_trace, windows
 from platform_sim.presets import PRESETS, get_preset
+from robot_io.robot_model import RobotParams, load_params
 
 
 @dataclass(frozen=True)
@@ -82,6 +87,15 @@ def _run_one(job: EpisodeJob | EpisodeSpec) -> dict:
         job = EpisodeJob(job)
     spec = job.spec
     res = run_episode(spec)
+    p = _robot_params()
+    dt = res.signals["t"][1] - res.signals["t"][0] if res.ticks else 0.005
+    diagnosis = diagnose(
+        res.signals,
+        res.diagnostics,
+        (p.lower, p.upper, p.max_velocity, p.max_torque),
+        not res.success,
+        float(dt),
+    )
     row = {
         "controller": spec.controller,
         "motion": spec.motion,
@@ -91,6 +105,8 @@ def _run_one(job: EpisodeJob | EpisodeSpec) -> dict:
         "success": res.success,
         "failure_time": "" if res.success else round(float(res.failure_time), 3),
         "failure_reason": res.failure_reason,
+        **diagnosis,
+        "torque_p99": round(torque_p99(res.diagnostics["joint_torque"]), 2),
         "wall_s": round(res.wall_time, 3),
     }
     if job.trace or job.window:
@@ -102,6 +118,19 @@ def _run_one(job: EpisodeJob | EpisodeSpec) -> dict:
     if job.recording:
         res.save(Path(job.recording))
     return row
+
+
+def torque_p99(joint_torque: np.ndarray) -> float:
+    """The largest over the joints of each joint's 99th percentile of |τ| in an episode (N·m):
+    what the drive must deliver repeatedly, against its rating (docs/workspace.md)."""
+    if len(joint_torque) == 0:
+        return 0.0
+    return float(np.percentile(np.abs(joint_torque), 99, axis=0).max())
+
+
+@cache
+def _robot_params() -> RobotParams:
+    return load_params()
 
 
 def evaluate(
@@ -172,6 +201,9 @@ def evaluate(
                     "success": False,
                     "failure_time": "",
                     "failure_reason": f"error: {rec['error']}",
+                    "fall_phase": "",
+                    "saturated": "",
+                    "torque_p99": "",
                     "wall_s": 0.0,
                 }
             )
@@ -200,6 +232,10 @@ def evaluate(
                 successes=k,
                 success_rate=k / len(mine) if mine else float("nan"),
                 ci95=[lo, hi],
+                torque_p99=max(
+                    (r["torque_p99"] for r in mine if r["torque_p99"] != ""), default=None
+                ),
+                **count_falls(mine),
             )
         else:
             entry.update(
@@ -322,6 +358,25 @@ def table8(summary: list[dict], oracle: list[dict] | None = None) -> str:
     return "\n".join(lines)
 
 
+def fall_table(summary: list[dict]) -> str:
+    """Per cell: how many falls came in each contact phase, and what saturated before them."""
+    cells = [e for e in summary if e.get("fall_phases") or e.get("saturations")]
+    if not cells:
+        return ""
+    short = {"single support": "single", "double support": "double", "weight shift": "shift"}
+    heads = [short.get(p, p) for p in PHASES] + [s.replace("joint ", "") for s in SATURATIONS]
+    lines = [
+        "\nfalls by phase | what saturated in the 0.5 s before the support began to tip",
+        f"{'cell':34s}" + "".join(f"{h:>13s}" for h in heads),
+    ]
+    for e in cells:
+        name = f"{e['controller']} {e['motion']} {e['preset']} {e['impact']}"
+        ph, sa = e.get("fall_phases", {}), e.get("saturations", {})
+        vals = [ph.get(p, 0) for p in PHASES] + [sa.get(s, 0) for s in SATURATIONS]
+        lines.append(f"{name[:33]:34s}" + "".join(f"{v:>13d}" for v in vals))
+    return "\n".join(lines)
+
+
 def _best(entry: tuple[float, str] | None) -> str:
     """The best controller of a column; no name when every controller failed every episode."""
     if entry is None:
@@ -346,4 +401,13 @@ def all_cells(
     return [Cell(c, m, p, i) for c, m, p, i in product(controllers, motions, presets, impacts)]
 
 
-__all__ = ["CONTROLLER_NAMES", "PRESETS", "Cell", "all_cells", "evaluate", "expand", "table8"]
+__all__ = [
+    "CONTROLLER_NAMES",
+    "PRESETS",
+    "Cell",
+    "all_cells",
+    "evaluate",
+    "expand",
+    "fall_table",
+    "table8",
+]

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from gss.control.controllers import CONTROLLER_NAMES, MOTIONS
-from gss.evaluate import all_cells, evaluate, expand, table8
+from gss.evaluate import all_cells, evaluate, expand, fall_table, table8
 from platform_sim.presets import PRESETS
 
 
@@ -72,5 +72,8 @@ def _run(args: argparse.Namespace) -> int:
     )
     oracle = json.loads((args.out / "summary.json").read_text())["oracle"]
     print(table8(summary, oracle))
+    falls = fall_table(summary)
+    if falls:
+        print(falls)
     print(f"\nwrote {args.out / 'summary.json'} and {args.out / 'episodes.csv'}")
     return 0
