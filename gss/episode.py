@@ -93,13 +93,16 @@ class EpisodeResult:
             "impacts": int(np.count_nonzero(np.diff(s["impact"].astype(int)) == 1)),
         }
 
-    def save(self, out_dir: Path) -> Path:
+    def save(self, out_dir: Path, overwrite: bool = False) -> Path:
         """Write `<out>/episode_<seed>.rrd` (every tick, the recorder node's layout: schema
-        messages, 3D scene, viewer blueprint) and then its JSON summary beside it."""
+        messages, 3D scene, viewer blueprint) and then its JSON summary beside it; an existing
+        file is replaced only with ``overwrite``."""
+        from gss.recording.layout import episode_file, refuse_overwrite
         from gss.recording.rrd_writer import write_signals
 
+        path = episode_file(out_dir, self.spec.seed)
+        refuse_overwrite(path, overwrite)
         out_dir.mkdir(parents=True, exist_ok=True)
-        path = out_dir / f"episode_{self.spec.seed:06d}.rrd"
         return write_signals(path, self.signals, self.summary())
 
 

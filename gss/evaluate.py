@@ -100,7 +100,7 @@ def _run_one(job: EpisodeJob | EpisodeSpec) -> dict:
         if job.window:
             row["windows"] = windows(trace, job.window)
     if job.recording:
-        res.save(Path(job.recording))
+        res.save(Path(job.recording), overwrite=True)  # a journaled rerun of this same episode
     return row
 
 

@@ -70,7 +70,9 @@ def plan(
 
 def _run_job(job: Job) -> dict:
     result = run_episode(job.spec)
-    result.save(job.out_dir)  # writes the recording, then the summary (the finished marker)
+    # Only unfinished episodes run (no summary yet), so a file here is this episode's own
+    # interrupted attempt: replacing it is the resume.
+    result.save(job.out_dir, overwrite=True)  # the recording, then the summary (finished marker)
     return result.summary()
 
 

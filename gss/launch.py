@@ -32,9 +32,11 @@ from gss.nodes import (
     LAUNCHER,
     NODE_NAMES,
     PLANT_STATUS_KEY,
+    Peers,
     make_node,
+    reason_file,
 )
-from gss.recording.layout import VIEWER_ENV
+from gss.recording.layout import VIEWER_ENV, episode_file, refuse_overwrite
 from gss.run_config import RunConfig, episode_ticks
 from gss.schema import Message
 from gss.transport.bus import Bus, TypedSubscriber
@@ -48,6 +50,7 @@ END_GRACE_S = 3.0  # s the others get to finish after the plant ended the episod
 EXIT_INTERRUPTED = 130
 
 Progress = Callable[[int, int], None]
+Notice = Callable[[str], None]  # what the launcher waits for; "" once the episode runs
 
 
 @dataclass
@@ -77,15 +80,19 @@ def resolve_out(cfg: RunConfig) -> RunConfig:
 
 
 def launch(
-    cfg: RunConfig, progress: Progress | None = None, viewer_url: str | None = None
+    cfg: RunConfig,
+    progress: Progress | None = None,
+    viewer_url: str | None = None,
+    notice: Notice | None = None,
 ) -> LaunchResult:
     """Run the episode ``cfg`` describes on the bus it names; the recording goes to run.out.
 
     With ``viewer_url`` (a rerun viewer's gRPC URL) the recorder also streams the recording
-    there while it runs, with the same layout as the file.
+    there while it runs, with the same layout as the file. ``notice`` hears which nodes the
+    start-up still waits for.
     """
     cfg = resolve_out(cfg)
-    cfg.validate()
+    preflight(cfg)
     try:
         Path(cfg.run.out).mkdir(parents=True, exist_ok=True)
     except OSError as err:
@@ -93,7 +100,23 @@ def launch(
     with _viewer_env(viewer_url):
         if cfg.run.bus == "inprocess":
             return run_inprocess(cfg, progress)
-        return run_processes(cfg, progress)
+        return run_processes(cfg, progress, notice)
+
+
+def preflight(cfg: RunConfig) -> None:
+    """Check all that can be checked before a node starts (config, earlier recording, model
+    file, serial ports), so a bad argument fails at once with its own cause rather than as a
+    node that died seconds later."""
+    from gss.control.controllers import check_controller_ready
+    from robot_io.plants import check_serial_ports
+
+    cfg.validate()
+    refuse_overwrite(episode_file(cfg.run.out, cfg.episode.seed), cfg.run.overwrite)
+    try:
+        check_controller_ready(cfg.episode.controller)
+    except ValueError as err:
+        raise ValueError(f"episode.controller: {err}") from None
+    check_serial_ports(cfg.run.plant)
 
 
 @contextmanager
@@ -115,8 +138,12 @@ def _viewer_env(url: str | None) -> Iterator[None]:
 class _Watch:
     """Follows the plant's status messages: progress and the ticks-per-second clock."""
 
-    def __init__(self, bus: Bus, progress: Progress | None, n: int) -> None:
-        self.progress, self.n = progress, n
+    def __init__(
+        self, bus: Bus, progress: Progress | None, n: int, notice: Notice | None = None
+    ) -> None:
+        self.progress, self.n, self.notice = progress, n, notice
+        self.peers = Peers(bus) if notice is not None else None
+        self._said: str | None = None
         self.tick = 0
         self.first: tuple[int, float] | None = None
         self.last: tuple[int, float] | None = None
@@ -141,6 +168,20 @@ class _Watch:
     def update(self) -> None:
         if self.progress is not None:
             self.progress(self.tick, self.n)
+        if self.notice is not None:
+            self._tell()
+
+    def _tell(self) -> None:
+        """Say, once per change, which nodes the start-up still waits for."""
+        assert self.peers is not None and self.notice is not None
+        text = ""
+        if self.tick == 0:
+            missing = self.peers.missing(*START_ORDER)
+            names = ", ".join(missing)
+            text = f"waiting for {names} to start" if missing else "waiting for the first tick"
+        if text != self._said:
+            self._said = text
+            self.notice(text)
 
     def run_s(self) -> tuple[int, float]:
         if self.first is None or self.last is None or self.last[0] == self.first[0]:
@@ -151,6 +192,8 @@ class _Watch:
     def close(self) -> None:
         for sub in self._subs:
             sub.undeclare()
+        if self.peers is not None:
+            self.peers.undeclare()
 
 
 # -- one process --------------------------------------------------------------------------------
@@ -192,6 +235,8 @@ def run_inprocess(cfg: RunConfig, progress: Progress | None = None) -> LaunchRes
             node.close()
         bus.close()
     summary = dict(nodes["recorder"].summary)
+    if nodes["plant"].exit_code == EXIT_ABORTED and nodes["plant"].reason:
+        summary["aborted"] = nodes["plant"].reason  # its own reason, not the peer it missed
     return LaunchResult(
         nodes["recorder"].path, summary, code, time.monotonic() - t0, run_s, ticks, messages
     )
@@ -224,6 +269,7 @@ class Supervisor:
 
     def spawn(self, name: str, argv: list[str]) -> subprocess.Popen:
         self.log_dir.mkdir(parents=True, exist_ok=True)
+        reason_file(self.log_dir.parent, name).unlink(missing_ok=True)  # an earlier run's
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         with open(self.log_dir / f"{name}.log", "wb") as out:
             proc = subprocess.Popen(
@@ -273,6 +319,13 @@ class Supervisor:
             proc.wait()
             self.exited.setdefault(name, proc.returncode)
 
+    def reason(self, name: str) -> str:
+        """The line node ``name`` left on why it ended ("" if none)."""
+        try:
+            return reason_file(self.log_dir.parent, name).read_text().strip()
+        except OSError:
+            return ""
+
     def log_tail(self, name: str, lines: int = 8) -> str:
         try:
             text = (self.log_dir / f"{name}.log").read_text(errors="replace")
@@ -290,7 +343,9 @@ def describe_exit(rc: int) -> str:
     return f"exit code {rc}"
 
 
-def run_processes(cfg: RunConfig, progress: Progress | None = None) -> LaunchResult:
+def run_processes(
+    cfg: RunConfig, progress: Progress | None = None, notice: Notice | None = None
+) -> LaunchResult:
     """Four ``gss node`` processes over Zenoh on 127.0.0.1, supervised by pid."""
     from gss.transport.zenoh_bus import ZenohBus, free_ports, loopback_endpoint
 
@@ -306,7 +361,7 @@ def run_processes(cfg: RunConfig, progress: Progress | None = None) -> LaunchRes
     sup = Supervisor(out / "logs")
     with ZenohBus(listen=[hub], lease_s=cfg.zenoh.lease) as bus:
         bus.declare_liveliness(LAUNCHER)
-        watch = _Watch(bus, progress, episode_ticks(cfg.episode.duration, CONTROL_DT))
+        watch = _Watch(bus, progress, episode_ticks(cfg.episode.duration, CONTROL_DT), notice)
         try:
             for name, port in zip(START_ORDER, ports, strict=False):
                 argv = node_argv(name, config_path, [loopback_endpoint(port)], [hub], os.getpid())
@@ -324,9 +379,12 @@ def run_processes(cfg: RunConfig, progress: Progress | None = None) -> LaunchRes
             watch.close()
     ticks, run_s = watch.run_s()
     summary = _read_summary(out, cfg, watch)
+    cause = real_cause(sup, dead)
+    if cause and (code != EXIT_OK or summary.get("aborted")):
+        summary["aborted"] = cause  # the recorder only saw which peer went; this is why
     if summary.get("aborted") and code == EXIT_OK:
         code = EXIT_FAILED
-    rec = out / f"episode_{cfg.episode.seed:06d}.rrd"  # recorder_node.recording_path
+    rec = episode_file(out, cfg.episode.seed)
     return LaunchResult(rec, summary, code, time.monotonic() - t0, run_s, ticks, messages, dead)
 
 
@@ -368,6 +426,19 @@ def _supervise(sup: Supervisor, watch: _Watch, messages: list[str]) -> tuple[int
         time.sleep(0.02)
 
 
+def real_cause(sup: Supervisor, dead: str | None) -> str | None:
+    """Why the episode ended early, from the nodes' own accounts: the node that died, or the
+    plant's reason for stopping (a lost serial link, a time-out, the peer it lost)."""
+    if dead is not None:
+        rc = sup.exited.get(dead, 0)
+        how = "was stopped" if rc == EXIT_STOPPED else f"died ({describe_exit(rc)})"
+        reason = sup.reason(dead)
+        return f"{dead} {how}" + (f": {reason}" if reason else "")
+    if sup.exited.get("plant") == EXIT_ABORTED:
+        return sup.reason("plant") or None
+    return None
+
+
 def _after_end(sup: Supervisor, messages: list[str]) -> int:
     bad = {n: rc for n, rc in sup.exited.items() if rc not in (EXIT_OK, EXIT_STOPPED)}
     for name, rc in bad.items():
@@ -383,7 +454,7 @@ def _read_summary(out: Path, cfg: RunConfig, watch: _Watch) -> dict[str, Any]:
         return json.loads(path.read_text())
     except (OSError, ValueError):
         ticks, _ = watch.run_s()
-        return {"success": None, "aborted": "no summary written (recorder died)", "ticks": ticks}
+        return {"success": None, "aborted": "the recorder wrote no summary", "ticks": ticks}
 
 
 def install_interrupt_handlers() -> None:

@@ -42,6 +42,7 @@ class RunOptions:
     bus: str = "zenoh"
     plant: str = "pybullet"  # or "serial:/dev/ttyX[?platform=/dev/ttyY]" (real robot, emulator)
     out: str = ""  # "" = recordings/run-<date>-<time>
+    overwrite: bool = False  # replace an episode file already in out (else refuse)
     step_timeout: float = 2.0  # s a lock-step tick may wait for its two replies
     start_timeout: float = 30.0  # s for every node to come up
     status_interval: float = 0.2  # s between status messages of the waiting nodes

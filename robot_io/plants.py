@@ -16,6 +16,7 @@ then sent to it as angle targets (otherwise they are ignored; the platform runs 
 
 from __future__ import annotations
 
+import os
 from typing import Protocol, runtime_checkable
 from urllib.parse import parse_qsl
 
@@ -86,6 +87,17 @@ def parse_serial_spec(spec: str) -> tuple[str, dict[str, object]]:
     return port, kwargs
 
 
+def check_serial_ports(spec: str) -> None:
+    """For a ``serial:`` spec, fail now if a device path it names does not exist, before any
+    node starts (the plant would only find out after the other nodes are up)."""
+    if not spec.startswith("serial:"):
+        return
+    port, kwargs = parse_serial_spec(spec)
+    for path in (port, kwargs.get("platform_port")):
+        if isinstance(path, str) and path.startswith("/") and not os.path.exists(path):
+            raise FileNotFoundError(f"no serial port {path} (run.plant {spec!r})")
+
+
 def make_plant(
     spec: str = "pybullet",
     config: PlantConfig | None = None,
@@ -108,4 +120,4 @@ def make_plant(
     raise ValueError(f"unknown plant {spec!r}; use 'pybullet' or 'serial:PORT'")
 
 
-__all__ = ["Plant", "make_plant", "parse_serial_spec"]
+__all__ = ["Plant", "check_serial_ports", "make_plant", "parse_serial_spec"]

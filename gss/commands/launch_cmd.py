@@ -26,7 +26,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", type=Path, default=None, help="run configuration (TOML)")
     p.add_argument("--duration", type=float, default=None, help="simulated seconds")
     p.add_argument("--seed", type=int, default=None, help="episode seed")
-    p.add_argument("--controller", default=None, help="TC1 … FB3, track1..3 or fixed (default)")
+    p.add_argument(
+        "--controller",
+        default=None,
+        help="TC1 … FB3, track1..3, fixed (default), switch, gss (the embedded model) or "
+        "gss:MODEL (a model file)",
+    )
     p.add_argument("--motion", default=None, help="double, single or stepping")
     p.add_argument("--preset", default=None, help="platform preset (gss platform --list)")
     p.add_argument("--impact", choices=IMPACTS, default=None, help="impact perturbations")
@@ -38,6 +43,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="pybullet (default) or serial:PORT: a robot (or gss emulate) on a serial link",
     )
     p.add_argument("--out", type=Path, default=None, help="run folder (default recordings/run-…)")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        default=None,
+        help="replace the episode's recording if the run folder already has one",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     view = p.add_mutually_exclusive_group()
     view.add_argument(
@@ -82,7 +93,12 @@ def viewer_url(args: argparse.Namespace) -> str | None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from gss.launch import install_interrupt_handlers, launch  # loads pybullet: only when used
+    from gss.launch import (  # loads pybullet: only when used
+        install_interrupt_handlers,
+        launch,
+        preflight,
+        resolve_out,
+    )
 
     cfg = load_config(args.config).with_values(
         episode__duration=args.duration,
@@ -95,20 +111,31 @@ def _run(args: argparse.Namespace) -> int:
         run__bus=args.bus,
         run__plant=args.plant,
         run__out=None if args.out is None else str(args.out),
+        run__overwrite=args.overwrite,
     )
+    cfg = resolve_out(cfg)
+    preflight(cfg)  # before the bar and the viewer: a bad argument is one line and nothing else
     url = viewer_url(args)
     install_interrupt_handlers()
+    label = f"{cfg.run.bus} {cfg.run.mode}"
     bar = None
     if not args.no_progress:
-        bar = tqdm(total=0, unit="tick", desc=f"{cfg.run.bus} {cfg.run.mode}", leave=False)
+        bar = tqdm(total=0, unit="tick", desc=label, leave=False)
 
     def progress(tick: int, n: int) -> None:
         assert bar is not None
         bar.total = n
         bar.update(tick - bar.n)
 
+    def notice(text: str) -> None:
+        """What the launcher waits for while no tick has run; "" once the episode runs."""
+        if bar is not None:
+            bar.set_description(f"{label}: {text}" if text else label)
+        elif text:
+            print(f"gss launch: {text}", file=sys.stderr)
+
     try:
-        result = launch(cfg, progress if bar is not None else None, viewer_url=url)
+        result = launch(cfg, progress if bar is not None else None, viewer_url=url, notice=notice)
     finally:
         if bar is not None:
             bar.close()
@@ -132,7 +159,8 @@ def print_report(r: LaunchResult) -> None:
     sim = s.get("ticks", r.ticks) * 0.005
     rate = f"{r.ticks_per_s:.0f} ticks/s" if r.run_s > 0 else "n/a ticks/s"
     rejected = s.get("rejected", {})
-    print(f"recording {r.recording}")
+    exists = r.recording.is_file()
+    print(f"recording {r.recording if exists else 'none (no file was written)'}")
     print(f"result    {verdict}")
     print(
         f"ticks     {s.get('ticks', r.ticks)} ({sim:.2f} s simulated) in {r.wall_s:.2f} s wall, "
@@ -143,3 +171,5 @@ def print_report(r: LaunchResult) -> None:
         "rejected  "
         + (", ".join(f"{k} {v}" for k, v in rejected.items()) if rejected else "none counted")
     )
+    if exists:
+        print(f"view      gss view {r.recording}")

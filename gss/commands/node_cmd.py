@@ -16,7 +16,7 @@ import sys
 import time
 from pathlib import Path
 
-from gss.nodes import EXIT_STOPPED, LAUNCHER, NODE_NAMES, Node, Peers, make_node
+from gss.nodes import EXIT_STOPPED, LAUNCHER, NODE_NAMES, Node, Peers, make_node, reason_file
 from gss.parent_death import die_with_parent
 from gss.run_config import RunConfig, load_config
 
@@ -52,6 +52,7 @@ def _run(args: argparse.Namespace) -> int:
         )
     except SerialPlantError as err:  # no robot on the port: say so, no traceback
         print(f"gss node {args.name}: {err}", file=sys.stderr)
+        _leave_reason(cfg, args.name, str(err))
         code = 1
     # Everything is written and the session is closed; skip the interpreter's teardown of
     # pybullet and pinocchio (0.2-0.3 s), so a node is gone as soon as its work is done.
@@ -101,7 +102,17 @@ def serve(
             node.close()
             peers.undeclare()
     _report(node, time.monotonic() - t0)
+    _leave_reason(cfg, name, node.reason)
     return node.exit_code
+
+
+def _leave_reason(cfg: RunConfig, name: str, reason: str) -> None:
+    """The node's own account of its end, for the launcher's result line (best effort)."""
+    if cfg.run.out and reason:
+        try:
+            reason_file(cfg.run.out, name).write_text(reason)
+        except OSError:
+            pass
 
 
 def _started(node: Node, peers: Peers) -> bool:

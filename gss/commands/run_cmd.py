@@ -9,6 +9,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from gss.episode import EpisodeSpec, run_episode
+from gss.recording.layout import episode_file, refuse_overwrite
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -22,6 +23,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-noise", action="store_true", help="switch sensor noise off")
     p.add_argument(
         "--out", type=Path, default=None, help="output folder (default recordings/run-…)"
+    )
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the episode's recording if the output folder already has one",
     )
     p.set_defaults(func=_run)
 
@@ -38,9 +44,10 @@ def _run(args: argparse.Namespace) -> int:
     )
     spec.validate()
     out = args.out or Path("recordings") / time.strftime("run-%Y%m%d-%H%M%S")
+    refuse_overwrite(episode_file(out, spec.seed), args.overwrite)  # before the episode, not after
     with tqdm(total=round(spec.duration / 0.005), unit="tick", desc="episode", leave=False) as bar:
         result = run_episode(spec, on_tick=lambda k, n: bar.update(1))
-    path = result.save(out)
+    path = result.save(out, overwrite=args.overwrite)
     s = result.summary()
     verdict = (
         "stood" if s["success"] else f"FELL at {s['failure_time']:.3f} s ({s['failure_reason']})"

@@ -112,6 +112,20 @@ def parse_controller(name: str) -> tuple[str, int]:
     return m.group(1), int(m.group(2))
 
 
+def check_controller_ready(name: str) -> None:
+    """Parse every option and read any model file the controller names, so a bad name fails at
+    once (ValueError, FileNotFoundError) rather than inside an episode or a node process."""
+    family, _ = parse_controller(name)
+    if family == SWITCH:
+        from gss.control.switching import parse_switch
+
+        parse_switch(name)
+    elif family == LEARNED:
+        from gss.learning.stabilizer import check_learned
+
+        check_learned(name)
+
+
 def applies(controller: str, motion: str) -> bool:
     """Whether a controller applies to a motion (foot families need a swing foot)."""
     family, _ = parse_controller(controller)

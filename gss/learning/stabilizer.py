@@ -251,10 +251,8 @@ def parse_learned(name: str) -> tuple[str | None, dict]:
     options: dict = {}
     for item in filter(None, query.split("&")):
         key, _, value = item.partition("=")
-        if key == "omega":
-            options[key] = float(value)
-        elif key in ("margin", "dwell", "floor"):
-            options[key] = float(value)
+        if key in ("omega", "margin", "dwell", "floor"):
+            options[key] = _number(key, value, name)
         elif key in ("selection", "mapping"):
             options[key] = value
         elif key == "support":
@@ -267,3 +265,28 @@ def parse_learned(name: str) -> tuple[str | None, dict]:
                 "(selection, mapping, omega, margin, dwell, support, floor)"
             )
     return path or None, options
+
+
+def _number(key: str, value: str, name: str) -> float:
+    """A numeric option; the error names the option, not just the text float() saw."""
+    try:
+        number = float(value)
+    except ValueError:
+        raise ValueError(f"{key} must be a number, got {value!r} in {name!r}") from None
+    if not np.isfinite(number):
+        raise ValueError(f"{key} must be a finite number, got {value!r} in {name!r}")
+    return number
+
+
+def check_learned(name: str) -> None:
+    """Parse the options and read the model file now, so a typo in either fails before any
+    episode runs instead of showing up as a stabilizer that always falls."""
+    path, options = parse_learned(name)
+    if options.get("mapping", MAPPINGS[0]) not in MAPPINGS:
+        raise ValueError(f"mapping must be one of {MAPPINGS}, got {options['mapping']!r}")
+    if options.get("selection", SELECTIONS[0]) not in SELECTIONS:
+        raise ValueError(f"selection must be one of {SELECTIONS}, got {options['selection']!r}")
+    if not 0.0 <= options.get("floor", 0.0) < 1.0:
+        raise ValueError(f"floor is a fraction in [0, 1) (0: off); got {options['floor']}")
+    if path is not None:
+        GssModel.load(path)

@@ -17,6 +17,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 from gss.run_config import RunConfig
 from gss.schema import STATUS
@@ -41,6 +42,12 @@ EXIT_STOPPED = 4  # stopped from outside: a signal, the launcher or the parent w
 
 def status_key(node: str) -> str:
     return f"sim/status/{node}"
+
+
+def reason_file(out: str | Path, node: str) -> Path:
+    """Where a node process leaves the line saying why it ended, so the launcher can name the
+    real cause instead of guessing it from which peer vanished."""
+    return Path(out) / "logs" / f"{node}.reason"
 
 
 class Peers:

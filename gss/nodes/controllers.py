@@ -106,7 +106,7 @@ class FixedPosture:
 
 
 def controller_names() -> list[str]:
-    return [*CONTROLLER_NAMES, "track1", "track2", "track3", "fixed"]
+    return [*CONTROLLER_NAMES, "track1", "track2", "track3", "fixed", "switch", "gss", "gss:MODEL"]
 
 
 def check_controller(name: str) -> None:

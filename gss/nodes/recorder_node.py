@@ -36,6 +36,7 @@ from gss.nodes import (
     Node,
     Peers,
 )
+from gss.recording.layout import episode_file, refuse_overwrite
 from gss.recording.streams import Stream
 from gss.run_config import RunConfig, episode_ticks
 from gss.schema import (
@@ -164,11 +165,11 @@ def load_recording(path: str | Path) -> dict[str, Stream]:
 
 
 def episode_name(cfg: RunConfig) -> str:
-    return f"episode_{cfg.episode.seed:06d}"
+    return recording_path(cfg).stem
 
 
 def recording_path(cfg: RunConfig) -> Path:
-    return Path(cfg.run.out or "recordings/unnamed") / f"{episode_name(cfg)}.rrd"
+    return episode_file(cfg.run.out or "recordings/unnamed", cfg.episode.seed)
 
 
 def default_writer(path: Path, cfg: RunConfig) -> EpisodeWriter:
@@ -186,6 +187,8 @@ class RecorderNode(Node):
     def __init__(self, bus: Bus, cfg: RunConfig, writer: EpisodeWriter | None = None) -> None:
         super().__init__(bus, cfg)
         self.path = recording_path(cfg)
+        if writer is None:
+            refuse_overwrite(self.path, cfg.run.overwrite)
         self.writer = writer or default_writer(self.path, cfg)
         self.n = episode_ticks(cfg.episode.duration, CONTROL_DT)
         self.counts: Counter[str] = Counter()
@@ -251,7 +254,8 @@ class RecorderNode(Node):
 
     def close(self) -> None:
         self.stop("closed")
-        self._thread.join(timeout=5.0)
+        if self._thread.ident is not None:  # close() also runs when start() never did
+            self._thread.join(timeout=5.0)
         super().close()
 
     # -- the writer thread ------------------------------------------------------------------

@@ -9,6 +9,8 @@ run_episode signals the schema lacks go under ``episode/<name>``; what only the 
 
 from __future__ import annotations
 
+from pathlib import Path
+
 APP_ID = "gss"
 TICK = "tick"  # sequence timeline: the control tick
 SIM_TIME = "sim_time"  # duration timeline (ns) for humans; exact times are the header component
@@ -45,3 +47,17 @@ BLOCK_S = 1.0  # s of messages per send_columns block
 
 def field_entity(key: str, field: str) -> str:
     return f"{key}/{field}"
+
+
+def episode_file(out_dir: str | Path, seed: int) -> Path:
+    """``<out>/episode_<seed>.rrd``: the one name every writer of an episode uses."""
+    return Path(out_dir) / f"episode_{int(seed):06d}.rrd"
+
+
+def refuse_overwrite(path: Path, overwrite: bool) -> None:
+    """Stop before a run replaces an earlier recording unless the user asked for it: a rerun of
+    the same seed (maybe of another controller) would otherwise lose that file without a word."""
+    if path.exists() and not overwrite:
+        raise ValueError(
+            f"{path} already exists; pass --overwrite to replace it or choose another --out"
+        )
