@@ -15,10 +15,13 @@ from functools import partial
 
 import numpy as np
 import pinocchio as pin
-import pybullet as pb
-from pybullet_utils.bullet_client import BulletClient
 
 from platform_sim.motion import euler_rates_to_angular_velocity, euler_to_quaternion
+from robot_io.quiet import quiet_c_output
+
+with quiet_c_output():  # the build stamp pybullet prints on import
+    import pybullet as pb
+    from pybullet_utils.bullet_client import BulletClient
 from robot_io.contact import (
     SupportZone,
     cross3,
@@ -187,7 +190,8 @@ class PybulletPlant:
         self.nominal_posture = standing_posture(self.kin)
         n = self.config.substeps
         self._w_pose, self._w_dpose = _quintic_weights(n)
-        self._client = BulletClient(connection_mode=pb.DIRECT)
+        with quiet_c_output():  # its "argv[0]=" on connect
+            self._client = BulletClient(connection_mode=pb.DIRECT)
         self._build_world()
         self.tick = 0
         self.truth: GroundTruth | None = None

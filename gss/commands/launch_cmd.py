@@ -127,11 +127,15 @@ def _run(args: argparse.Namespace) -> int:
         bar.total = n
         bar.update(tick - bar.n)
 
+    told: list[str] = []
+
     def notice(text: str) -> None:
-        """What the launcher waits for while no tick has run; "" once the episode runs."""
+        """What the launcher waits for while no tick has run ("" once the episode runs); the
+        bar shows each change, a log without the bar gets the first one only."""
         if bar is not None:
             bar.set_description(f"{label}: {text}" if text else label)
-        elif text:
+        elif text and not told:
+            told.append(text)
             print(f"gss launch: {text}", file=sys.stderr)
 
     try:
