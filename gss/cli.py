@@ -64,10 +64,19 @@ def main(argv: list[str] | None = None) -> int:
         format="%(levelname)s %(name)s: %(message)s",
     )
     try:
+        check_seed(args)
         return int(args.func(args) or 0)
     except (ValueError, FileNotFoundError) as exc:
         print(f"gss {args.command}: error: {exc}", file=sys.stderr)
         return 2
+
+
+def check_seed(args: argparse.Namespace) -> None:
+    """Every seed feeds numpy's SeedSequence, whose own error for a negative one names no
+    option; one check here covers each command's --seed."""
+    seed = getattr(args, "seed", None)
+    if isinstance(seed, int) and seed < 0:
+        raise ValueError(f"--seed must be a non-negative integer, got {seed}")
 
 
 if __name__ == "__main__":

@@ -17,7 +17,13 @@ from pathlib import Path
 
 from scipy.stats import binomtest
 
-from gss.control.controllers import CONTROLLER_NAMES, MOTIONS, applies, parse_controller
+from gss.control.controllers import (
+    CONTROLLER_NAMES,
+    MOTIONS,
+    applies,
+    check_controller_ready,
+    parse_controller,
+)
 from gss.episode import EpisodeSpec, run_episode
 from gss.runner import Task, run_tasks
 from gss.traces import episode_trace, save_trace, windows
@@ -46,7 +52,7 @@ def expand(value: str, allowed: Iterable[str], what: str) -> list[str]:
         raise ValueError(f"no {what} given")
     for name in names:
         if what == "controller":
-            parse_controller(name)
+            check_controller_ready(name)  # a missing model fails here, not in every episode
         elif what == "preset":
             get_preset(name)
         elif name not in allowed:

@@ -137,7 +137,7 @@ def load_config(path: str | Path | None = None) -> RunConfig:
         cfg.validate()
         return cfg
     path = Path(path)
-    text = path.read_text()  # FileNotFoundError is the CLI's clean "no such file"
+    text = _read_text(path)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
@@ -146,6 +146,20 @@ def load_config(path: str | Path | None = None) -> RunConfig:
         return config_from_dict(data)
     except ValueError as err:
         raise ValueError(f"{path}: {err}") from None
+
+
+def _read_text(path: Path) -> str:
+    """The file's text; a folder, unreadable bytes or permissions give an error naming it."""
+    if path.is_dir():
+        raise ValueError(f"{path} is a folder; --config takes a TOML file")
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise  # the CLI's clean "No such file"
+    except UnicodeDecodeError as err:
+        raise ValueError(f"{path}: not UTF-8 text (byte {err.start}); TOML is UTF-8") from None
+    except OSError as err:
+        raise ValueError(f"{path}: cannot read the config file ({err.strerror})") from None
 
 
 def config_from_dict(data: dict[str, Any]) -> RunConfig:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from gss.control.controllers import check_controller_ready
 from gss.episode import EpisodeSpec, run_episode
 from gss.recording.layout import episode_file, refuse_overwrite
 
@@ -43,6 +44,7 @@ def _run(args: argparse.Namespace) -> int:
         motion=args.motion,
     )
     spec.validate()
+    check_controller_ready(spec.controller)  # a bad model file or option: before the bar
     out = args.out or Path("recordings") / time.strftime("run-%Y%m%d-%H%M%S")
     refuse_overwrite(episode_file(out, spec.seed), args.overwrite)  # before the episode, not after
     with tqdm(total=round(spec.duration / 0.005), unit="tick", desc="episode", leave=False) as bar:
