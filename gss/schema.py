@@ -39,7 +39,8 @@ class SchemaError(ValueError):
     """A payload or value that does not fit the schema; ``reason`` is a short stable code.
 
     Reasons: ``too_short``, ``bad_magic``, ``bad_version``, ``unknown_type``, ``bad_length``,
-    ``wrong_type``, ``bad_header``, ``non_finite``, ``bad_values``.
+    ``wrong_type``, ``bad_header``, ``non_finite``, ``bad_values``, ``tick_out_of_window``
+    (well-formed, but its tick is far from the one the receiver expects: ``check_tick``).
     """
 
     def __init__(self, reason: str, detail: str) -> None:
@@ -373,3 +374,14 @@ def decode(
         bad = _non_finite_fields(spec, data)
         raise SchemaError("non_finite", f"{spec.key}: non-finite values in {bad}")
     return Message(spec, tick, sim_time, data)
+
+
+def check_tick(msg: Message, window: tuple[int, int]) -> None:
+    """SchemaError unless ``low <= msg.tick <= high``: a well-formed message from far in the
+    future (or the past) would otherwise move a node's notion of "the current tick" and stall
+    the lock-step, or hide the real messages that follow it as stale repeats."""
+    low, high = window
+    if not low <= msg.tick <= high:
+        raise SchemaError(
+            "tick_out_of_window", f"{msg.spec.key}: tick {msg.tick} outside {low}..{high}"
+        )

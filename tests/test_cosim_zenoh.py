@@ -266,6 +266,37 @@ def test_malformed_messages_on_every_topic_are_rejected_and_counted(launcher, tm
     assert np.array_equal(rec[COMMAND.key].ticks, np.arange(801))
 
 
+def test_well_formed_messages_far_from_the_expected_tick_are_rejected_and_counted(
+    launcher, tmp_path
+):
+    """Ticks 10^12 on every lock-step key, from before tick 0 to the end: without a window the
+    platform node takes sensors(10^12) as its newest tick and the lock-step stalls."""
+    (hub_port,) = free_ports(1)
+    config = tmp_path / "run.toml"
+    config.write_text(f"[episode]\nduration = 1.0\nseed = 4\n\n[zenoh]\nhub_port = {hub_port}\n")
+    run = launcher("--config", str(config))
+    far = 10**12
+    forged = [encode(s, far, far * 0.005, s.zeros()) for s in (SENSORS, COMMAND, PLATFORM, TRUTH)]
+    keys = (SENSORS.key, COMMAND.key, PLATFORM.key, TRUTH.key)
+    t0 = time.monotonic()
+    with ZenohBus(connect=[loopback_endpoint(hub_port)]) as peer:
+        while run.proc.poll() is None and time.monotonic() - t0 < START_TIMEOUT:
+            for key, payload in zip(keys, forged, strict=True):
+                peer.publish(key, payload)
+            time.sleep(0.005)
+    assert run.wait() == 0, run.stderr
+    summary = run.summary()
+    print(f"rejected {summary['rejected']} by reason {summary['rejected_by_reason']}")
+    assert summary["success"] is True and summary["ticks"] == 200
+    for node in NODE_NAMES:
+        assert summary["rejected"][node] > 0, node
+    assert summary["rejected_by_reason"].get("tick_out_of_window", 0) > 0
+    rec = run.recording()
+    for key in keys:  # every real message and nothing else (the platform answers sensors(200))
+        last = 201 if key == PLATFORM.key else 200
+        assert np.array_equal(rec[key].ticks, np.arange(last + 1)), key
+
+
 def test_realtime_run_reports_late_commands(launcher):
     run = launcher("--mode", "realtime", "--duration", "10")
     t0 = time.monotonic()

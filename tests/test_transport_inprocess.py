@@ -221,3 +221,24 @@ def test_non_finite_command_is_never_published():
     with pytest.raises(schema.SchemaError):
         bus.publish_msg(COMMAND, 0, 0.0, bad)
     assert got == []
+
+
+def test_a_well_formed_message_outside_the_tick_window_is_rejected_and_counted():
+    bus = InProcessBus()
+    got = []
+    sub = TypedSubscriber(bus, SENSORS.key, got.append, window=lambda: (5, 7))
+    for tick in (4, 5, 7, 8, 10**12):
+        bus.publish_msg(SENSORS, tick, tick * 0.005, SENSORS.zeros())
+    assert [m.tick for m in got] == [5, 7]
+    assert sub.rejected == 3 and sub.rejected_by_reason == {"tick_out_of_window": 3}
+
+
+def test_the_nodes_tick_window_is_tight_in_lock_step_and_ends_with_the_episode():
+    from gss.nodes import LOCKSTEP_AHEAD, TICK_BEHIND, Node
+    from gss.run_config import RunConfig
+
+    lockstep = Node(InProcessBus(), RunConfig())
+    assert lockstep.tick_window(0) == (0, LOCKSTEP_AHEAD)
+    assert lockstep.tick_window(1000) == (1000 - TICK_BEHIND, 1000 + LOCKSTEP_AHEAD)
+    realtime = Node(InProcessBus(), RunConfig().with_values(run__mode="realtime"))
+    assert realtime.tick_window(10) == (0, 2001)  # 10 s: ticks 0..2000 plus the last reply

@@ -19,7 +19,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from gss.run_config import RunConfig
+from gss.run_config import RunConfig, episode_ticks
 from gss.schema import STATUS
 from gss.transport.bus import Bus, Handle, TypedSubscriber
 
@@ -33,6 +33,9 @@ FINAL_KEY = "sim/status/final"
 CONTROL_DT = 0.005
 """One tick, s (DESIGN section 18; the plant's PlantConfig.control_dt, checked by the plant
 node): every node stamps tick k with sim_time k * CONTROL_DT, as the plant does."""
+
+TICK_BEHIND = 400  # ticks (2 s) a message may trail the expected tick (late or repeated)
+LOCKSTEP_AHEAD = 2  # ticks a lock-step message may lead it: the reply to tick k is k or k + 1
 
 EXIT_OK = 0
 EXIT_FAILED = 1  # the node itself failed (e.g. the recorder could not write its file)
@@ -104,6 +107,7 @@ class Node:
         self._stop_reason: str | None = None
         self._handles: list[Handle] = []
         self._subs: list[TypedSubscriber] = []
+        self._rejected_closed = 0  # rejects of the subscriptions close() let go
         self._next_status = 0.0
         self.status_key = status_key(self.name)
 
@@ -136,6 +140,7 @@ class Node:
         self.done.set()
 
     def close(self) -> None:
+        self._rejected_closed += sum(s.rejected for s in self._subs)  # the exit line reports it
         for sub in self._subs:
             sub.undeclare()
         for handle in reversed(self._handles):
@@ -144,14 +149,31 @@ class Node:
         self._handles.clear()
 
     # -- status -------------------------------------------------------------------------------
-    def subscribe(self, key: str, callback: Callable | None = None) -> TypedSubscriber:
-        sub = TypedSubscriber(self.bus, key, callback, name=self.name)
+    def subscribe(
+        self,
+        key: str,
+        callback: Callable | None = None,
+        expect: Callable[[], int] | None = None,
+    ) -> TypedSubscriber:
+        """A typed subscription; with ``expect`` (the tick this node waits for now) messages
+        outside ``tick_window`` of it are rejected and counted, not acted on."""
+        window = None if expect is None else (lambda: self.tick_window(expect()))
+        sub = TypedSubscriber(self.bus, key, callback, name=self.name, window=window)
         self._subs.append(sub)
         return sub
 
+    def tick_window(self, expected: int) -> tuple[int, int]:
+        """The ticks a message may carry when ``expected`` is due. Lock-step replies are never
+        more than a tick ahead; in real time a node that fell behind skips ahead, but never
+        past the episode's last tick."""
+        ahead = LOCKSTEP_AHEAD
+        if self.cfg.run.mode == "realtime":
+            ahead = episode_ticks(self.cfg.episode.duration, CONTROL_DT) + 1 - expected
+        return max(0, expected - TICK_BEHIND), expected + max(ahead, LOCKSTEP_AHEAD)
+
     @property
     def rejected(self) -> int:
-        return sum(s.rejected for s in self._subs)
+        return sum(s.rejected for s in self._subs) + self._rejected_closed
 
     def status_values(self) -> dict[str, float]:
         return {

@@ -95,8 +95,8 @@ class PlantNode(Node):
 
     # -- start-up ---------------------------------------------------------------------------
     def start(self) -> None:
-        self.subscribe(COMMAND.key, self._inbox.put)
-        self.subscribe(PLATFORM.key, self._inbox.put)
+        self.subscribe(COMMAND.key, self._inbox.put, expect=lambda: self.tick)
+        self.subscribe(PLATFORM.key, self._inbox.put, expect=lambda: self.tick + 1)
         self.subscribe(status_key("recorder"), self._on_recorder_status)
         self.peers = Peers(self.bus, lambda name: self._inbox.put(_Event("lost", name)))
         self._handles.append(self.peers)

@@ -50,7 +50,7 @@ class PlatformNode(Node):
         self._next_repeat = 0.0
 
     def start(self) -> None:
-        self.subscribe(SENSORS.key, self._on_sensors)
+        self.subscribe(SENSORS.key, self._on_sensors, expect=lambda: self._last + 1)
         self.subscribe(FINAL_KEY, self._on_final)
         super().start()
         self._publish_state(0)

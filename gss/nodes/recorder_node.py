@@ -47,6 +47,7 @@ from gss.schema import (
     STATUS,
     TRUTH,
     SchemaError,
+    check_tick,
     decode,
     spec_for_key,
 )
@@ -295,6 +296,8 @@ class RecorderNode(Node):
     def _handle(self, key: str, payload: bytes) -> None:
         try:
             msg = decode(payload, spec_for_key(key) or key)
+            if key in LOCKSTEP_KEYS:
+                check_tick(msg, self.tick_window(self._last_tick.get(key, -1) + 1))
         except SchemaError as err:
             self.rejects[err.reason] += 1
             if self.rejects[err.reason] == 1:

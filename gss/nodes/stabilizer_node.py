@@ -46,8 +46,8 @@ class StabilizerNode(Node):
         self._vel = COMMAND.slices["joint_vel"]
 
     def start(self) -> None:
-        self.subscribe(SENSORS.key, self._on_sensors)
-        self.subscribe(PLATFORM.key, self._on_platform)
+        self.subscribe(SENSORS.key, self._on_sensors, expect=lambda: self._last + 1)
+        self.subscribe(PLATFORM.key, self._on_platform, expect=lambda: self._last + 1)
         self.subscribe(FINAL_KEY, self._on_final)
         super().start()
 

@@ -19,7 +19,7 @@ from typing import Protocol
 
 import numpy as np
 
-from gss.schema import Message, MessageSpec, SchemaError, decode, encode, spec_for_key
+from gss.schema import Message, MessageSpec, SchemaError, check_tick, decode, encode, spec_for_key
 
 log = logging.getLogger(__name__)
 
@@ -158,7 +158,8 @@ class TypedSubscriber:
     With ``callback`` each valid ``Message`` is handed over as it arrives; without, messages
     queue up for ``get(timeout)``. ``latest`` is always the last valid message (for free-running
     nodes that want the newest command). A payload is checked against the type its key carries,
-    so a wildcard subscription still catches a message sent on the wrong key.
+    so a wildcard subscription still catches a message sent on the wrong key; with ``window``
+    (a callable giving the acceptable tick range now) a tick outside it is a reject too.
     """
 
     def __init__(
@@ -169,6 +170,7 @@ class TypedSubscriber:
         *,
         log_interval_s: float = 5.0,
         name: str | None = None,
+        window: Callable[[], tuple[int, int]] | None = None,
     ) -> None:
         self.key = key.key if isinstance(key, MessageSpec) else key
         self.name = name or self.key
@@ -177,6 +179,7 @@ class TypedSubscriber:
         self.rejected_by_reason: Counter[str] = Counter()
         self.latest: Message | None = None
         self._callback = callback
+        self._window = window
         self._blocking = bus.threaded
         self._queue: queue.SimpleQueue[Message] | None = None if callback else queue.SimpleQueue()
         self._log_interval = log_interval_s
@@ -188,6 +191,8 @@ class TypedSubscriber:
     def _on_sample(self, key: str, payload: bytes) -> None:
         try:
             msg = decode(payload, spec_for_key(key) or key)
+            if self._window is not None:
+                check_tick(msg, self._window())
         except SchemaError as err:
             self._reject(key, err)
             return
