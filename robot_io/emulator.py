@@ -19,6 +19,7 @@ import select
 import threading
 import time
 import tty
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -104,6 +105,15 @@ class PtyPort:
             self.counters["unexpected"] += 1
             return False
         return self.seq.accept(frame.seq)
+
+    def wait_for_host(self) -> None:
+        """After a host left: hold the slave open again, so the same path serves the next host
+        (reads block instead of failing) and only its HELLO opens a new session."""
+        if self._slave is None:
+            self._slave = os.open(self.path, os.O_RDWR | os.O_NOCTTY)
+            tty.setraw(self._slave)
+        self.session = False
+        self.parser = sp.StreamParser(self.counters)
 
     def send(self, mtype: MsgType, payload: bytes) -> None:
         data = memoryview(sp.encode_frame(mtype, self._out, payload))
@@ -197,8 +207,12 @@ class Emulator:
     def tick(self) -> int:
         return self.plant.tick if self._ready else 0
 
-    def serve(self) -> str:
-        """Serve until stop() or a host disconnect; returns the reason. Closes the ptys."""
+    def serve(self, on_host_gone: Callable[[str], None] | None = None) -> str:
+        """Serve until stop() or a host disconnect; returns the reason. Closes the ptys.
+
+        With ``on_host_gone`` a disconnect is only reported (the port's path) and the port waits
+        for the next host: a long-running emulator outlives the runs that use it.
+        """
         fds = [self._wake_r] + [p.master for p in self._ports]
         try:
             while not self._stop.is_set():
@@ -211,8 +225,7 @@ class Emulator:
                     os.read(self._wake_r, 64)
                 for port in self._ports:
                     if port.master in ready:
-                        for frame in port.read_frames():
-                            self._dispatch(port, frame)
+                        self._serve_port(port, on_host_gone)
             self.stop_reason = "stopped"
         except HostGone as exc:
             self.stop_reason = f"host disconnected from {exc.path}"
@@ -220,6 +233,19 @@ class Emulator:
         finally:
             self._close_ports()
         return self.stop_reason
+
+    def _serve_port(self, port: PtyPort, on_host_gone: Callable[[str], None] | None) -> None:
+        """Handle what one port has ready; a host that left ends serve() unless it is only to
+        be reported."""
+        try:
+            for frame in port.read_frames():
+                self._dispatch(port, frame)
+        except HostGone as exc:
+            if on_host_gone is None:
+                raise
+            port.wait_for_host()
+            log.info("emulator: host disconnected from %s; waiting for the next", exc.path)
+            on_host_gone(exc.path)
 
     def start(self) -> Emulator:
         """Serve in a background thread."""

@@ -536,7 +536,7 @@ def test_make_plant_switches_between_simulation_and_serial(emulator):
             make_plant(bad)
 
 
-def test_gss_emulate_serves_until_the_host_disconnects():
+def test_gss_emulate_keeps_serving_after_a_host_disconnects():
     proc = subprocess.Popen(
         [sys.executable, "-m", "gss.cli", "emulate", "--no-noise", "--preset", "platform-2dof"],
         stdout=subprocess.PIPE,
@@ -553,15 +553,22 @@ def test_gss_emulate_serves_until_the_host_disconnects():
             if line.startswith("robot port"):
                 port = line.split()[2]
         assert port is not None, proc.stderr.read()
-        with SerialPlant(port) as plant:
-            plant.reset(3)
-            z = np.zeros(6)
-            for _ in range(50):
-                reading = plant.step(plant.nominal_posture, None, z, z, z)
-            assert reading.tick == 50 and not plant.failed
+        z = np.zeros(6)
+        for host in range(2):  # the second host finds the same port served
+            with SerialPlant(port) as plant:
+                plant.reset(3)
+                for _ in range(50):
+                    reading = plant.step(plant.nominal_posture, None, z, z, z)
+                assert reading.tick == 50 and not plant.failed, host
+            line = proc.stdout.readline()
+            while line and not line.startswith("host disconnected"):
+                line = proc.stdout.readline()
+            assert line.startswith(f"host disconnected from {port}"), "output ended"
+            assert proc.poll() is None, "the emulator quit after a host left"
+        os.kill(proc.pid, signal.SIGTERM)
         out, err = proc.communicate(timeout=10)
         assert proc.returncode == 0, err
-        assert f"emulator host disconnected from {port}" in out
+        assert "emulator stopped" in out
     finally:
         if proc.poll() is None:
             os.kill(proc.pid, signal.SIGKILL)

@@ -1,7 +1,8 @@
 """`gss emulate`: the robot's serial protocol on a pseudo-terminal, backed by the pybullet plant.
 
 Why: run the whole hardware path (`--plant serial:PORT`) without the robot. It prints the device
-path(s) to give the host, then serves until Ctrl-C (or SIGTERM) or the host disconnects.
+path(s) to give the host, then serves until Ctrl-C (or SIGTERM): a host that disconnects is
+reported and the same path serves the next one.
 """
 
 from __future__ import annotations
@@ -58,6 +59,10 @@ def _raise_interrupt(signum, frame) -> None:
     raise KeyboardInterrupt
 
 
+def _report_host_gone(path: str) -> None:
+    print(f"host disconnected from {path}; serving the next host", flush=True)
+
+
 def _run(args: argparse.Namespace) -> int:
     from gss.episode import episode_rngs
     from robot_io.emulator import Emulator, EmulatorConfig
@@ -88,7 +93,7 @@ def _run(args: argparse.Namespace) -> int:
         print(f"host           --plant '{spec}'")
         print("serving; Ctrl-C to stop", flush=True)
         try:
-            reason = emu.serve()
+            reason = emu.serve(on_host_gone=_report_host_gone)
         except KeyboardInterrupt:
             reason = "stopped"
         print(f"emulator {reason}", flush=True)
