@@ -29,6 +29,15 @@ def _run(args: argparse.Namespace) -> int:
     if args.dry_run:
         print(" ".join(argv))
         return 0
+    problem = viewer.no_display()
+    if problem:
+        raise ValueError(f"{problem}; {viewer.alternatives(args.recordings)}")
     proc = viewer.spawn(argv)
+    code = viewer.exited_early(proc)
+    if code is not None:
+        raise ValueError(
+            f"the rerun viewer exited at once (exit code {code}); "
+            f"{viewer.alternatives(args.recordings)}"
+        )
     print(f"viewer    pid {proc.pid}: {' '.join(argv)}")
     return 0

@@ -100,6 +100,34 @@ def wait_reachable(url: str, timeout: float = 10.0) -> bool:
 
 
 Popen = Callable[..., subprocess.Popen]
+EARLY_EXIT_S = 1.5  # s a just-started viewer has to fail (no GPU, no window system) before we go
+
+
+def no_display() -> str | None:
+    """Why the native viewer cannot open a window here (Linux without X11 or Wayland), if so."""
+    if not sys.platform.startswith("linux"):
+        return None
+    if any(os.environ.get(v) for v in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET")):
+        return None
+    return "no display for the rerun viewer (DISPLAY and WAYLAND_DISPLAY are unset)"
+
+
+def alternatives(paths: Sequence[Path]) -> str:
+    """What to do instead of the native viewer: the browser viewer, or just the command."""
+    files = " ".join(map(str, paths))
+    return (
+        f"try `{' '.join(rerun_command())} --web-viewer {files}` and open the URL it prints, "
+        "or `gss view --dry-run` for the command to run where there is a display"
+    )
+
+
+def exited_early(proc: subprocess.Popen, wait_s: float = EARLY_EXIT_S) -> int | None:
+    """The viewer's exit code if it quit (failed) within ``wait_s``; None while it runs."""
+    try:
+        code = proc.wait(timeout=wait_s)
+    except subprocess.TimeoutExpired:
+        return None
+    return code if code != 0 else None
 
 
 def spawn(argv: list[str], popen: Popen = subprocess.Popen) -> subprocess.Popen:
