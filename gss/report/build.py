@@ -282,13 +282,22 @@ def _header(run: RunDir, out: Path) -> str:
         for part in ("simulation", "experiment"):
             if isinstance(v.get(part), dict):
                 lines.append(f"- **{part}**: `{json.dumps(v[part], sort_keys=True)}`")
-        lines.append(f"- **model**: `{v.get('model')}`")
+        lines.append(f"- **model**: {_model_name(v.get('model'))}")
     lines += [
         "",
         f"Paths below are relative to this report's directory (`cd {out}` to run the commands).",
         "",
     ]
     return "\n".join(lines)
+
+
+def _model_name(model: str | None) -> str:
+    """verify.json's model, or what None stands for: the model embedded in the package."""
+    if model:
+        return f"`{model}`"
+    from gss.learning.model import default_model_path
+
+    return f"the embedded model (`{default_model_path()}`)"
 
 
 def _contents(run: RunDir) -> str:

@@ -150,6 +150,7 @@ def load_run(
     root = Path(root)
     if not root.is_dir():
         raise FileNotFoundError(f"no run directory {root}")
+    _check_is_verify_run(root)
     problems: list[str] = []
     verify = _read_json(root / "verify.json", root, problems, "the run's parameters are unknown")
     run = RunDir(root, verify, {}, problems)
@@ -158,6 +159,7 @@ def load_run(
         part = Part(name, root / name)
         run.parts[name] = part
         if not part.present:
+            problems.append(f"{name}/ is missing: the report has no {name} tables or figures")
             continue
         part.summary = _read_summary(part.root / "summary.json", run)
         part.episodes = _read_csv(part.root / "episodes.csv", run, ("controller", "seed"))
@@ -167,6 +169,20 @@ def load_run(
         part.refs = _index_traces(part, run, listed, progress)
         _check_inventory(part, run)
     return run
+
+
+def _check_is_verify_run(root: Path) -> None:
+    """A folder with neither part nor verify.json would give a report of empty sections whose
+    problem list says "None": refuse it, and say what it looks like instead."""
+    if (root / "verify.json").exists() or any((root / name).is_dir() for name in PARTS):
+        return
+    what = "an empty folder" if not any(root.iterdir()) else "not a `gss verify` run"
+    if (root / "summary.json").exists() and (root / "episodes.csv").exists():
+        what = "a `gss evaluate` output"
+    raise ValueError(
+        f"{root} is {what}: no verify.json, simulation/ or experiment/ "
+        "(gss report reads the folder `gss verify --out` wrote)"
+    )
 
 
 def _read_json(path: Path, root: Path, problems: list[str], consequence: str) -> dict | None:
