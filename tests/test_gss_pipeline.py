@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -156,7 +157,14 @@ def test_train_cli_and_gss_controller_name(data_dir, tmp_path, capsys):
     )
     text = capsys.readouterr().out
     assert "transitions from 6 episodes" in text and "wrote" in text
-    meta = GssModel.load(out).meta
+    trained = GssModel.load(out)
+    # The Table 7 rows count actions, the convergence line value functions: both say so.
+    rows = re.search(r"^(\d+) actions with value functions", text, re.M)
+    fns = re.search(r"^(\d+) value functions .* over the (\d+) actions above\), (\d+) ", text, re.M)
+    assert rows and fns, text
+    assert int(rows.group(1)) == int(fns.group(2)) == len(set(trained.pairs[:, 0].tolist()))
+    assert int(fns.group(1)) == len(trained.pairs) and int(fns.group(3)) <= len(trained.pairs)
+    meta = trained.meta
     assert meta["episodes"] == 6 and json.dumps(meta)
     assert meta["config"]["map_features"] == 2 and meta["config"]["tracking_weight"] == 0.5
     assert all(len(f) == 2 for m in meta["mapping_features"].values() for f in m.values())

@@ -93,9 +93,10 @@ def _run(args: argparse.Namespace) -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     model.save(args.out)
     print(table7(model))
+    actions = len({int(j) for j in model.pairs[:, 0]})
     print(
-        f"trained in {t2 - t1:.1f} s, peak memory {peak / 2**20:.0f} MiB "
-        f"({model.meta['converged']}/{len(model.pairs)} value functions converged); "
-        f"wrote {args.out}"
+        f"{len(model.pairs)} value functions (one per action and formula level, over the "
+        f"{actions} actions above), {model.meta['converged']} of them converged"
     )
+    print(f"trained in {t2 - t1:.1f} s, peak memory {peak / 2**20:.0f} MiB; wrote {args.out}")
     return 0

@@ -114,8 +114,10 @@ def report(
     selected: Mapping[str, Sequence[int]],
     names: Sequence[str],
     n_bases: Mapping[str, Sequence[int]] | None = None,
+    rows: str = "functions",
 ) -> str:
-    """Table 7-style text: per function the chosen variables (and basis counts per level)."""
+    """Table 7-style text: per function the chosen variables (and basis counts per level);
+    ``rows`` says what a row counts in the closing line, so its total is not misread."""
     width = max([len("function")] + [len(f) for f in selected])
     lines = [f"{'function':<{width}}  selected state variables" + ("  | bases" if n_bases else "")]
     lines.append("-" * len(lines[0]))
@@ -127,5 +129,5 @@ def report(
             row += "  | " + " / ".join(str(int(b)) for b in n_bases[func])
         lines.append(row)
     n_func = max(len(selected), 1)
-    lines.append(f"{len(selected)} functions, {total} variables, {total / n_func:.1f} per function")
+    lines.append(f"{len(selected)} {rows}, {total} variables ({total / n_func:.1f} each)")
     return "\n".join(lines)

@@ -252,7 +252,8 @@ def train(
 
 
 def table7(model: GssModel) -> str:
-    """The variables chosen per value function, with basis counts per level (Table 7 style)."""
+    """The variables chosen per action (its formulas' value functions share them), with basis
+    counts per formula level (Table 7 style)."""
     from gss.learning.features import report
 
     names = list(VARIABLE_NAMES)
@@ -264,4 +265,4 @@ def table7(model: GssModel) -> str:
         if any(f"{a}@{k}" in nb for k in (1, 2, 3))
     }
     counts = {a: [nb.get(f"{a}@{k}", 0) for k in (1, 2, 3)] for a in sel}
-    return report(sel, names, counts)
+    return report(sel, names, counts, rows="actions with value functions")
