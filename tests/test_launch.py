@@ -21,6 +21,16 @@ def test_default_toml_is_the_dataclass_defaults():
     assert load_config(None) == RunConfig()
 
 
+def test_default_toml_lists_every_launch_setting():
+    import tomllib
+
+    text = (ROOT / "configs" / "default.toml").read_text()
+    listed = tomllib.loads(text)
+    for section, values in RunConfig().as_dict().items():
+        assert set(listed.get(section, {})) == set(values), section
+    assert "come later" not in text  # every motion is implemented
+
+
 def test_toml_round_trip(tmp_path):
     cfg = RunConfig().with_values(
         episode__seed=12,
