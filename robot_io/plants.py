@@ -88,14 +88,30 @@ def parse_serial_spec(spec: str) -> tuple[str, dict[str, object]]:
 
 
 def check_serial_ports(spec: str) -> None:
-    """For a ``serial:`` spec, fail now if a device path it names does not exist, before any
-    node starts (the plant would only find out after the other nodes are up)."""
+    """For a ``serial:`` spec, fail now if a device path it names is missing or no terminal,
+    before any node starts (the plant node would only find out after its start-up)."""
     if not spec.startswith("serial:"):
         return
     port, kwargs = parse_serial_spec(spec)
     for path in (port, kwargs.get("platform_port")):
-        if isinstance(path, str) and path.startswith("/") and not os.path.exists(path):
-            raise FileNotFoundError(f"no serial port {path} (run.plant {spec!r})")
+        if isinstance(path, str) and path.startswith("/"):
+            _check_terminal(path, spec)
+
+
+def _check_terminal(path: str, spec: str) -> None:
+    """Open and close the device (no configuration, no data): missing, busy or not a tty."""
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"no serial port {path} (run.plant {spec!r})") from None
+    except OSError as err:
+        raise ValueError(f"cannot open serial port {path}: {err.strerror}") from None
+    try:
+        terminal = os.isatty(fd)
+    finally:
+        os.close(fd)
+    if not terminal:
+        raise ValueError(f"{path} is not a serial port (not a terminal device)")
 
 
 def make_plant(

@@ -213,13 +213,17 @@ class RecorderNode(Node):
         self._thread = threading.Thread(target=self._drain, name="recorder-writer", daemon=True)
 
     def start(self) -> None:
-        self._handles.append(self.bus.subscribe("**", self._enqueue))
-        self.peers = Peers(self.bus)
+        self.peers = Peers(self.bus)  # before the subscription: _enqueue reads it
         self._handles.append(self.peers)
+        self._handles.append(self.bus.subscribe("**", self._enqueue))
         self._thread.start()
         self.publish_status()  # no token yet: see poll
 
     def _enqueue(self, key: str, payload: bytes) -> None:
+        if key == FINAL_KEY and self._lost_before_final is None:
+            # Now, not when the writer gets to it: the stabilizer and the platform leave as soon
+            # as they hear the final message, and their going is no cause of the end.
+            self._lost_before_final = list(self.peers.lost)
         self._q.put((key, payload))
 
     @property
@@ -320,7 +324,6 @@ class RecorderNode(Node):
             self.status[sender] = (msg.tick, values)
             if key == FINAL_KEY:
                 self._final_at = time.monotonic()
-                self._lost_before_final = list(self.peers.lost)
                 with self._lock:
                     self.final = (msg.tick, values)
         if sender is not None and sender not in self.heard:
