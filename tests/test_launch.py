@@ -142,3 +142,22 @@ def test_supervisor_kills_a_child_that_ignores_sigterm(tmp_path):
     assert describe_exit(proc.returncode) == "killed by SIGKILL"
     assert describe_exit(3) == "exit code 3"
     assert sup.running() == []
+
+
+def test_the_result_blames_the_nodes_own_account_of_the_end(tmp_path):
+    """The plant's reason (a lost serial link) or the dead node, never a downstream loss."""
+    from gss.launch import real_cause
+    from gss.nodes import EXIT_ABORTED, EXIT_OK, EXIT_STOPPED, reason_file
+
+    sup = Supervisor(tmp_path / "logs")
+    sup.log_dir.mkdir()
+    sup.exited = {"recorder": EXIT_OK, "stabilizer": EXIT_OK, "plant": EXIT_ABORTED}
+    reason_file(tmp_path, "plant").write_text("serial link to /dev/pts/1 lost\n")
+    assert real_cause(sup, None) == "serial link to /dev/pts/1 lost"
+    sup.exited["recorder"] = -signal.SIGKILL
+    assert real_cause(sup, "recorder") == "recorder died (killed by SIGKILL)"
+    sup.exited["platform"] = EXIT_STOPPED
+    reason_file(tmp_path, "platform").write_text("SIGTERM")
+    assert real_cause(sup, "platform") == "platform was stopped: SIGTERM"
+    sup.exited["plant"] = EXIT_OK
+    assert real_cause(sup, None) is None
