@@ -587,3 +587,14 @@ def test_cli_writes_the_report(run_dir, tmp_path, capsys):
     assert str(out / "report.md") in printed
     assert (out / "report.md").exists() and len(list((out / "views").glob("*.rrd"))) == 8
     assert main(["report", str(tmp_path / "nope")]) == 2
+
+
+def test_a_sparse_run_names_the_embedded_model_and_what_is_missing(tmp_path):
+    root = tmp_path / "run"
+    (root / "simulation").mkdir(parents=True)
+    (root / "verify.json").write_text('{"model": null}')
+    report = build_report(root)
+    md = report.path.read_text()
+    assert "**model**: the embedded model" in md and "model**: `None`" not in md
+    assert "experiment/ is missing" in "\n".join(report.problems)
+    assert "## Problems\n\nNone." not in md
