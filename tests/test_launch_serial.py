@@ -107,3 +107,37 @@ def test_unplugged_port_ends_the_run_with_a_clear_message(tmp_path):
     proc = subprocess.run(args, capture_output=True, text=True, timeout=120)
     assert proc.returncode != 0
     assert "/dev/does-not-exist" in proc.stdout + proc.stderr
+
+
+def test_a_lost_serial_link_is_the_cause_the_result_names(tmp_path):
+    """The device goes away mid-run: the plant names the port, and so does the result line
+    (not the stabilizer or platform that left after the plant stopped)."""
+    emu, spec = _start_emulator(seed=0)
+    out = tmp_path / "lost"
+    args = [*GSS, "launch", "--plant", spec, "--duration", "60", "--no-progress", "--out", str(out)]
+    launcher = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        summary = out / "episode_000000.json"
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and launcher.poll() is None:
+            try:
+                if json.loads(summary.read_text())["ticks"] > 0:
+                    break
+            except (OSError, ValueError, KeyError):
+                pass
+            time.sleep(0.1)
+        os.kill(emu.pid, signal.SIGKILL)  # the device is unplugged
+        t0 = time.monotonic()
+        stdout, stderr = launcher.communicate(timeout=60)
+        print(f"launcher ended {time.monotonic() - t0:.2f} s after the device went away")
+    finally:
+        for proc in (launcher, emu):
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait()
+        emu.stdout.close()
+    assert launcher.returncode == 1, stdout + stderr
+    result = next(line for line in stdout.splitlines() if line.startswith("result"))
+    assert "ABORTED" in result and "serial link to /dev/" in result and "lost" in result, result
+    assert "stabilizer lost" not in result and "platform lost" not in result
+    assert "Traceback" not in stderr
