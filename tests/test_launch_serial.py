@@ -141,3 +141,5 @@ def test_a_lost_serial_link_is_the_cause_the_result_names(tmp_path):
     assert "ABORTED" in result and "serial link to /dev/" in result and "lost" in result, result
     assert "stabilizer lost" not in result and "platform lost" not in result
     assert "Traceback" not in stderr
+    recorded = json.loads(summary.read_text())["aborted"]  # the file blames no bystander
+    assert "plant stopped the episode" in recorded, recorded

@@ -208,7 +208,6 @@ class RecorderNode(Node):
         self._plant_lost_at = 0.0
         self._acked = False
         self._token: Handle | None = None
-        self._lost_before_final: list[str] | None = None
         self.write_failed = False  # the file could not be written
         self._thread = threading.Thread(target=self._drain, name="recorder-writer", daemon=True)
 
@@ -220,10 +219,6 @@ class RecorderNode(Node):
         self.publish_status()  # no token yet: see poll
 
     def _enqueue(self, key: str, payload: bytes) -> None:
-        if key == FINAL_KEY and self._lost_before_final is None:
-            # Now, not when the writer gets to it: the stabilizer and the platform leave as soon
-            # as they hear the final message, and their going is no cause of the end.
-            self._lost_before_final = list(self.peers.lost)
         self._q.put((key, payload))
 
     @property
@@ -347,6 +342,23 @@ class RecorderNode(Node):
             return now - self._plant_lost_at > END_GRACE_S
         return False
 
+    def _abort_reason(self, plant: dict[str, float]) -> str:
+        """Why the episode stopped early. With the plant's final message, the plant's word: the
+        peer whose loss ended it, else its own cause (a time-out, the device), never the
+        stabilizer or platform that leave as soon as they hear that message. Without one, the
+        plant itself (or another peer) went away, or this recorder was stopped."""
+        told = int(plant.get("lost_peer", 0))  # the plant says whose loss ended its run
+        if 0 < told <= len(NODE_PEERS):
+            return f"{NODE_PEERS[told - 1]} lost"
+        if self.final is not None:
+            return "the plant stopped the episode (its log says why)"
+        lost = [n for n in self.peers.lost if n in HEAR_FROM]
+        if lost:
+            return f"{lost[0]} lost"
+        if self._stop_reason and self._stop_reason != "closed":
+            return f"recorder stopped: {self._stop_reason}"
+        return "stopped before the end"
+
     def _summary(self, provisional: bool) -> dict[str, Any]:
         ep, run = self.cfg.episode, self.cfg.run
         final = self.final
@@ -355,21 +367,7 @@ class RecorderNode(Node):
         failed = self.failure is not None
         aborted = None
         if not provisional and not failed and not (final and ticks >= self.n):
-            told = int(plant.get("lost_peer", 0))  # the plant says whose loss ended its run
-            lost = [NODE_PEERS[told - 1]] if 0 < told <= len(NODE_PEERS) else []
-            if not lost:
-                before = self._lost_before_final
-                before = self.peers.lost if before is None else before
-                lost = [n for n in before if n in HEAR_FROM]
-            if not lost:  # the loss can reach us just after the plant's final message
-                lost = [n for n in self.peers.lost if n in HEAR_FROM]
-            if lost:
-                aborted = f"{lost[0]} lost"
-            elif self._stop_reason and self._stop_reason != "closed":
-                aborted = f"recorder stopped: {self._stop_reason}"
-            else:
-                aborted = "stopped before the end"
-            aborted += f" at tick {ticks}"
+            aborted = f"{self._abort_reason(plant)} at tick {ticks}"
         rejected = {
             n: int(v[1]["rejected"]) for n, v in sorted(self.status.items()) if n in HEAR_FROM
         }
