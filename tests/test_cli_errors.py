@@ -172,7 +172,7 @@ def test_a_random_bytes_model_is_a_clear_error(tmp_path):
     model.write_bytes(os.urandom(512))
     before = digest(model)
     proc = gss("run", "--controller", f"gss:{model}", "--out", str(tmp_path / "r"), cwd=tmp_path)
-    line = one_error_line(proc, "run", str(model), "not a model file")
+    line = one_error_line(proc, "run", str(model), "not an npz archive")
     assert "allow_pickle" not in line and digest(model) == before
 
 

@@ -58,7 +58,7 @@ def load_model(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]
         if str(e).startswith(str(path)):
             raise
         if "allow_pickle" in str(e):  # numpy's advice to unpickle: never right for a model
-            raise ValueError(f"{path}: not a model file (not an npz archive)") from e
+            raise ValueError(f"{path}: unreadable model file (not an npz archive)") from e
         raise ValueError(f"{path}: unreadable model file ({e})") from e
     except (zipfile.BadZipFile, EOFError, OSError, KeyError, UnicodeDecodeError) as e:
         raise ValueError(f"{path}: damaged or truncated model file ({e})") from e
