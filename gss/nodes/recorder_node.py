@@ -212,9 +212,9 @@ class RecorderNode(Node):
         self._thread = threading.Thread(target=self._drain, name="recorder-writer", daemon=True)
 
     def start(self) -> None:
-        self.peers = Peers(self.bus)  # before the subscription: _enqueue reads it
-        self._handles.append(self.peers)
         self._handles.append(self.bus.subscribe("**", self._enqueue))
+        self.peers = Peers(self.bus)
+        self._handles.append(self.peers)
         self._thread.start()
         self.publish_status()  # no token yet: see poll
 
