@@ -115,12 +115,14 @@ def test_launch_inprocess_with_a_missing_model_is_one_line(tmp_path):
 
 def test_validation_takes_well_under_a_second_once_started(tmp_path, capsys):
     """After the command's imports, a bad model or port fails before any work starts."""
-    main(["launch", "--controller", "nope", "--no-progress"])  # warm the imports
-    for args in (
+    cases = (
         ["evaluate", "--controller", "gss:/nonexistent.npz", "--out", str(tmp_path / "e")],
         ["launch", "--controller", "gss:/nonexistent.npz", "--out", str(tmp_path / "l")],
         ["launch", "--plant", "serial:/dev/does-not-exist", "--out", str(tmp_path / "s")],
-    ):
+    )
+    for args in cases:
+        assert main(args) == 2  # the first call pays for the imports
+    for args in cases:
         t0 = time.monotonic()
         assert main(args) == 2
         assert time.monotonic() - t0 < 1.0, args
