@@ -19,7 +19,13 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import binomtest
 
-from gss.control.controllers import CONTROLLER_NAMES, MOTIONS, applies, parse_controller
+from gss.control.controllers import (
+    CONTROLLER_NAMES,
+    MOTIONS,
+    applies,
+    check_controller_ready,
+    parse_controller,
+)
 from gss.episode import EpisodeSpec, run_episode
 from gss.fall_diagnosis import PHASES, SATURATIONS, diagnose
 from gss.fall_diagnosis import count as count_falls
@@ -51,7 +57,7 @@ def expand(value: str, allowed: Iterable[str], what: str) -> list[str]:
         raise ValueError(f"no {what} given")
     for name in names:
         if what == "controller":
-            parse_controller(name)
+            check_controller_ready(name)  # a missing model fails here, not in every episode
         elif what == "preset":
             get_preset(name)
         elif name not in allowed:
@@ -116,7 +122,7 @@ def _run_one(job: EpisodeJob | EpisodeSpec) -> dict:
         if job.window:
             row["windows"] = windows(trace, job.window)
     if job.recording:
-        res.save(Path(job.recording))
+        res.save(Path(job.recording), overwrite=True)  # a journaled rerun of this same episode
     return row
 
 

@@ -16,6 +16,7 @@ then sent to it as angle targets (otherwise they are ignored; the platform runs 
 
 from __future__ import annotations
 
+import os
 from typing import Protocol, runtime_checkable
 from urllib.parse import parse_qsl
 
@@ -86,6 +87,33 @@ def parse_serial_spec(spec: str) -> tuple[str, dict[str, object]]:
     return port, kwargs
 
 
+def check_serial_ports(spec: str) -> None:
+    """For a ``serial:`` spec, fail now if a device path it names is missing or no terminal,
+    before any node starts (the plant node would only find out after its start-up)."""
+    if not spec.startswith("serial:"):
+        return
+    port, kwargs = parse_serial_spec(spec)
+    for path in (port, kwargs.get("platform_port")):
+        if isinstance(path, str) and path.startswith("/"):
+            _check_terminal(path, spec)
+
+
+def _check_terminal(path: str, spec: str) -> None:
+    """Open and close the device (no configuration, no data): missing, busy or not a tty."""
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"no serial port {path} (run.plant {spec!r})") from None
+    except OSError as err:
+        raise ValueError(f"cannot open serial port {path}: {err.strerror}") from None
+    try:
+        terminal = os.isatty(fd)
+    finally:
+        os.close(fd)
+    if not terminal:
+        raise ValueError(f"{path} is not a serial port (not a terminal device)")
+
+
 def make_plant(
     spec: str = "pybullet",
     config: PlantConfig | None = None,
@@ -108,4 +136,4 @@ def make_plant(
     raise ValueError(f"unknown plant {spec!r}; use 'pybullet' or 'serial:PORT'")
 
 
-__all__ = ["Plant", "make_plant", "parse_serial_spec"]
+__all__ = ["Plant", "check_serial_ports", "make_plant", "parse_serial_spec"]

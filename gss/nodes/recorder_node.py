@@ -36,6 +36,7 @@ from gss.nodes import (
     Node,
     Peers,
 )
+from gss.recording.layout import episode_file, refuse_overwrite
 from gss.recording.streams import Stream
 from gss.run_config import RunConfig, episode_ticks
 from gss.schema import (
@@ -46,6 +47,7 @@ from gss.schema import (
     STATUS,
     TRUTH,
     SchemaError,
+    check_tick,
     decode,
     spec_for_key,
 )
@@ -164,11 +166,11 @@ def load_recording(path: str | Path) -> dict[str, Stream]:
 
 
 def episode_name(cfg: RunConfig) -> str:
-    return f"episode_{cfg.episode.seed:06d}"
+    return recording_path(cfg).stem
 
 
 def recording_path(cfg: RunConfig) -> Path:
-    return Path(cfg.run.out or "recordings/unnamed") / f"{episode_name(cfg)}.rrd"
+    return episode_file(cfg.run.out or "recordings/unnamed", cfg.episode.seed)
 
 
 def default_writer(path: Path, cfg: RunConfig) -> EpisodeWriter:
@@ -186,6 +188,8 @@ class RecorderNode(Node):
     def __init__(self, bus: Bus, cfg: RunConfig, writer: EpisodeWriter | None = None) -> None:
         super().__init__(bus, cfg)
         self.path = recording_path(cfg)
+        if writer is None:
+            refuse_overwrite(self.path, cfg.run.overwrite)
         self.writer = writer or default_writer(self.path, cfg)
         self.n = episode_ticks(cfg.episode.duration, CONTROL_DT, cfg.episode.motion)
         self.counts: Counter[str] = Counter()
@@ -204,7 +208,6 @@ class RecorderNode(Node):
         self._plant_lost_at = 0.0
         self._acked = False
         self._token: Handle | None = None
-        self._lost_before_final: list[str] | None = None
         self.write_failed = False  # the file could not be written
         self._thread = threading.Thread(target=self._drain, name="recorder-writer", daemon=True)
 
@@ -251,7 +254,8 @@ class RecorderNode(Node):
 
     def close(self) -> None:
         self.stop("closed")
-        self._thread.join(timeout=5.0)
+        if self._thread.ident is not None:  # close() also runs when start() never did
+            self._thread.join(timeout=5.0)
         super().close()
 
     # -- the writer thread ------------------------------------------------------------------
@@ -291,6 +295,8 @@ class RecorderNode(Node):
     def _handle(self, key: str, payload: bytes) -> None:
         try:
             msg = decode(payload, spec_for_key(key) or key)
+            if key in LOCKSTEP_KEYS:
+                check_tick(msg, self.tick_window(self._last_tick.get(key, -1) + 1))
         except SchemaError as err:
             self.rejects[err.reason] += 1
             if self.rejects[err.reason] == 1:
@@ -313,7 +319,6 @@ class RecorderNode(Node):
             self.status[sender] = (msg.tick, values)
             if key == FINAL_KEY:
                 self._final_at = time.monotonic()
-                self._lost_before_final = list(self.peers.lost)
                 with self._lock:
                     self.final = (msg.tick, values)
         if sender is not None and sender not in self.heard:
@@ -337,6 +342,23 @@ class RecorderNode(Node):
             return now - self._plant_lost_at > END_GRACE_S
         return False
 
+    def _abort_reason(self, plant: dict[str, float]) -> str:
+        """Why the episode stopped early. With the plant's final message, the plant's word: the
+        peer whose loss ended it, else its own cause (a time-out, the device), never the
+        stabilizer or platform that leave as soon as they hear that message. Without one, the
+        plant itself (or another peer) went away, or this recorder was stopped."""
+        told = int(plant.get("lost_peer", 0))  # the plant says whose loss ended its run
+        if 0 < told <= len(NODE_PEERS):
+            return f"{NODE_PEERS[told - 1]} lost"
+        if self.final is not None:
+            return "the plant stopped the episode (its log says why)"
+        lost = [n for n in self.peers.lost if n in HEAR_FROM]
+        if lost:
+            return f"{lost[0]} lost"
+        if self._stop_reason and self._stop_reason != "closed":
+            return f"recorder stopped: {self._stop_reason}"
+        return "stopped before the end"
+
     def _summary(self, provisional: bool) -> dict[str, Any]:
         ep, run = self.cfg.episode, self.cfg.run
         final = self.final
@@ -345,21 +367,7 @@ class RecorderNode(Node):
         failed = self.failure is not None
         aborted = None
         if not provisional and not failed and not (final and ticks >= self.n):
-            told = int(plant.get("lost_peer", 0))  # the plant says whose loss ended its run
-            lost = [NODE_PEERS[told - 1]] if 0 < told <= len(NODE_PEERS) else []
-            if not lost:
-                before = self._lost_before_final
-                before = self.peers.lost if before is None else before
-                lost = [n for n in before if n in HEAR_FROM]
-            if not lost:  # the loss can reach us just after the plant's final message
-                lost = [n for n in self.peers.lost if n in HEAR_FROM]
-            if lost:
-                aborted = f"{lost[0]} lost"
-            elif self._stop_reason and self._stop_reason != "closed":
-                aborted = f"recorder stopped: {self._stop_reason}"
-            else:
-                aborted = "stopped before the end"
-            aborted += f" at tick {ticks}"
+            aborted = f"{self._abort_reason(plant)} at tick {ticks}"
         rejected = {
             n: int(v[1]["rejected"]) for n, v in sorted(self.status.items()) if n in HEAR_FROM
         }
