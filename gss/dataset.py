@@ -1,15 +1,21 @@
-"""Transition datasets ⟨x, I, Δθ̈, r, x'⟩ as parquet, laid out like LeRobot v3 (DESIGN §14).
+"""Transition datasets ⟨x, I, Δθ̈, r, x'⟩ as parquet in LeRobot v3's layout, which LeRobot loads,
+edits and plots itself.
 
     DIR/meta/info.json                               fps, features (dtype, shape, names), paths
-    DIR/meta/stats.json                              per-feature count, mean, std, min, max
-    DIR/meta/tasks.parquet                           the one task
-    DIR/meta/episodes/chunk-000/file-000.parquet     one row per episode: its properties, rows
+    DIR/meta/stats.json                              per-feature min, max, mean, std, count, q01…q99
+    DIR/meta/tasks.parquet                           the one task (a pandas index named ``task``)
+    DIR/meta/episodes/chunk-000/file-000.parquet     LeRobot's episode columns: tasks, row range,
+                                                     file indices, stats/<feature>/<stat>
+    DIR/meta/gss/episodes.parquet                    gss's per-episode properties (LeRobot
+                                                     leaves this alone)
     DIR/data/chunk-000/file-000.parquet              one row per transition
 
 Rows come from `gss.learning.transitions.episode_rows`, the one rule for pairing ticks (never
-across episodes). The build reads every recording before the output appears: it writes into a
-temporary folder renamed into place at the end, so a bad input fails naming the file and leaves
-nothing half-written, and the inputs are never changed (unless asked to repair them).
+across episodes), stored under LeRobot's names (`COLUMNS`). The build reads every recording
+before the output appears: it writes into a temporary folder renamed into place at the end, so a
+bad input fails naming the file and leaves nothing half-written, and the inputs are never changed
+(unless asked to repair them). Datasets of the earlier layout (the transition names as columns,
+all properties in the episodes table) are still read.
 """
 
 from __future__ import annotations
@@ -19,14 +25,16 @@ import os
 import shutil
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from gss.learning.sources import is_dataset
 from gss.learning.transitions import Transitions, episode_rows
 
 FPS = 200
@@ -36,11 +44,33 @@ TASK = "stand on the moving platform"
 FILES_PER_CHUNK = 1000
 ROWS_PER_FILE = 50_000  # ~115 MB of transitions per data file
 ROWS_PER_GROUP = 20_000
+DATA_FILES_SIZE_IN_MB = 100  # LeRobot's limit when it appends; gss rotates by rows_per_file
+VIDEO_FILES_SIZE_IN_MB = 200  # LeRobot's default; no videos here
 PARQUET_COMPRESSION = "zstd"  # wrote faster than snappy here, and smaller
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 EPISODES_PATH = "meta/episodes/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
+GSS_EPISODES_PATH = "meta/gss/episodes.parquet"
 RECORDING_SUFFIXES = (".rrd",)
-# Per-episode properties kept as columns of the episodes table (the full summary is JSON too).
+QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
+# Transition column -> dataset feature. LeRobot's names where one fits, so its policies and viewer
+# find them: what the policy sees (observation.state), what the stabilizer commands (action: the
+# joint accelerations Δθ̈ it chose, after clipping — the servo targets are Δθ̈ integrated from the
+# joint state, not a choice of their own), and the step's outcome (next.*; next.done is a fall,
+# the transition nothing is bootstrapped from, not the end of the recorded time). The rest go
+# under gss.*, which LeRobot's policy features and viewer skip.
+COLUMNS = {
+    "x": "observation.state",
+    "ddtheta": "action",
+    "reward": "next.reward",
+    "terminal": "next.done",
+    "x_next": "next.observation.state",
+    "active": "gss.active",
+    "level": "gss.level",
+    "q": "gss.q",
+    "stance": "gss.stance",
+}
+SUCCESS = "next.success"  # true on the last transition of an episode that succeeded
+# gss's per-episode properties (meta/gss/episodes.parquet; the full summary is JSON too).
 EPISODE_PROPERTIES = {
     "controller": pa.string(),
     "motion": pa.string(),
@@ -54,6 +84,8 @@ EPISODE_PROPERTIES = {
     "aborted": pa.string(),
     "source": pa.string(),
     "package_version": pa.string(),
+    "recording": pa.string(),
+    "summary_json": pa.string(),
 }
 
 
@@ -61,14 +93,18 @@ class DatasetError(ValueError):
     """A dataset that cannot be built or read; the message names the file."""
 
 
-INDEX_FEATURES = {
-    "episode_index": "int64",
-    "frame_index": "int64",
-    "timestamp": "float64",
-    "index": "int64",
-    "task_index": "int64",
+_ARROW = {
+    "float64": pa.float64(),
+    "float32": pa.float32(),
+    "int8": pa.int8(),
+    "int64": pa.int64(),
+    "bool": pa.bool_(),
 }
-_ARROW = {"float64": pa.float64(), "int8": pa.int8(), "int64": pa.int64(), "bool": pa.bool_()}
+
+
+def feature_name(column: str) -> str:
+    """The dataset feature of a transition column (`COLUMNS`, else ``gss.<column>``)."""
+    return COLUMNS.get(column, f"gss.{column}")
 
 
 def _names() -> dict[str, tuple[str, ...]]:
@@ -77,25 +113,21 @@ def _names() -> dict[str, tuple[str, ...]]:
     from robot_io.robot_model import JOINT_NAMES
 
     return {
-        "x": VARIABLE_NAMES,
-        "x_next": VARIABLE_NAMES,
-        "active": ACTION_NAMES,
-        "level": ACTION_NAMES,
-        "q": ACTION_NAMES,
-        "ddtheta": JOINT_NAMES,
+        "observation.state": VARIABLE_NAMES,
+        "next.observation.state": VARIABLE_NAMES,
+        "gss.active": ACTION_NAMES,
+        "gss.level": ACTION_NAMES,
+        "gss.q": ACTION_NAMES,
+        "action": JOINT_NAMES,
     }
 
 
-def features(rows: dict[str, np.ndarray]) -> dict[str, dict[str, Any]]:
-    """Every data column: dtype, shape and component names. The transition columns are those
-    `episode_rows` returns (its ``tick`` is ``frame_index``), named from the schema's lists."""
+def features(columns: dict[str, np.ndarray]) -> dict[str, dict[str, Any]]:
+    """Every data column of `frame_columns`: dtype, shape and component names (the index
+    columns last, as LeRobot orders them)."""
     names = _names()
-    out: dict[str, dict[str, Any]] = {
-        k: {"dtype": t, "shape": [1], "names": None} for k, t in INDEX_FEATURES.items()
-    }
-    for name, v in rows.items():
-        if name == "tick":
-            continue
+    out: dict[str, dict[str, Any]] = {}
+    for name, v in columns.items():
         dtype = np.dtype(v.dtype).name
         if dtype not in _ARROW:
             raise DatasetError(f"transition column {name} has dtype {dtype}")
@@ -105,6 +137,22 @@ def features(rows: dict[str, np.ndarray]) -> dict[str, dict[str, Any]]:
             labels = None
         out[name] = {"dtype": dtype, "shape": [width], "names": list(labels) if labels else None}
     return out
+
+
+def frame_columns(
+    rows: dict[str, np.ndarray], episode: int, start: int, t: np.ndarray, success: bool
+) -> dict[str, np.ndarray]:
+    """One episode's data columns under the dataset's names: the transitions of `episode_rows`
+    (its ``tick`` is ``frame_index``), ``next.success`` and LeRobot's index columns."""
+    n = len(rows["reward"])
+    cols = {feature_name(k): np.asarray(v) for k, v in rows.items() if k != "tick"}
+    cols[SUCCESS] = np.arange(n) == (n - 1 if success else -1)
+    cols["timestamp"] = np.asarray(t, np.float32)[rows["tick"]]  # LeRobot's dtype for it
+    cols["frame_index"] = np.asarray(rows["tick"], np.int64)
+    cols["episode_index"] = np.full(n, episode, np.int64)
+    cols["index"] = np.arange(start, start + n, dtype=np.int64)
+    cols["task_index"] = np.zeros(n, np.int64)
+    return cols
 
 
 def _schema(feats: dict[str, dict[str, Any]]) -> pa.Schema:
@@ -135,21 +183,13 @@ def recording_files(paths: Iterable[str | Path]) -> list[Path]:
     return out
 
 
-def _table(
-    rows: dict[str, np.ndarray], episode: int, start: int, t: np.ndarray, schema: pa.Schema
-) -> pa.Table:
-    n = len(rows["reward"])
-    cols = {
-        **rows,
-        "episode_index": np.full(n, episode, np.int64),
-        "frame_index": rows["tick"],
-        "timestamp": t[rows["tick"]],
-        "index": np.arange(start, start + n, dtype=np.int64),
-        "task_index": np.zeros(n, np.int64),
-    }
-    extra = set(rows) - set(schema.names) - {"tick"}
+def _table(cols: dict[str, np.ndarray], schema: pa.Schema) -> pa.Table:
+    """The columns as a table of the dataset's schema; a column the first episode lacked, or of
+    another width, is an error (the features are fixed by the first episode)."""
+    extra = set(cols) - set(schema.names)
     if extra:
         raise ValueError(f"transition columns {sorted(extra)} not in the dataset's features")
+    n = len(cols["index"])
     arrays = []
     for fld in schema:
         v = np.asarray(cols[fld.name])
@@ -165,71 +205,92 @@ def _table(
     return pa.Table.from_arrays(arrays, schema=schema)
 
 
-@dataclass
-class _Stats:
-    """Running per-feature count, sum, sum of squares, min and max (vectorised per episode)."""
-
-    acc: dict[str, list[np.ndarray]] = field(default_factory=dict)
-
-    def add(self, rows: dict[str, np.ndarray]) -> None:
-        for name, v in rows.items():
-            if name == "tick":
-                continue
-            v = np.asarray(v, float).reshape(len(rows["reward"]), -1)
-            part = [
-                np.array(len(v)),
-                v.sum(0),
-                (v * v).sum(0),
-                v.min(0, initial=np.inf),
-                v.max(0, initial=-np.inf),
-            ]
-            old = self.acc.get(name)
-            self.acc[name] = (
-                part
-                if old is None
-                else [
-                    old[0] + part[0],
-                    old[1] + part[1],
-                    old[2] + part[2],
-                    np.minimum(old[3], part[3]),
-                    np.maximum(old[4], part[4]),
-                ]
-            )
-
-    def as_dict(self) -> dict[str, dict[str, list[float]]]:
-        out = {}
-        for name, (n, s, ss, lo, hi) in self.acc.items():
-            n = max(int(n), 1)
-            mean = s / n
-            out[name] = {
-                "count": [int(n)],
-                "mean": mean.tolist(),
-                "std": np.sqrt(np.maximum(ss / n - mean**2, 0.0)).tolist(),
-                "min": lo.tolist(),
-                "max": hi.tolist(),
-            }
-        return out
+# -- statistics, as LeRobot computes and aggregates them ---------------------------------------
+Stats = dict[str, dict[str, np.ndarray]]
 
 
+def _quantile_key(q: float) -> str:
+    return f"q{round(q * 100):02d}"
+
+
+def column_stats(v: np.ndarray) -> dict[str, np.ndarray]:
+    """min, max (in the column's dtype), mean, std, count and the quantiles of one column of one
+    episode, per component: the per-episode statistics LeRobot keeps in its episodes table."""
+    v = np.asarray(v).reshape(len(v), -1)
+    f = v.astype(np.float64)
+    qs = np.quantile(f, QUANTILES, axis=0)
+    return {
+        "min": v.min(axis=0),
+        "max": v.max(axis=0),
+        "mean": f.mean(axis=0),
+        "std": f.std(axis=0),
+        "count": np.array([len(v)], np.int64),
+        **{_quantile_key(q): qs[i] for i, q in enumerate(QUANTILES)},
+    }
+
+
+def aggregate_stats(episodes: list[Stats]) -> Stats:
+    """The dataset's statistics from its episodes' (LeRobot's rule, so a dataset LeRobot edits
+    agrees with one gss builds): exact min, max, count, mean and std (parallel variance), and
+    the quantiles as count-weighted means of the episodes' quantiles."""
+    out: Stats = {}
+    for name in episodes[0]:
+        stack = {k: np.stack([e[name][k] for e in episodes]) for k in episodes[0][name]}
+        counts = stack["count"].astype(np.float64)  # (E, 1)
+        total = counts.sum(axis=0)
+        mean = (stack["mean"] * counts).sum(axis=0) / total
+        var = ((stack["std"] ** 2 + (stack["mean"] - mean) ** 2) * counts).sum(axis=0) / total
+        out[name] = {
+            "min": stack["min"].min(axis=0),
+            "max": stack["max"].max(axis=0),
+            "mean": mean,
+            "std": np.sqrt(var),
+            "count": stack["count"].sum(axis=0),
+            **{k: (stack[k] * counts).sum(axis=0) / total for k in map(_quantile_key, QUANTILES)},
+        }
+    return out
+
+
+def _list_column(values: np.ndarray) -> pa.Array:
+    """(episodes, width) values as the list column LeRobot writes (through Python numbers:
+    ints as int64, floats as float64, bools as bool)."""
+    values = np.asarray(values)
+    wide = {"i": np.int64, "u": np.int64, "f": np.float64}.get(values.dtype.kind)
+    if wide is not None:
+        values = values.astype(wide)
+    width = values.shape[1]
+    offsets = np.arange(0, values.size + 1, width, dtype=np.int32)
+    return pa.ListArray.from_arrays(offsets, pa.array(values.reshape(-1)))
+
+
+def _stats_columns(episodes: list[Stats]) -> dict[str, pa.Array]:
+    """``stats/<feature>/<stat>`` columns of the episodes table, in LeRobot's order."""
+    return {
+        f"stats/{name}/{k}": _list_column(np.stack([e[name][k] for e in episodes]))
+        for name in episodes[0]
+        for k in episodes[0][name]
+    }
+
+
+def _stats_json(stats: Stats) -> dict[str, dict[str, list]]:
+    return {name: {k: v.tolist() for k, v in s.items()} for name, s in stats.items()}
+
+
+# -- per-episode properties -------------------------------------------------------------------
 def _episode_record(props: dict[str, Any], path: Path) -> dict[str, Any]:
-    rec: dict[str, Any] = {}
-    for name, typ in EPISODE_PROPERTIES.items():
-        v = props.get(name)
-        if v is None:
-            rec[name] = None
-        elif typ == pa.string():
-            rec[name] = str(v)
-        elif typ == pa.bool_():
-            rec[name] = bool(v)
-        elif typ == pa.int64():
-            rec[name] = int(v)
-        else:
-            rec[name] = float(v)
-    rec["recording"] = str(path)
-    rec["summary_json"] = json.dumps(
-        {k: v for k, v in props.items() if k != "recording"}, default=str
-    )
-    return rec
+    """gss's properties of one episode, typed as `EPISODE_PROPERTIES` says."""
+    props = {
+        **props,
+        "recording": str(path),
+        "summary_json": json.dumps(
+            {k: v for k, v in props.items() if k != "recording"}, default=str
+        ),
+    }
+    cast = {pa.string(): str, pa.bool_(): bool, pa.int64(): int, pa.float64(): float}
+    return {
+        name: None if props.get(name) is None else cast[typ](props[name])
+        for name, typ in EPISODE_PROPERTIES.items()
+    }
 
 
 @dataclass
@@ -262,6 +323,25 @@ def _read(path: Path, repair: bool) -> tuple[dict[str, Any], dict[str, np.ndarra
     return read_episode(path)
 
 
+def check_output(out: str | Path, overwrite: bool) -> None:
+    """Refuse, before reading anything, an output that would lose or break something: a file
+    (or a file where a parent folder should be), a dataset without ``overwrite``, and any other
+    non-empty folder even with it (``overwrite`` replaces only a dataset)."""
+    out = Path(out)
+    existing = next((p for p in (out, *out.parents) if p.exists()), None)
+    if existing is not None and not existing.is_dir():
+        raise DatasetError(f"{existing} is a file; --out names the dataset folder")
+    if not out.is_dir() or not any(out.iterdir()):
+        return
+    if not is_dataset(out):
+        raise DatasetError(
+            f"{out} is not empty and not a dataset (no meta/info.json); "
+            "--overwrite replaces only a dataset: choose another --out"
+        )
+    if not overwrite:
+        raise DatasetError(f"{out} already holds a dataset (use --overwrite to replace it)")
+
+
 def build_dataset(
     sources: Iterable[str | Path],
     out: str | Path,
@@ -276,20 +356,22 @@ def build_dataset(
     from tqdm import tqdm
 
     t0 = time.perf_counter()
-    files = recording_files(sources)
     out = Path(out)
-    if out.exists() and any(out.iterdir()) and not overwrite:
-        raise DatasetError(f"{out} exists and is not empty (use --overwrite to replace it)")
+    check_output(out, overwrite)
+    files = recording_files(sources)
     tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
     feats: dict[str, dict[str, Any]] = {}
     schema: pa.Schema | None = None
     writer: _DataWriter | None = None
-    stats, episodes, skipped = _Stats(), [], []
+    ep_stats: list[Stats] = []
+    episodes: list[dict[str, Any]] = []
+    props: list[dict[str, Any]] = []
+    skipped: list[str] = []
     try:
         for path in tqdm(files, unit="rec", desc="dataset", disable=not progress, leave=False):
             try:
-                props, sig = _read(path, repair)
+                summary, sig = _read(path, repair)
                 rows = episode_rows(sig)
             except (ValueError, OSError) as err:
                 msg = str(err) if str(path) in str(err) else f"{path}: {err}"
@@ -300,35 +382,37 @@ def build_dataset(
             if len(rows["reward"]) == 0:
                 skipped.append(f"{path}: no transitions (a single tick)")
                 continue
+            ep = len(episodes)
+            start = writer.rows if writer is not None else 0
+            record = {"episode_index": ep, **_episode_record(summary, path)}
+            cols = frame_columns(rows, ep, start, np.asarray(sig["t"]), bool(record["success"]))
             if writer is None:  # the first episode fixes the columns
-                feats = features(rows)
+                feats = features(cols)
                 schema = _schema(feats)
                 writer = _DataWriter(tmp, schema, rows_per_file)
-            ep = len(episodes)
-            start = writer.rows
             try:
-                table = _table(rows, ep, start, np.asarray(sig["t"]), schema)
+                table = _table(cols, schema)
             except ValueError as err:
                 raise DatasetError(f"{path}: {err}") from None
             chunk, file = writer.add(table)
-            stats.add(rows)
+            ep_stats.append({name: column_stats(v) for name, v in cols.items()})
             episodes.append(
                 {
                     "episode_index": ep,
-                    "length": len(rows["reward"]),
-                    "dataset_from_index": start,
-                    "dataset_to_index": writer.rows,
+                    "length": table.num_rows,
                     "data/chunk_index": chunk,
                     "data/file_index": file,
-                    **_episode_record(props, path),
+                    "dataset_from_index": start,
+                    "dataset_to_index": writer.rows,
                 }
             )
+            props.append(record)
         if writer is None or not episodes:
             raise DatasetError(
                 f"no transitions in {len(files)} recording(s): " + "; ".join(skipped[:3])
             )
         writer.close()
-        _write_meta(tmp, feats, episodes, stats, writer, files, skipped)
+        _write_meta(tmp, feats, episodes, ep_stats, props, writer.rows, len(files), skipped)
         _swap_into_place(tmp, out)
     except BaseException:
         if writer is not None:
@@ -387,13 +471,60 @@ class _DataWriter:
         self._finish_file()
 
 
+def _tasks_table() -> pa.Table:
+    """meta/tasks.parquet as pandas writes a frame indexed by ``task``, which is how LeRobot
+    reads it (``tasks.loc[task].task_index``; an item's ``task`` is the index value)."""
+    pandas_meta = {
+        "index_columns": ["task"],
+        "column_indexes": [],
+        "columns": [
+            {
+                "name": "task_index",
+                "field_name": "task_index",
+                "pandas_type": "int64",
+                "numpy_type": "int64",
+                "metadata": None,
+            },
+            {
+                "name": "task",
+                "field_name": "task",
+                "pandas_type": "unicode",
+                "numpy_type": "object",
+                "metadata": None,
+            },
+        ],
+        "creator": {"library": "pyarrow", "version": pa.__version__},
+        "pandas_version": "2.2.0",
+    }
+    table = pa.table({"task_index": pa.array([0], pa.int64()), "task": pa.array([TASK])})
+    return table.replace_schema_metadata({b"pandas": json.dumps(pandas_meta).encode()})
+
+
+def _episodes_table(episodes: list[dict[str, Any]], ep_stats: list[Stats]) -> pa.Table:
+    """LeRobot's episodes table: exactly its own columns, in its order."""
+    n = len(episodes)
+    ints = {k: pa.array([e[k] for e in episodes], pa.int64()) for k in episodes[0]}
+    return pa.table(
+        {
+            "episode_index": ints.pop("episode_index"),
+            "tasks": pa.array([[TASK]] * n, pa.list_(pa.string())),
+            "length": ints.pop("length"),
+            **ints,
+            **_stats_columns(ep_stats),
+            "meta/episodes/chunk_index": pa.array(np.zeros(n, np.int64)),
+            "meta/episodes/file_index": pa.array(np.zeros(n, np.int64)),
+        }
+    )
+
+
 def _write_meta(
     root: Path,
-    feats: dict,
-    episodes: list[dict],
-    stats: _Stats,
-    writer: _DataWriter,
-    files: list[Path],
+    feats: dict[str, dict[str, Any]],
+    episodes: list[dict[str, Any]],
+    ep_stats: list[Stats],
+    props: list[dict[str, Any]],
+    frames: int,
+    recordings: int,
     skipped: list[str],
 ) -> None:
     from gss.recording.rrd_writer import package_version
@@ -402,47 +533,33 @@ def _write_meta(
     meta = root / "meta"
     ep_path = root / EPISODES_PATH.format(chunk_index=0, file_index=0)
     ep_path.parent.mkdir(parents=True, exist_ok=True)
-    props = {
-        **{k: v for k, v in EPISODE_PROPERTIES.items()},
-        "recording": pa.string(),
-        "summary_json": pa.string(),
-    }
-    ep_schema = pa.schema(
-        [
-            ("episode_index", pa.int64()),
-            ("length", pa.int64()),
-            ("dataset_from_index", pa.int64()),
-            ("dataset_to_index", pa.int64()),
-            ("data/chunk_index", pa.int64()),
-            ("data/file_index", pa.int64()),
-            *props.items(),
-        ]
-    )
-    pq.write_table(pa.Table.from_pylist(episodes, schema=ep_schema), ep_path)
-    pq.write_table(
-        pa.table({"task_index": pa.array([0], pa.int64()), "task": pa.array([TASK])}),
-        meta / "tasks.parquet",
-    )
-    (meta / "stats.json").write_text(json.dumps(stats.as_dict()))
+    pq.write_table(_episodes_table(episodes, ep_stats), ep_path)
+    (root / GSS_EPISODES_PATH).parent.mkdir(parents=True, exist_ok=True)
+    gss_schema = pa.schema([("episode_index", pa.int64()), *EPISODE_PROPERTIES.items()])
+    pq.write_table(pa.Table.from_pylist(props, schema=gss_schema), root / GSS_EPISODES_PATH)
+    pq.write_table(_tasks_table(), meta / "tasks.parquet")
+    (meta / "stats.json").write_text(json.dumps(_stats_json(aggregate_stats(ep_stats))))
     info = {
         "codebase_version": CODEBASE_VERSION,
         "robot_type": ROBOT_TYPE,
-        "fps": FPS,
         "total_episodes": len(episodes),
-        "total_frames": writer.rows,
+        "total_frames": frames,
         "total_tasks": 1,
         "chunks_size": FILES_PER_CHUNK,
-        "data_files": writer.files,
-        "data_path": DATA_PATH,
-        "episodes_path": EPISODES_PATH,
+        "data_files_size_in_mb": DATA_FILES_SIZE_IN_MB,
+        "video_files_size_in_mb": VIDEO_FILES_SIZE_IN_MB,
+        "fps": FPS,
         "splits": {"train": f"0:{len(episodes)}"},
+        "data_path": DATA_PATH,
+        "video_path": None,
         "features": feats,
         "gss": {
             "schema_version": SCHEMA_VERSION,
             "package_version": package_version(),
             "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-            "recordings": len(files),
+            "recordings": recordings,
             "skipped": skipped,
+            "columns": COLUMNS,
             "transition": "tick t -> t+1 of one episode; the last tick is kept only as a "
             "terminal failure (gss.learning.transitions)",
         },
@@ -474,16 +591,48 @@ def read_info(root: str | Path) -> dict[str, Any]:
     return info
 
 
+def _legacy(info: dict[str, Any]) -> bool:
+    """A dataset of the earlier layout: transition names as columns, a list of data files."""
+    return "observation.state" not in info["features"]
+
+
+def _parquet_files(root: Path, info: dict[str, Any]) -> list[Path]:
+    """The data files: those info.json lists (earlier layout), else LeRobot's rule, every
+    data/*/*.parquet in order (so episodes LeRobot appended are read too)."""
+    if _legacy(info):
+        return [root / f for f in info.get("data_files", [])]
+    return sorted((root / "data").glob("*/*.parquet"))
+
+
 def load_episodes(root: str | Path) -> pa.Table:
-    """The episodes table (one row per episode with its properties)."""
+    """One row per episode: its row range and gss's properties (null for an episode that
+    LeRobot added, or all missing where LeRobot wrote the dataset anew)."""
     root = Path(root)
     files = sorted((root / "meta" / "episodes").rglob("*.parquet"))
     if not files:
         raise DatasetError(f"{root}: no meta/episodes parquet")
-    return pa.concat_tables([pq.read_table(f) for f in files])
+    try:
+        parts = [
+            pq.read_table(
+                f, columns=[c for c in pq.read_schema(f).names if not c.startswith("stats/")]
+            )
+            for f in files
+        ]
+        table = pa.concat_tables(parts, promote_options="default")
+        side = root / GSS_EPISODES_PATH
+        props = pq.read_table(side) if side.exists() else None
+    except (pa.ArrowInvalid, OSError) as err:
+        raise DatasetError(f"{root}: unreadable episodes table ({err})") from None
+    if props is None:
+        return table
+    at = pc.index_in(table.column("episode_index"), value_set=props.column("episode_index"))
+    for name in props.column_names:
+        if name not in table.column_names:
+            table = table.append_column(name, props.column(name).take(at))
+    return table
 
 
-def _column(table: pa.Table, name: str, width: int | None, dtype: type) -> np.ndarray:
+def _column(table: pa.Table, name: str, width: int | None, dtype: np.dtype) -> np.ndarray:
     col = table.column(name).combine_chunks()
     if width is None:
         return col.to_numpy(zero_copy_only=False).astype(dtype, copy=False)
@@ -492,28 +641,28 @@ def _column(table: pa.Table, name: str, width: int | None, dtype: type) -> np.nd
 
 
 def load_dataset(root: str | Path) -> Transitions:
-    """A dataset's transitions, for training (episode = episode_index, tick = frame_index)."""
+    """A dataset's transitions, for training (episode = episode_index, tick = frame_index), of
+    either layout, and after LeRobot's edits (episodes deleted, split off, merged or appended)."""
     root = Path(root)
     info = read_info(root)
     feats = info["features"]
-    paths = [root / f for f in info.get("data_files", [])]
+    paths = _parquet_files(root, info)
     missing = [str(p) for p in paths if not p.exists()]
     if missing or not paths:
         raise DatasetError(f"{root}: data files missing: {', '.join(missing) or 'none listed'}")
     try:
-        table = pa.concat_tables([pq.read_table(p) for p in paths])
+        table = pa.concat_tables([pq.read_table(p) for p in paths], promote_options="default")
     except (pa.ArrowInvalid, OSError) as err:
         raise DatasetError(f"{root}: unreadable data file ({err})") from None
     if table.num_rows != info["total_frames"]:
         raise DatasetError(f"{root}: {table.num_rows} rows, info.json says {info['total_frames']}")
-    dtypes = {"float64": np.float64, "int8": np.int8, "int64": np.int64, "bool": np.bool_}
-    renamed = {"episode": "episode_index", "tick": "frame_index"}
+    index = {"episode": "episode_index", "tick": "frame_index"}
     columns = {}
     for name in Transitions.__dataclass_fields__:
-        col = renamed.get(name, name)
+        col = index.get(name) or (name if _legacy(info) else feature_name(name))
         if col not in feats or col not in table.column_names:
             raise DatasetError(f"{root}: no '{col}' column (built by another version?)")
         ft = feats[col]
         width = ft["shape"][0]
-        columns[name] = _column(table, col, width if width > 1 else None, dtypes[ft["dtype"]])
+        columns[name] = _column(table, col, width if width > 1 else None, np.dtype(ft["dtype"]))
     return Transitions(**columns)

@@ -17,8 +17,9 @@ from gss.learning.transitions import TRANSITION_SIGNALS, Transitions, build_tran
 RECORDING_SUFFIXES = (".rrd", ".npz")
 
 
-def is_dataset(path: Path) -> bool:
-    return path.is_dir() and (path / "meta" / "info.json").exists()
+def is_dataset(path: str | Path) -> bool:
+    """A folder holding ``meta/info.json`` (a dataset, of either layout, or LeRobot's own)."""
+    return (Path(path) / "meta" / "info.json").is_file()
 
 
 def recording_files(paths: Iterable[str | Path]) -> list[Path]:
