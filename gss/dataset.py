@@ -44,6 +44,7 @@ TASK = "stand on the moving platform"
 FILES_PER_CHUNK = 1000
 ROWS_PER_FILE = 50_000  # ~115 MB of transitions per data file
 ROWS_PER_GROUP = 20_000
+EPISODES_PER_FILE = 1000
 DATA_FILES_SIZE_IN_MB = 100  # LeRobot's limit when it appends; gss rotates by rows_per_file
 VIDEO_FILES_SIZE_IN_MB = 200  # LeRobot's default; no videos here
 PARQUET_COMPRESSION = "zstd"  # wrote faster than snappy here, and smaller
@@ -478,20 +479,8 @@ def _tasks_table() -> pa.Table:
         "index_columns": ["task"],
         "column_indexes": [],
         "columns": [
-            {
-                "name": "task_index",
-                "field_name": "task_index",
-                "pandas_type": "int64",
-                "numpy_type": "int64",
-                "metadata": None,
-            },
-            {
-                "name": "task",
-                "field_name": "task",
-                "pandas_type": "unicode",
-                "numpy_type": "object",
-                "metadata": None,
-            },
+            {"name": n, "field_name": n, "pandas_type": p, "numpy_type": t, "metadata": None}
+            for n, p, t in (("task_index", "int64", "int64"), ("task", "unicode", "object"))
         ],
         "creator": {"library": "pyarrow", "version": pa.__version__},
         "pandas_version": "2.2.0",
@@ -501,9 +490,11 @@ def _tasks_table() -> pa.Table:
 
 
 def _episodes_table(episodes: list[dict[str, Any]], ep_stats: list[Stats]) -> pa.Table:
-    """LeRobot's episodes table: exactly its own columns, in its order."""
+    """LeRobot's episodes table: exactly its own columns, in its order, `EPISODES_PER_FILE`
+    rows to a file (about 30 kB of statistics each; LeRobot keeps such files under 100 MB)."""
     n = len(episodes)
     ints = {k: pa.array([e[k] for e in episodes], pa.int64()) for k in episodes[0]}
+    file = np.arange(n, dtype=np.int64) // EPISODES_PER_FILE
     return pa.table(
         {
             "episode_index": ints.pop("episode_index"),
@@ -511,10 +502,22 @@ def _episodes_table(episodes: list[dict[str, Any]], ep_stats: list[Stats]) -> pa
             "length": ints.pop("length"),
             **ints,
             **_stats_columns(ep_stats),
-            "meta/episodes/chunk_index": pa.array(np.zeros(n, np.int64)),
-            "meta/episodes/file_index": pa.array(np.zeros(n, np.int64)),
+            "meta/episodes/chunk_index": pa.array(file // FILES_PER_CHUNK),
+            "meta/episodes/file_index": pa.array(file % FILES_PER_CHUNK),
         }
     )
+
+
+def _write_episodes(root: Path, table: pa.Table) -> None:
+    """The episodes table in the files its ``meta/episodes/*_index`` columns name."""
+    for start in range(0, table.num_rows, EPISODES_PER_FILE):
+        part = table.slice(start, EPISODES_PER_FILE)
+        path = root / EPISODES_PATH.format(
+            chunk_index=part.column("meta/episodes/chunk_index")[0].as_py(),
+            file_index=part.column("meta/episodes/file_index")[0].as_py(),
+        )
+        path.parent.mkdir(parents=True, exist_ok=True)
+        pq.write_table(part, path)
 
 
 def _write_meta(
@@ -531,9 +534,7 @@ def _write_meta(
     from gss.schema import SCHEMA_VERSION
 
     meta = root / "meta"
-    ep_path = root / EPISODES_PATH.format(chunk_index=0, file_index=0)
-    ep_path.parent.mkdir(parents=True, exist_ok=True)
-    pq.write_table(_episodes_table(episodes, ep_stats), ep_path)
+    _write_episodes(root, _episodes_table(episodes, ep_stats))
     (root / GSS_EPISODES_PATH).parent.mkdir(parents=True, exist_ok=True)
     gss_schema = pa.schema([("episode_index", pa.int64()), *EPISODE_PROPERTIES.items()])
     pq.write_table(pa.Table.from_pylist(props, schema=gss_schema), root / GSS_EPISODES_PATH)

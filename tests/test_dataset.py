@@ -110,13 +110,20 @@ def test_parquet_rows_are_the_transitions_and_metadata_survives(recordings, tmp_
     assert x["min"] == ref.x.min(axis=0).tolist() and x["count"] == [len(ref)]
 
 
-def test_data_files_rotate_without_splitting_episodes(recordings, tmp_path):
+def test_data_files_rotate_without_splitting_episodes(recordings, tmp_path, monkeypatch):
+    import gss.dataset
+
     root, signals = recordings
+    monkeypatch.setattr(gss.dataset, "EPISODES_PER_FILE", 3)
     build_dataset([root], tmp_path / "ds", rows_per_file=150, progress=False)
     # 200, 200, 101 and 200 rows: a file takes episodes until it holds 150 rows or more.
     assert len(list((tmp_path / "ds" / "data").glob("*/*.parquet"))) == 3
-    files = [e["data/file_index"] for e in load_episodes(tmp_path / "ds").to_pylist()]
-    assert files == [0, 1, 2, 2]
+    episodes = load_episodes(tmp_path / "ds").to_pylist()
+    assert [e["data/file_index"] for e in episodes] == [0, 1, 2, 2]
+    # and the episodes table takes 3 rows to a file
+    assert [e["meta/episodes/file_index"] for e in episodes] == [0, 0, 0, 1]
+    assert [e["seed"] for e in episodes] == [0, 1, 2, 7]
+    assert len(list((tmp_path / "ds" / "meta" / "episodes").glob("*/*.parquet"))) == 2
     _same(load_dataset(tmp_path / "ds"), build_transitions(signals))
 
 

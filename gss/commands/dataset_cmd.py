@@ -10,14 +10,20 @@ from pathlib import Path
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "dataset",
-        help="build a LeRobot-v3-like parquet dataset of transitions from recordings",
+        help="build a LeRobot v3 parquet dataset of transitions from recordings",
         description="Read every episode recording (.rrd) named or found under the folders, pair "
         "its ticks into transitions <x, I, ddtheta, r, x'> (never across episodes) and write "
-        "meta/info.json, meta/episodes, meta/stats.json and data/chunk-*/file-*.parquet.",
+        "them as a LeRobot v3 dataset (observation.state, action = ddtheta, next.reward, "
+        "next.done, ...): meta/info.json, meta/tasks.parquet, meta/episodes, meta/stats.json, "
+        "meta/gss/episodes.parquet and data/chunk-*/file-*.parquet.",
     )
     p.add_argument("sources", nargs="+", type=Path, metavar="RRD_OR_DIR")
     p.add_argument("--out", type=Path, required=True, help="dataset folder")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing dataset")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the dataset at --out (never a folder that is not a dataset)",
+    )
     p.add_argument(
         "--repair",
         action="store_true",
