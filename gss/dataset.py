@@ -7,7 +7,8 @@ edits and plots itself.
     DIR/meta/episodes/chunk-000/file-000.parquet     LeRobot's episode columns: tasks, row range,
                                                      file indices, stats/<feature>/<stat>
     DIR/meta/gss/episodes.parquet                    gss's per-episode properties (LeRobot
-                                                     leaves this alone)
+                                                     leaves meta/gss alone)
+    DIR/meta/gss/info.json                           gss's schema and package versions, inputs
     DIR/data/chunk-000/file-000.parquet              one row per transition
 
 Rows come from `gss.learning.transitions.episode_rows`, the one rule for pairing ticks (never
@@ -51,6 +52,7 @@ PARQUET_COMPRESSION = "zstd"  # wrote faster than snappy here, and smaller
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 EPISODES_PATH = "meta/episodes/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 GSS_EPISODES_PATH = "meta/gss/episodes.parquet"
+GSS_INFO_PATH = "meta/gss/info.json"
 RECORDING_SUFFIXES = (".rrd",)
 QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
 # Transition column -> dataset feature. LeRobot's names where one fits, so its policies and viewer
@@ -554,18 +556,19 @@ def _write_meta(
         "data_path": DATA_PATH,
         "video_path": None,
         "features": feats,
-        "gss": {
-            "schema_version": SCHEMA_VERSION,
-            "package_version": package_version(),
-            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-            "recordings": recordings,
-            "skipped": skipped,
-            "columns": COLUMNS,
-            "transition": "tick t -> t+1 of one episode; the last tick is kept only as a "
-            "terminal failure (gss.learning.transitions)",
-        },
     }
     (meta / "info.json").write_text(json.dumps(info, indent=2))
+    about = {  # beside info.json, whose unknown keys LeRobot 0.6 warns of
+        "schema_version": SCHEMA_VERSION,
+        "package_version": package_version(),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "recordings": recordings,
+        "skipped": skipped,
+        "columns": COLUMNS,
+        "transition": "tick t -> t+1 of one episode; the last tick is kept only as a "
+        "terminal failure (gss.learning.transitions)",
+    }
+    (root / GSS_INFO_PATH).write_text(json.dumps(about, indent=2))
 
 
 def _swap_into_place(tmp: Path, out: Path) -> None:

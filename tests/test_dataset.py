@@ -216,7 +216,9 @@ def test_the_layout_follows_lerobot_v3(recordings, tmp_path):
     out = tmp_path / "ds"
     build_dataset([root], out, progress=False)
     info = json.loads((out / "meta" / "info.json").read_text())
-    assert LEROBOT_INFO_KEYS <= set(info) and info["video_path"] is None
+    assert set(info) == LEROBOT_INFO_KEYS and info["video_path"] is None  # no unknown keys
+    about = json.loads((out / "meta" / "gss" / "info.json").read_text())
+    assert about["columns"]["ddtheta"] == "action" and about["recordings"] == 4
     assert info["data_path"] == "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
     feats = info["features"]
     assert {k: feats[k]["dtype"] for k in LEROBOT_INDEX} == LEROBOT_INDEX
