@@ -597,7 +597,7 @@ def read_info(root: str | Path) -> dict[str, Any]:
 
 def _legacy(info: dict[str, Any]) -> bool:
     """A dataset of the earlier layout: transition names as columns, a list of data files."""
-    return "observation.state" not in info["features"]
+    return "x" in info["features"]
 
 
 def _parquet_files(root: Path, info: dict[str, Any]) -> list[Path]:
