@@ -17,9 +17,10 @@ SOLES = {"L": np.tile([0.0, 0.06, 0.0], (N, 1)), "R": np.tile([0.0, -0.06, 0.0],
 CENTRE = np.where((PHASE == DOUBLE)[:, None], 0.0, SOLES["L"])
 
 
-def _gate(com_plan_y: float = 0.06) -> ContactGate:
+def _gate(com_plan_y: float = 0.06, config: GateConfig | None = None) -> ContactGate:
     com_plan = np.tile([0.0, com_plan_y, 0.4], (N, 1))
-    return ContactGate(PHASE, SOLES, CENTRE, com_plan, 0.09, 0.045, WEIGHT, DT, GateConfig())
+    cfg = config or GateConfig()
+    return ContactGate(PHASE, SOLES, CENTRE, com_plan, 0.09, 0.045, WEIGHT, DT, cfg)
 
 
 def _x(com=(0.0, 0.06, 0.4), zmp=(0.0, 0.06), roll: float = 0.0) -> np.ndarray:
@@ -70,17 +71,18 @@ def test_a_gait_that_lifts_with_its_com_between_the_feet_is_gated_on_the_zmp():
 
 
 def test_touchdown_is_taken_from_the_force_sensor():
-    gate = _gate()
-    landed = np.array([200.0, 94.0])  # 32 % on the landing foot
+    gate = _gate(config=GateConfig(late_wait_s=0.2))
+    landed = np.array([270.0, 24.0])  # 8 % on the landing foot
     early = TOUCH - 10  # 50 ms before the planned touchdown: inside the early window
     assert gate.advance(early, landed, _x()) == TOUCH + 1
     assert gate.state.early_touchdowns == 1
     assert gate.advance(TOUCH - 25, landed, _x()) == TOUCH - 24  # too early to be a landing
-    late = GateConfig().late_wait_s / DT
-    for _ in range(int(late)):
+    late = round(0.2 / DT)
+    for _ in range(late):
         assert gate.advance(TOUCH, UNLOADED, _x()) == TOUCH  # not down yet: the plan waits
     assert gate.advance(TOUCH, UNLOADED, _x()) == TOUCH + 1  # then it goes on
-    assert gate.state.touchdown_wait == int(late)
+    assert gate.state.touchdown_wait == late
+    assert _gate().advance(TOUCH, UNLOADED, _x()) == TOUCH + 1  # by default it does not wait
 
 
 def test_without_measurements_the_plan_runs_on_its_timer():

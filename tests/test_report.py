@@ -598,3 +598,28 @@ def test_a_sparse_run_names_the_embedded_model_and_what_is_missing(tmp_path):
     assert "**model**: the embedded model" in md and "model**: `None`" not in md
     assert "experiment/ is missing" in "\n".join(report.problems)
     assert "## Problems\n\nNone." not in md
+
+
+def test_falls_chart_plots_the_fall_diagnosis_counts(tmp_path):
+    from gss.fall_diagnosis import PHASES, SATURATIONS
+    from gss.report.charts import falls_chart
+    from gss.report.views import write_view
+
+    cells = [
+        {
+            "controller": "TC1",
+            "motion": "single",
+            "impact": "none",
+            "fall_phases": {"single support": 3, "lift-off": 1},
+            "saturations": {"zmp edge": 4, "torque": 1},
+        },
+        {"controller": "TE1", "motion": "single", "impact": "none", "fall_phases": {}},
+    ]
+    fig = falls_chart(cells, tmp_path)
+    assert fig.data["cells"] == ["TC1 single none"]  # a cell without falls is left out
+    assert fig.data["phases"][0][PHASES.index("single support")] == 3
+    assert fig.data["phases"][0][PHASES.index("lift-off")] == 1
+    assert sum(fig.data["phases"][0]) == 4
+    assert fig.data["saturations"][0][SATURATIONS.index("zmp edge")] == 4
+    assert imread(fig.png).shape[0] > 100
+    assert verify(write_view(fig, tmp_path / "falls.rrd")).ok

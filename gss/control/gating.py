@@ -17,9 +17,11 @@ its motion on a clock of its own, the motion tick, which this gate may hold or a
   closed chain (measured), and lifting the foot is what sheds it.
 - **Touchdown**: a swing foot whose F/T already carries `touch` × weight in the last
   `early_window_s` of its swing has landed: the clock jumps to the plan's touchdown. A foot that
-  has not touched down by the planned touchdown holds the plan there (its target at the landing
-  pose) for at most `late_wait_s`, then the plan goes on and the double-support model closes
-  the chain.
+  has not touched down by the planned touchdown may hold the plan there for `late_wait_s`; by
+  default it does not (0 s): the plan goes on and the double-support model, which closes the
+  chain, puts the foot down. Holding a gait's plan mid-motion freezes a CoM reference that is
+  still moving: with a 0.2 s hold TE2 fell at 5.4 s stepping on the still platform (seed 0),
+  without it stands (measured).
 
 The measured inputs are the two sole loads (N, from the F/T sensors) and x (the estimator's
 113 system variables); nothing here reads ground truth.
@@ -50,9 +52,9 @@ class GateConfig:
 
     unload: float = 0.25  # a swing foot below this share of the weight may lift
     com_margin: float = 0.01  # the CoM's gravity projection this far inside the stance sole
-    touch: float = 0.15  # a landing foot above this share of the weight has touched down
+    touch: float = 0.05  # a landing foot above this share of the weight (15 N) has touched down
     early_window_s: float = 0.15  # an early touchdown is taken this close to the planned one
-    late_wait_s: float = 0.2  # a late touchdown holds the plan at most this long
+    late_wait_s: float = 0.0  # a late touchdown holds the plan at most this long (see above)
 
 
 @dataclass

@@ -86,6 +86,13 @@ class _Builder:
         )
         return meta + "\n\n" + md + "\n" + self.figure_md(fig, md)
 
+    def falls(self) -> str:
+        summ = self.run.parts["simulation"].summary
+        cells = [c for c in (summ or {}).get("cells", []) if c.get("fall_phases")]
+        if not cells:
+            return "*No fall diagnosis in simulation/summary.json (no falls, or an older run).*"
+        return self.figure_md(charts.falls_chart(cells, self.fig_dir))
+
     def table9(self) -> str:
         part = self.run.parts["experiment"]
         if not part.present:
@@ -226,6 +233,7 @@ class _Builder:
 
 SECTIONS: tuple[tuple[str, str, Callable[[_Builder], str]], ...] = (
     ("table8", "1. Simulation success rates (Table 8)", _Builder.table8),
+    ("falls", "1b. Why episodes fell (phase, saturation)", _Builder.falls),
     ("table9", "2. Experiment counts (Table 9)", _Builder.table9),
     ("zmp_simulation", "3a. ZMP curves, simulation (Fig. 11)", lambda b: b.zmp("simulation")),
     ("zmp_experiment", "3b. ZMP curves, experiment (Fig. 19)", lambda b: b.zmp("experiment")),

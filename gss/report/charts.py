@@ -97,6 +97,43 @@ def table8_chart(rows: list[dict], out_dir: Path, name: str = "table8") -> Figur
     )
 
 
+def falls_chart(cells: list[dict], out_dir: Path, name: str = "falls") -> FigureResult:
+    """Per cell with falls: how many came in each contact phase (left) and what saturated in
+    the 0.5 s before the support began to tip (right), from the evaluation's fall diagnosis."""
+    from gss.fall_diagnosis import PHASES, SATURATIONS
+
+    mine = [c for c in cells if c.get("fall_phases")]
+    labels = [f"{c['controller']} {c['motion']} {c['impact']}" for c in mine]
+    phases = [[c["fall_phases"].get(p, 0) for p in PHASES] for c in mine]
+    sats = [[c.get("saturations", {}).get(s, 0) for s in SATURATIONS] for c in mine]
+    fig = new_figure(13, 1.2 + 0.32 * max(len(mine), 3))
+    axes = fig.subplots(1, 2, sharey=True)
+    y = np.arange(len(mine))
+    for ax, counts, names in ((axes[0], phases, PHASES), (axes[1], sats, SATURATIONS)):
+        left = np.zeros(len(mine))
+        for k, label in enumerate(names):
+            vals = np.array([row[k] for row in counts], float)
+            ax.barh(y, vals, left=left, label=label)
+            left += vals
+        ax.legend(fontsize=7, loc="lower right")
+        ax.set_xlabel(
+            "falls" if names is PHASES else "falls it came before (a fall may count twice)"
+        )
+    axes[0].set_yticks(y, labels, fontsize=7)
+    axes[0].invert_yaxis()
+    axes[0].set_title("contact phase of the fall", fontsize=9, loc="left")
+    axes[1].set_title("saturated in the 0.5 s before tipping", fontsize=9, loc="left")
+    title = "Why episodes fell"
+    fig.suptitle(title)
+    png, size = save(fig, out_dir, name)
+    caption = (
+        "Falls per cell by contact phase (lift-off and touchdown: within 0.3 s of one) and by "
+        "what reached its limit before the support began to tip (docs/motions.md)."
+    )
+    data = {"cells": labels, "phases": phases, "saturations": sats}
+    return FigureResult("falls", name, title, caption, png, size, data)
+
+
 def feature_matrix(
     value_features: dict[str, list[str]], functions: list[str]
 ) -> tuple[list[str], np.ndarray, Counter[str]]:

@@ -174,6 +174,16 @@ def _table8(rec, data) -> list:
     return views
 
 
+def _falls(rec, data) -> list:
+    views = []
+    for kind in ("phases", "saturations"):
+        for label, counts in zip(data["cells"], data[kind], strict=True):
+            entity = f"falls/{kind}/{label}"
+            rec.log(entity, rr.BarChart(np.asarray(counts, np.float64)), static=True)
+            views.append(rrb.BarChartView(name=f"{label}: {kind}", origin=entity))
+    return views
+
+
 def _features(rec, data) -> list:
     rec.log(
         "features/matrix",
@@ -190,5 +200,6 @@ WRITERS: dict[str, Callable] = {
     "success_map": _success_map,
     "phase": _phase,
     "table8": _table8,
+    "falls": _falls,
     "features": _features,
 }
