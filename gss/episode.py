@@ -216,7 +216,7 @@ def run_episode(
                 )
                 if spec.estimate:
                     rec["x"][k] = x_k
-            target = targets.target(controller.tick)  # the gated motion tick
+            target = controller.current_target()  # the contact-gated motion tick
             theta_d = target.theta
             rec["theta_d"][k] = theta_d
             rec["stance"][k] = stance_code(target.stance)

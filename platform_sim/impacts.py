@@ -29,11 +29,11 @@ from robot_io.robot_model import load_params
 # Both impact kinds are sized to the robot's weight; the robot parameter file owns it.
 ROBOT_WEIGHT_N = load_params().weight
 IMPACT_WEIGHT_FRACTION = 0.47  # Section 5.1: impacts of 0.47 x the robot's weight
-# Calibrated on the plant (tests/test_plant_physics.py), robot in its nominal 1 rad crouch: a
-# 11.75°/s roll or pitch rate pulse with a 20 ms ramp changes the contact force on the standing
-# robot by a median 0.47 x weight over 8 impacts (roll 0.44–0.49, pitch 0.43–0.82); 11.25°/s
-# gave a median 0.38 and 12.25°/s 0.54. (At the earlier 0.7 rad posture 11.25°/s gave 0.47.)
-CALIBRATED_RATE_STEP = float(np.deg2rad(11.75))
+# Calibrated on the plant (tests/test_plant_physics.py), robot in its nominal 1.3 rad crouch: a
+# 12.75°/s roll or pitch rate pulse with a 20 ms ramp changes the contact force on the standing
+# robot by a median 0.50 x weight over 8 impacts (0.37–0.81); 12.5°/s gave 0.43, 13°/s 0.52,
+# and the 1 rad crouch's 11.75°/s only 0.31: the deeper crouch is the softer spring.
+CALIBRATED_RATE_STEP = float(np.deg2rad(12.75))
 TWO_PI = 2.0 * np.pi
 _BATCH = 32  # draws per batch; fixed, so a longer run extends a shorter one with the same seed
 

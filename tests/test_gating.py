@@ -71,12 +71,17 @@ def test_a_gait_that_lifts_with_its_com_between_the_feet_is_gated_on_the_zmp():
 
 
 def test_touchdown_is_taken_from_the_force_sensor():
-    gate = _gate(config=GateConfig(late_wait_s=0.2))
+    gate = _gate(config=GateConfig(early_window_s=0.15, late_wait_s=0.2))
     landed = np.array([270.0, 24.0])  # 8 % on the landing foot
-    early = TOUCH - 10  # 50 ms before the planned touchdown: inside the early window
-    assert gate.advance(early, landed, _x()) == TOUCH + 1
-    assert gate.state.early_touchdowns == 1
     assert gate.advance(TOUCH - 25, landed, _x()) == TOUCH - 24  # too early to be a landing
+    assert gate.landing(TOUCH - 24) is None
+    early = TOUCH - 10  # 50 ms before the planned touchdown: inside the early window
+    assert gate.advance(early, landed, _x()) == early + 1  # the plan's clock runs on
+    assert gate.state.early_touchdowns == 1
+    assert gate.landing(early + 1) == TOUCH + 1  # standing on the foot that has landed
+    assert gate.advance(TOUCH + 1, landed, _x()) == TOUCH + 2  # the plan caught up
+    assert gate.landing(TOUCH + 2) is None
+    gate.reset()
     late = round(0.2 / DT)
     for _ in range(late):
         assert gate.advance(TOUCH, UNLOADED, _x()) == TOUCH  # not down yet: the plan waits

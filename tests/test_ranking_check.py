@@ -171,14 +171,14 @@ def test_branching_leaves_the_trunk_unchanged_and_its_own_rollout_is_the_trunk()
 
 def test_before_fall_branches_just_before_the_trunk_falls():
     """Checkpoints every 0.2 s back from the fall; the trunk's own rollout falls on time."""
-    spec = EpisodeSpec("sim-tilt", 0, 8.0, "platform", True, True, "TB1", "double")
+    spec = EpisodeSpec("sim-tilt", 0, 8.0, "platform", True, True, "TE1", "double")
     job = RankingJob(spec, None, every=0.2, window=0.3, before_fall=0.6)
     cps, trunk = check_episode(job)
-    assert not trunk.success and trunk.ticks == 1036  # falls at 5.18 s (measured)
-    assert [c.tick for c in cps] == [916, 956, 996]  # 40 ticks apart
+    assert not trunk.success and trunk.ticks == 843  # falls at 4.215 s (measured)
+    assert [c.tick for c in cps] == [723, 763, 803]  # 40 ticks apart
     for c in cps:
-        own = c.candidates.index("TB1")
-        expect = (1036 - c.tick) * 0.005
+        own = c.candidates.index("TE1")
+        expect = (843 - c.tick) * 0.005
         if expect <= 0.3:
             assert c.fell[own] and c.fall_time[own] == pytest.approx(expect)
         else:

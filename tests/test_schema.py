@@ -27,7 +27,7 @@ from gss.schema import (
 EXPECTED_SIZES = {
     "robot/sensors": [("joint_pos", 12), ("gyro", 3), ("accel", 3), ("ft_left", 6),
                       ("ft_right", 6)],
-    "robot/command": [("joint_pos", 12), ("joint_vel", 12)],
+    "robot/command": [("joint_pos", 12), ("joint_vel", 12), ("stance", 1)],
     "platform/state": [("pose", 6), ("vel", 6), ("acc", 6), ("impact", 1), ("push", 3)],
     "robot/truth": [("base_pos", 3), ("base_quat", 4), ("base_lin_vel", 3), ("base_ang_vel", 3),
                     ("joint_pos", 12), ("joint_vel", 12), ("com", 3), ("com_vel", 3),
@@ -51,6 +51,17 @@ def test_table_matches_the_brief():
     assert all(s.key == k for k, s in MESSAGES.items())
     assert len({s.type_id for s in MESSAGES.values()}) == len(MESSAGES)
     assert COMMAND.finite_required and not SENSORS.finite_required
+
+
+@pytest.mark.parametrize("bad", [-1.0, 4.0, 1.5, 1e300])
+def test_a_command_whose_stance_is_no_stance_code_is_rejected(bad):
+    data = np.zeros(COMMAND.size)
+    data[COMMAND.slices["stance"]] = bad
+    with pytest.raises(SchemaError) as err:
+        decode(_payload(COMMAND, data=data), COMMAND)
+    assert err.value.reason == "bad_values" and "stance" in str(err.value)
+    data[COMMAND.slices["stance"]] = 3.0
+    assert decode(_payload(COMMAND, data=data), COMMAND)["stance"][0] == 3.0
 
 
 def test_names_slices_and_columns():
@@ -82,6 +93,8 @@ def test_round_trip_bit_exact(key):
     data = rng.normal(size=spec.size) * 10.0 ** rng.integers(-300, 300, size=spec.size)
     data[0] = -0.0
     data[-1] = 5e-324
+    for f in spec.coded:  # integer codes must be codes (a valid one; invalid ones are rejected)
+        data[spec.slices[f.name]] = f.codes - 1
     tick, sim_time = 2**64 - 1, 1234.565
     payload = encode(spec, tick, sim_time, data)
     assert len(payload) == spec.payload_size

@@ -11,6 +11,7 @@ import pytest
 
 from gss.cli import main
 from gss.episode import EpisodeSpec, run_episode
+from gss.timeline import platform_start
 from gss.traces import (
     Trace,
     episode_trace,
@@ -164,8 +165,9 @@ def test_verify_runs_both_protocols_into_one_directory_and_resumes(tmp_path, cap
         wins = list(csv.DictReader(fh))
     for r in exp:
         mine = [w for w in wins if (w["controller"], w["motion"]) == (r["controller"], r["motion"])]
-        if r["success"] == "True":
-            assert [w["stable"] for w in mine] == ["True", "True"]
+        if r["success"] == "True":  # single-leg episodes also cover the still lead-in
+            n_windows = round((2.0 + platform_start(r["motion"])) / 1.0)
+            assert [w["stable"] for w in mine] == ["True"] * n_windows
         else:
             ft = float(r["failure_time"])
             assert len(mine) == math.ceil(ft) and mine[-1]["stable"] == "False"

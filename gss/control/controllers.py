@@ -247,10 +247,14 @@ class BalanceController:
         self.handback = copy.deepcopy(state.handback)
         self.gate.state = copy.deepcopy(state.gate)
 
+    def current_target(self) -> Target:
+        """The target this tick's command acts on: the motion tick's, after contact gating."""
+        return self.motion.target(self.tick, landed=self.gate.landing(self.tick))
+
     @property
     def stance(self) -> tuple[str, ...]:
         """The stance this tick's command acts in: the motion tick's, after contact gating."""
-        return self.motion.target(self.tick).stance
+        return self.current_target().stance
 
     def command(
         self,
@@ -281,7 +285,7 @@ class BalanceController:
         self, platform_pose: np.ndarray, platform_vel: np.ndarray, platform_acc: np.ndarray
     ) -> tuple[Target, PlatformKinematics, TaskState]:
         """This tick's motion target, platform kinematics and task model (B, offsets)."""
-        target = self.motion.target(self.tick)
+        target = self.current_target()
         platform = PlatformKinematics.from_state(platform_pose, platform_vel, platform_acc, self.g)
         state = self.model.update(
             self.theta,
@@ -378,10 +382,14 @@ class FixedPosture:
         self.tick = 0
         self.gate.reset()
 
+    def current_target(self) -> Target:
+        """The target this tick's command acts on (the motion tick's, after contact gating)."""
+        return self.motion.target(self.tick, landed=self.gate.landing(self.tick))
+
     @property
     def stance(self) -> tuple[str, ...]:
         """The stance this tick's command acts in (the motion tick's, after contact gating)."""
-        return self.motion.target(self.tick).stance
+        return self.current_target().stance
 
     def command(
         self,

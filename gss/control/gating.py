@@ -15,13 +15,15 @@ its motion on a clock of its own, the motion tick, which this gate may hold or a
   a CoM test would freeze it). `unload` is 25 %: at the end of single-leg stance's weight shift
   on a still platform the position-servoed legs still share 17 % of the weight through the
   closed chain (measured), and lifting the foot is what sheds it.
-- **Touchdown**: a swing foot whose F/T already carries `touch` × weight in the last
-  `early_window_s` of its swing has landed: the clock jumps to the plan's touchdown. A foot that
-  has not touched down by the planned touchdown may hold the plan there for `late_wait_s`; by
-  default it does not (0 s): the plan goes on and the double-support model, which closes the
-  chain, puts the foot down. Holding a gait's plan mid-motion freezes a CoM reference that is
-  still moving: with a 0.2 s hold TE2 fell at 5.4 s stepping on the still platform (seed 0),
-  without it stands (measured).
+- **Touchdown** is measured (`touch` × weight on the landing sole's F/T) and can act two ways,
+  both off by default because each made the gait worse on a still platform (TE2 stepping,
+  seed 0, 20 s; measured): a foot that lands in the last `early_window_s` of its swing puts the
+  controller in double support on its landing pose while the plan's clock runs on to its
+  touchdown (`landing`; with 0.15 s TE2 fell at 7.6 s); a foot that has not landed by the
+  planned touchdown holds the plan for `late_wait_s` (0.2 s, with the clock jumping to the
+  touchdown on an early landing: a fall at 5.4 s; a held gait freezes a moving CoM
+  reference). With neither it stands. By default the plan's touchdown switches the
+  double-support model on, which closes the chain and puts the foot down.
 
 The measured inputs are the two sole loads (N, from the F/T sensors) and x (the estimator's
 113 system variables); nothing here reads ground truth.
@@ -53,7 +55,7 @@ class GateConfig:
     unload: float = 0.25  # a swing foot below this share of the weight may lift
     com_margin: float = 0.01  # the CoM's gravity projection this far inside the stance sole
     touch: float = 0.05  # a landing foot above this share of the weight (15 N) has touched down
-    early_window_s: float = 0.15  # an early touchdown is taken this close to the planned one
+    early_window_s: float = 0.0  # an early touchdown is taken this close to the planned one
     late_wait_s: float = 0.0  # a late touchdown holds the plan at most this long (see above)
 
 
@@ -65,6 +67,7 @@ class GateState:
     liftoff_wait: int = 0  # ticks held at lift-offs so far in the episode
     touchdown_wait: int = 0  # ticks held at late touchdowns so far
     early_touchdowns: int = 0
+    landed_at: int = -1  # the plan's touchdown tick of a foot that has landed early (-1: none)
 
 
 class ContactGate:
@@ -131,6 +134,8 @@ class ContactGate:
         """
         k = min(tick, self.n - 1)
         st = self.state
+        if st.landed_at >= 0 and k >= st.landed_at:
+            st.landed_at = -1  # the plan has caught up with the early touchdown
         if loads is None or x is None or tick >= self.n - 1:
             st.held = 0
             return tick + 1
@@ -147,14 +152,18 @@ class ContactGate:
                     st.held += 1
                     st.touchdown_wait += 1
                     return tick
-            elif landed and self.next_touchdown[k] >= 0:
+            elif landed and st.landed_at < 0 and self.next_touchdown[k] >= 0:
                 left = (self.next_touchdown[k] - k) * self.dt
                 if left <= self.cfg.early_window_s:
-                    st.held = 0
                     st.early_touchdowns += 1
-                    return int(self.next_touchdown[k]) + 1
+                    st.landed_at = int(self.next_touchdown[k]) + 1
         st.held = 0
         return tick + 1
+
+    def landing(self, tick: int) -> int | None:
+        """The plan's touchdown tick while a foot that landed early stands on it, else None."""
+        at = self.state.landed_at
+        return at if 0 <= tick < at else None
 
     def _swing_leg(self, k: int) -> str:
         """The leg in the air at motion tick k (single support)."""

@@ -94,17 +94,21 @@ class MotionTargets:
                 ang[k] = st.ang_momentum
         return ang, np.gradient(ang, arr.dt, axis=0)
 
-    def target(self, tick: int, momentum: bool = True) -> Target:
+    def target(self, tick: int, momentum: bool = True, landed: int | None = None) -> Target:
+        """The target of motion tick `tick`. `landed`: the swing foot has touched down ahead of
+        the plan, whose touchdown is at that tick: double support on its landing pose, while the
+        rest of the sample (the CoM, θ^d) keeps the plan's clock (gss.control.gating)."""
         k = min(max(tick, 0), self.n - 1)
         ref = str(self.ref[k])
         other = "R" if ref == "L" else "L"
         legs = STANCE[int(self.phase[k])]
-        double = len(legs) == 2
+        double = len(legs) == 2 or landed is not None
         stance = (ref, other) if double else legs
         ref_leg = stance[0]
         ref_pos, ref_rot = self.sole_pos[ref_leg][k], self.sole_rot[ref_leg][k]
         if double:
-            oth_pos, oth_rot = self.sole_pos[other][k], self.sole_rot[other][k]
+            j = k if landed is None else min(max(landed, 0), self.n - 1)
+            oth_pos, oth_rot = self.sole_pos[other][j], self.sole_rot[other][j]
             swing_pos = ref_rot.T @ (oth_pos - ref_pos)
             swing_rot = ref_rot.T @ oth_rot
             swing_vel = swing_acc = np.zeros(6)  # both soles rest on the platform

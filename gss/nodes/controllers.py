@@ -80,7 +80,7 @@ class ModelBasedController:
             ft,
         )
         x = self.estimator.update(reading, pose, vel, acc, self._stance)
-        target = self.targets.target(self.inner.tick)  # the contact-gated motion tick
+        target = self.inner.current_target()  # the contact-gated motion tick
         self._stance = target.stance
         out = self.inner.command(pose, vel, acc, x, ft[:, 2] if self._gated else None)
         last = self.inner.last
