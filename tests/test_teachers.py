@@ -1,0 +1,23 @@
+"""Physics: on the Section 5.1 preset the best teacher of each stance stands where the stiff
+posture falls (seeds and times measured with `gss evaluate`; 16-seed screen, seeds from 1000)."""
+
+import pytest
+
+from gss.episode import EpisodeSpec, run_episode
+
+
+@pytest.mark.parametrize(
+    ("motion", "best", "seed", "duration", "fixed_falls_by"),
+    [
+        ("double", "TC1", 1010, 3.0, 1.8),  # the stiff posture falls at 1.75 s
+        ("single", "TE1", 1010, 2.0, 4.5),  # at 4.4 s: 1.4 s after the 3 s still lead-in
+    ],
+)
+def test_best_teacher_stands_where_the_stiff_posture_falls(
+    motion, best, seed, duration, fixed_falls_by
+):
+    spec = EpisodeSpec(preset="sim-tilt", seed=seed, duration=duration, motion=motion)
+    stiff = run_episode(EpisodeSpec(**{**spec.__dict__, "controller": "fixed"}))
+    assert not stiff.success and stiff.failure_time < fixed_falls_by
+    teacher = run_episode(EpisodeSpec(**{**spec.__dict__, "controller": best}))
+    assert teacher.success, f"{best} fell at {teacher.failure_time} ({teacher.failure_reason})"
