@@ -152,7 +152,7 @@ class ContactGate:
                     st.held += 1
                     st.touchdown_wait += 1
                     return tick
-            elif landed and st.landed_at < 0 and self.next_touchdown[k] >= 0:
+            elif landed and st.landed_at < 0 and self.next_touchdown[k] > k:
                 left = (self.next_touchdown[k] - k) * self.dt
                 if left <= self.cfg.early_window_s:
                     st.early_touchdowns += 1
