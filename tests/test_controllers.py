@@ -200,7 +200,16 @@ def test_table5_selections_and_names():
     assert applies("FB2", "single") and applies("FE3", "stepping")
 
 
-@pytest.mark.parametrize("name", [n for n in CONTROLLER_NAMES if applies(n, "double")])
+def _slow_unless(keep: bool, *values):
+    """A parameter set that runs in the default suite only when `keep` (the rest: `-m slow`),
+    so that every family is still covered there while the suite stays under 10 minutes."""
+    return pytest.param(*values, marks=() if keep else pytest.mark.slow)
+
+
+@pytest.mark.parametrize(
+    "name",
+    [_slow_unless(n.endswith("1"), n) for n in CONTROLLER_NAMES if applies(n, "double")],
+)
 def test_controller_keeps_double_stance_20_s_on_static_platform(name):
     with PybulletPlant(PlantConfig(sensor_noise=True)) as plant:
         ctrl = make_controller(name, plant.kin)
@@ -228,8 +237,14 @@ def _static_episode(name: str, motion: str, seconds: float = 20.0):
     )
 
 
-@pytest.mark.parametrize("motion", ["single", "stepping"])
-@pytest.mark.parametrize("family", ["TC", "FC", "TE", "FE", "TB", "FB"])
+@pytest.mark.parametrize(
+    ("family", "motion"),
+    [
+        _slow_unless((f, m) in {("TC", "single"), ("TE", "stepping"), ("FB", "single")}, f, m)
+        for f in ("TC", "FC", "TE", "FE", "TB", "FB")
+        for m in ("single", "stepping")
+    ],
+)
 def test_level2_controllers_keep_single_stance_and_stepping_on_static_platform(family, motion):
     res = _static_episode(f"{family}2", motion)
     assert res.success, f"{family}2 {motion}: fell at {res.failure_time} ({res.failure_reason})"
@@ -269,7 +284,9 @@ def test_the_swing_foot_is_free_in_single_support_until_the_landing_guard(family
     assert not any(swing_free(family, double.target(k)) for k in range(double.n))
 
 
-@pytest.mark.parametrize("name", ["track2", "TB2", "FC2", "TE2", "TC2"])
+@pytest.mark.parametrize(
+    "name", [_slow_unless(n in ("TB2", "TE2"), n) for n in ("track2", "TB2", "FC2", "TE2", "TC2")]
+)
 def test_stepping_lands_each_foot_within_1_cm_of_the_plan(name):
     from gss.control.targets import MotionTargets
     from gss.motions import make_motion
