@@ -50,6 +50,12 @@ def main() -> None:
         default="fixed",
         help="the stabilizer node's controller (fixed: the transport alone; gss: a real load)",
     )
+    ap.add_argument(
+        "--watchdog",
+        type=float,
+        default=0.0,
+        help="run.watchdog of the real-time run (default 0: off, so every late tick is counted)",
+    )
     args = ap.parse_args()
     episode = {
         "episode__seed": args.seed,
@@ -66,7 +72,7 @@ def main() -> None:
         zenoh = run(out, "zenoh", run__bus="zenoh", episode__duration=args.duration, **episode)
         rt = run(
             out, "realtime", run__bus="zenoh", run__mode="realtime",
-            episode__duration=args.realtime, **episode,
+            run__watchdog=args.watchdog, episode__duration=args.realtime, **episode,
         )  # fmt: skip
 
     late = rt.summary["late_commands"]
@@ -85,7 +91,7 @@ def main() -> None:
     )
     print(
         f"real-time {args.realtime:g} s: {late} late commands of {ticks} ticks "
-        f"({100 * late / max(ticks, 1):.2f} %)"
+        f"({100 * late / max(ticks, 1):.2f} %), longest run {rt.summary['longest_late']} ticks"
     )
 
 

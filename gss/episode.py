@@ -18,7 +18,7 @@ from gss.control.controllers import applies, make_controller, parse_controller
 from gss.control.targets import MotionTargets, stance_code
 from gss.estimation import N_VARIABLES, Estimator
 from gss.motions import ReferenceMotion, make_motion
-from gss.timeline import platform_start
+from gss.timeline import COMMAND_DELAY, CommandPipe, check_command_delay, platform_start
 from platform_sim.impacts import ImpactConfig
 from platform_sim.motion import PlatformTrajectory, delayed, generate_motion
 from platform_sim.presets import get_preset
@@ -39,6 +39,7 @@ class EpisodeSpec:
     controller: str = "fixed"  # TC1 … FB3, track1..3 or fixed (the stiff posture)
     motion: str = "double"
     estimate: bool = True  # compute the 113 system variables x every tick (sensor data only)
+    command_delay: int = COMMAND_DELAY  # ticks from a command's sensors to its step (timeline)
 
     def validate(self) -> None:
         get_preset(self.preset)
@@ -51,6 +52,7 @@ class EpisodeSpec:
             raise ValueError(f"duration must be a positive number of seconds, got {self.duration}")
         if parse_controller(self.controller)[0] == "gss" and not self.estimate:
             raise ValueError("the learned stabilizer needs the estimator (estimate=True)")
+        check_command_delay(self.command_delay)
         if self.impact not in (None, "platform", "push"):
             raise ValueError(f"impact must be 'platform' or 'push', got {self.impact!r}")
 
@@ -192,6 +194,9 @@ def run_episode(
         if estimator is not None:
             estimator.reset(traj.at(0), first.stance)
         span = plant.params.upper - plant.params.lower
+        # (position, velocity, stance) of a command; until the first one acts, the plant holds
+        # the posture it was reset to.
+        pipe = CommandPipe(spec.command_delay, (first.theta, None, first.stance))
         k = 0
         while True:
             truth = plant.truth
@@ -223,13 +228,13 @@ def run_episode(
             rec["reward"][k] = reward(theta_d, reading.joint_pos, span, truth.failed)
             if k == n or (truth.failed and spec.stop_on_failure):
                 break
-            stance = target.stance
-            if set(stance) != set(plant.stance):  # lift-off or touchdown
-                plant.set_stance(stance)
             loads = reading.ft[:, 2] if gated else None
             cmd_pos, cmd_vel = controller.command(
                 traj.pose[k], traj.vel[k], traj.acc[k], x_k, loads
             )
+            pos, vel, stance = pipe.push((cmd_pos, cmd_vel, target.stance))
+            if set(stance) != set(plant.stance):  # lift-off or touchdown
+                plant.set_stance(stance)
             if on_control is not None:
                 on_control(k, controller)
             last = controller.last
@@ -243,7 +248,7 @@ def run_episode(
             )
             diag["rejected"][k] = last.rejected
             reading = plant.step(
-                cmd_pos, cmd_vel, traj.pose[k + 1], traj.vel[k + 1], traj.acc[k + 1], traj.push[k]
+                pos, vel, traj.pose[k + 1], traj.vel[k + 1], traj.acc[k + 1], traj.push[k]
             )
             k += 1
             if on_tick is not None:

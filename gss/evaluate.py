@@ -30,6 +30,7 @@ from gss.episode import EpisodeSpec, run_episode
 from gss.fall_diagnosis import PHASES, SATURATIONS, diagnose
 from gss.fall_diagnosis import count as count_falls
 from gss.runner import Task, run_tasks
+from gss.timeline import COMMAND_DELAY
 from gss.traces import episode_trace, save_trace, windows
 from platform_sim.presets import PRESETS, get_preset
 from robot_io.robot_model import RobotParams, load_params
@@ -152,6 +153,7 @@ def evaluate(
     record_first: int = 0,
     window: float | None = None,
     label: str = "evaluate",
+    command_delay: int = COMMAND_DELAY,
 ) -> list[dict]:
     """Run every applicable cell; write summary.json and episodes.csv to `out`.
 
@@ -173,6 +175,7 @@ def evaluate(
             c.controller,
             c.motion,
             estimate=parse_controller(c.controller)[0] == "gss",
+            command_delay=command_delay,
         )
         for c in cells
         if c.applies

@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from gss.timeline import platform_start
+from gss.timeline import COMMAND_DELAY, check_command_delay, platform_start
 
 MOTIONS_AVAILABLE = ("double", "single", "stepping")
 IMPACTS = ("none", "platform", "push")
@@ -34,6 +34,7 @@ class EpisodeConfig:
     impact: str = "none"
     sensor_noise: bool = True
     stop_on_failure: bool = True
+    command_delay: int = COMMAND_DELAY  # ticks from a command's sensors to its step (0 or 1)
 
 
 @dataclass(frozen=True)
@@ -46,6 +47,10 @@ class RunOptions:
     out: str = ""  # "" = recordings/run-<date>-<time>
     overwrite: bool = False  # replace an episode file already in out (else refuse)
     step_timeout: float = 2.0  # s a lock-step tick may wait for its two replies
+    # Real time: the plant holds the previous command when one is late, as a servo does, and
+    # stops the run once commands have been late for longer than this in a row (its watchdog).
+    # 0.02 s is four ticks; 0 switches the watchdog off.
+    watchdog: float = 0.02
     start_timeout: float = 30.0  # s for every node to come up
     status_interval: float = 0.2  # s between status messages of the waiting nodes
     flush_interval: float = 1.0  # s between incremental writes of the recording
@@ -121,12 +126,18 @@ class RunConfig:
                 f"{ep.motion} motion (the foot families need a swing foot)"
             )
         _check_choice("episode.impact", ep.impact, IMPACTS)
+        try:
+            check_command_delay(ep.command_delay)
+        except ValueError as err:
+            raise ValueError(f"episode.{err}") from None
         _check_choice("run.mode", run.mode, MODES)
         _check_choice("run.bus", run.bus, BUSES)
         if run.plant != "pybullet" and not run.plant.startswith("serial:"):
             raise ValueError(f"run.plant: {run.plant!r} is neither 'pybullet' nor 'serial:PORT'")
         for key in ("step_timeout", "start_timeout", "status_interval", "flush_interval"):
             _check_positive(f"run.{key}", getattr(run, key))
+        if not (math.isfinite(run.watchdog) and run.watchdog >= 0):
+            raise ValueError(f"run.watchdog must be >= 0 s (0: off), got {run.watchdog}")
         if not 0 <= zc.hub_port < 65536:
             raise ValueError(f"zenoh.hub_port must be 0..65535, got {zc.hub_port}")
         _check_positive("zenoh.lease", zc.lease)

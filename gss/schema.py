@@ -26,7 +26,7 @@ from gss.control.actions import ACTION_NAMES
 from gss.estimation.system_variables import VARIABLE_NAMES
 from robot_io.robot_model import JOINT_NAMES
 
-SCHEMA_VERSION = 4
+SCHEMA_VERSION = 5
 MAGIC = b"GS"
 HEADER = struct.Struct("<2sHHHQd")
 HEADER_SIZE = HEADER.size
@@ -223,10 +223,26 @@ _TABLE: tuple[MessageSpec, ...] = (
     MessageSpec(
         6,
         "sim/status",
-        (Field("late_commands", 1), Field("ticks", 1), Field("rejected", 1), Field("lost_peer", 1)),
+        (
+            Field("late_commands", 1),
+            Field("ticks", 1),
+            Field("rejected", 1),
+            Field("lost_peer", 1),
+            Field("longest_late", 1),
+        ),
         finite_required=True,
         doc="Counters a node publishes, on sim/status or sim/status/<node>; lost_peer is the "
-        "1-based index in NODE_PEERS of the peer whose loss ended the plant's run (0: none).",
+        "1-based index in NODE_PEERS of the peer whose loss ended the plant's run (0: none); "
+        "longest_late the longest run of consecutive late commands (ticks).",
+    ),
+    MessageSpec(
+        7,
+        "robot/late",
+        (Field("command_tick", 1), Field("streak", 1)),
+        finite_required=True,
+        doc="A real-time tick whose command had not arrived at its deadline (one message per "
+        "late tick, none on time): the tick of the command the plant held instead and the "
+        "number of late ticks in a row so far.",
     ),
 )
 
@@ -250,6 +266,7 @@ PLATFORM = MESSAGES["platform/state"]
 TRUTH = MESSAGES["robot/truth"]
 STABILIZER = MESSAGES["gss/stabilizer"]
 STATUS = MESSAGES["sim/status"]
+LATE = MESSAGES["robot/late"]
 
 
 def spec_for_key(key: str) -> MessageSpec | None:

@@ -169,10 +169,11 @@ def test_a_missing_reply_aborts_the_lock_step(tmp_path):
     _run(nodes)
     plant = nodes["plant"]
     assert plant.exit_code == EXIT_ABORTED and "command(50)" in plant.reason
-    assert plant.tick == 50 and nodes["stabilizer"].bad_commands == 1
+    # command(50) drives the step 51 -> 52 (commands act one tick late): the plant stops there
+    assert plant.tick == 50 + plant.delay == 51 and nodes["stabilizer"].bad_commands == 1
     summary = nodes["recorder"].summary
-    assert summary["aborted"] and summary["success"] is None and summary["ticks"] == 50
-    assert load_recording(nodes["recorder"].path)[COMMAND.key].ticks[-1] == 49
+    assert summary["aborted"] and summary["success"] is None and summary["ticks"] == 51
+    assert load_recording(nodes["recorder"].path)[COMMAND.key].ticks[-1] == 51
 
 
 def _malformed(spec) -> list[bytes]:

@@ -352,6 +352,7 @@ def test_a_frozen_node_aborts_the_lock_step_and_is_killed(launcher):
     assert run.summary()["aborted"]
 
 
+@pytest.mark.slow  # 30 s; the short learned runs over Zenoh and the parity test stay in CI
 @pytest.mark.skipif(not default_model_path().exists(), reason="no embedded model")
 def test_learned_stabilizer_runs_20s_over_zenoh(launcher):
     """The embedded model in the stabilizer process, 4000 lock-step ticks, actions recorded."""

@@ -73,7 +73,11 @@ def round_trip(src: Path, work: Path) -> dict[str, object]:
     from lerobot.datasets.aggregate import aggregate_datasets
     from lerobot.datasets.dataset_tools import delete_episodes, split_dataset
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
-    from lerobot.datasets.utils import dataset_to_policy_features
+
+    try:  # LeRobot >= 0.5 moved it
+        from lerobot.utils.feature_utils import dataset_to_policy_features
+    except ImportError:
+        from lerobot.datasets.utils import dataset_to_policy_features
 
     shutil.rmtree(work, ignore_errors=True)
     work.mkdir(parents=True)
@@ -109,7 +113,10 @@ def round_trip(src: Path, work: Path) -> dict[str, object]:
         aggr_root=work / "merged",
     )
     seen["merged"] = LeRobotDataset("gss/merged", root=work / "merged").meta.total_episodes
-    for frame in _frames(ds, 0, 10):
+    frames = _frames(ds, 0, 10)
+    if hasattr(LeRobotDataset, "resume"):  # LeRobot >= 0.5 opens datasets read-only
+        ds = LeRobotDataset.resume("gss/ds", root=work / "ds")
+    for frame in frames:
         ds.add_frame(frame)
     ds.save_episode()
     ds.finalize()
@@ -125,8 +132,11 @@ def _plot(ds, out: Path) -> list[str]:
     from lerobot.scripts.lerobot_dataset_viz import visualize_dataset
 
     path = visualize_dataset(ds, episode_index=0, mode="local", save=True, output_dir=out)
-    recording = rr.dataframe.load_recording(str(path))
-    return sorted({c.entity_path for c in recording.schema().component_columns()})
+    if hasattr(rr, "dataframe"):  # rerun < 0.30
+        recording = rr.dataframe.load_recording(str(path))
+        return sorted({c.entity_path for c in recording.schema().component_columns()})
+    chunks = rr.chunk.RrdReader(path).stream()  # rerun 0.41 reads recordings chunk by chunk
+    return sorted({c.entity_path for c in chunks if not c.is_static and c.num_rows})
 
 
 def check(seen: dict[str, object], episodes: int) -> None:
@@ -140,7 +150,10 @@ def check(seen: dict[str, object], episodes: int) -> None:
     assert seen["merged"] == 2 * episodes - 1
     assert seen["appended"] == (episodes + 1, TASK)
     plotted = set(seen["plot"])
-    assert {"/action/0", "/state/112", "/next.reward", "/next.done", "/next.success"} <= plotted
+    assert {"/next.reward", "/next.done", "/next.success"} <= plotted
+    # LeRobot 0.4 plots one entity per dimension, 0.6 one multi-series entity per feature
+    for vector, last in (("/action", "/action/0"), ("/state", "/state/112")):
+        assert vector in plotted or last in plotted, vector
 
 
 @pytest.mark.slow

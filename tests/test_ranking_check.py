@@ -174,11 +174,11 @@ def test_before_fall_branches_just_before_the_trunk_falls():
     spec = EpisodeSpec("sim-tilt", 0, 8.0, "platform", True, True, "TE1", "double")
     job = RankingJob(spec, None, every=0.2, window=0.3, before_fall=0.6)
     cps, trunk = check_episode(job)
-    assert not trunk.success and trunk.ticks == 843  # falls at 4.215 s (measured)
-    assert [c.tick for c in cps] == [723, 763, 803]  # 40 ticks apart
+    assert not trunk.success and trunk.ticks == 855  # falls at 4.275 s (measured)
+    assert [c.tick for c in cps] == [735, 775, 815]  # 40 ticks apart
     for c in cps:
         own = c.candidates.index("TE1")
-        expect = (843 - c.tick) * 0.005
+        expect = (855 - c.tick) * 0.005
         if expect <= 0.3:
             assert c.fell[own] and c.fall_time[own] == pytest.approx(expect)
         else:

@@ -34,7 +34,9 @@ EXPECTED_SIZES = {
                     ("zmp", 3), ("flip", 2), ("failed", 1), ("failure_code", 1)],
     "gss/stabilizer": [("active", 35), ("level", 35), ("ddtheta", 12), ("q", 35),
                        ("theta_d", 12), ("stance", 1), ("x", 113)],
-    "sim/status": [("late_commands", 1), ("ticks", 1), ("rejected", 1), ("lost_peer", 1)],
+    "sim/status": [("late_commands", 1), ("ticks", 1), ("rejected", 1), ("lost_peer", 1),
+                   ("longest_late", 1)],
+    "robot/late": [("command_tick", 1), ("streak", 1)],
 }  # fmt: skip
 
 
@@ -74,7 +76,13 @@ def test_names_slices_and_columns():
                             "ft_left.tz"]  # fmt: skip
     assert SENSORS.slices["gyro"] == slice(12, 15)
     assert SENSORS.columns()[12] == "robot/sensors/gyro.x"
-    assert schema.STATUS.names() == ["late_commands", "ticks", "rejected", "lost_peer"]
+    assert schema.STATUS.names() == [
+        "late_commands",
+        "ticks",
+        "rejected",
+        "lost_peer",
+        "longest_late",
+    ]
     assert schema.TRUTH.names()[3:7] == [f"base_quat.{c}" for c in "xyzw"]
     assert schema.PLATFORM.names()[3:6] == ["pose.roll", "pose.pitch", "pose.yaw"]
     assert schema.STABILIZER.names()[0] == "active.joint_L_hip_yaw"
@@ -170,7 +178,7 @@ def test_sub_keys_resolve_to_their_spec():
     assert spec_for_key("sim/status") is schema.STATUS
     assert spec_for_key("robot/sensorsX") is None
     assert spec_for_key("nothing") is None
-    payload = encode(schema.STATUS, 3, 0.0, [0.0, 3.0, 0.0, 0.0])
+    payload = encode(schema.STATUS, 3, 0.0, [0.0, 3.0, 0.0, 0.0, 0.0])
     assert decode(payload, "sim/status/plant")["ticks"][0] == 3.0
 
 
@@ -195,12 +203,12 @@ def test_encode_refuses_bad_values():
 
 def test_header_layout_is_fixed():
     """Other languages (the serial link, a C++ node) rely on this exact layout."""
-    payload = encode(schema.STATUS, 0x0102030405060708, 0.5, [1.0, 2.0, 3.0, 0.0])
+    payload = encode(schema.STATUS, 0x0102030405060708, 0.5, [1.0, 2.0, 3.0, 0.0, 0.0])
     assert HEADER.size == 24
     assert payload[:8] == MAGIC + struct.pack("<HHH", SCHEMA_VERSION, schema.STATUS.type_id, 0)
     assert payload[8:16] == struct.pack("<Q", 0x0102030405060708)
     assert payload[16:24] == struct.pack("<d", 0.5)
-    assert payload[24:] == np.array([1.0, 2.0, 3.0, 0.0], "<f8").tobytes()
+    assert payload[24:] == np.array([1.0, 2.0, 3.0, 0.0, 0.0], "<f8").tobytes()
 
 
 def test_spec_definitions_are_validated():

@@ -243,7 +243,7 @@ def test_two_sessions_in_one_process_and_clean_close():
         q = a.queue_subscriber("sim/**")
         t0 = time.monotonic()
         assert q.get(timeout=0.05) is None and time.monotonic() - t0 >= 0.04
-        payload = encode(STATUS, 1, 0.0, [0.0, 1.0, 0.0, 0.0])
+        payload = encode(STATUS, 1, 0.0, [0.0, 1.0, 0.0, 0.0, 0.0])
         got = None
         deadline = time.monotonic() + START_TIMEOUT
         while got is None and time.monotonic() < deadline:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from gss.control.controllers import CONTROLLER_NAMES, MOTIONS
 from gss.evaluate import all_cells, evaluate, expand, fall_table, table8
+from gss.timeline import COMMAND_DELAY, COMMAND_DELAYS
 from platform_sim.presets import PRESETS
 
 
@@ -39,6 +40,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="Ray cluster address (default: $RAY_ADDRESS; unset: the local pool)",
     )
     p.add_argument("--no-noise", action="store_true", help="switch sensor noise off")
+    p.add_argument(
+        "--command-delay",
+        type=int,
+        choices=COMMAND_DELAYS,
+        default=COMMAND_DELAY,
+        help="ticks from a command's sensors to the step it drives (default 1; docs/timing.md)",
+    )
     p.add_argument("--out", type=Path, default=Path("recordings/evaluate"))
     p.set_defaults(func=_run)
 
@@ -69,6 +77,7 @@ def _run(args: argparse.Namespace) -> int:
         args.workers,
         not args.no_noise,
         args.address,
+        command_delay=args.command_delay,
     )
     oracle = json.loads((args.out / "summary.json").read_text())["oracle"]
     print(table8(summary, oracle))

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 from tqdm import tqdm
 
 from gss.run_config import BUSES, IMPACTS, MODES, load_config
+from gss.timeline import COMMAND_DELAYS
 
 if TYPE_CHECKING:
     from gss.launch import LaunchResult
@@ -37,6 +38,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--impact", choices=IMPACTS, default=None, help="impact perturbations")
     p.add_argument("--mode", choices=MODES, default=None, help="lockstep or realtime (200 Hz)")
     p.add_argument("--bus", choices=BUSES, default=None, help="zenoh processes or inprocess")
+    p.add_argument(
+        "--watchdog",
+        type=float,
+        default=None,
+        help="real time: s of consecutive late commands that stop the run (default 0.02; 0: off)",
+    )
+    p.add_argument(
+        "--command-delay",
+        type=int,
+        choices=COMMAND_DELAYS,
+        default=None,
+        help="ticks from a command's sensors to the step it drives (default 1; docs/timing.md)",
+    )
     p.add_argument(
         "--plant",
         default=None,
@@ -107,7 +121,9 @@ def _run(args: argparse.Namespace) -> int:
         episode__motion=args.motion,
         episode__preset=args.preset,
         episode__impact=args.impact,
+        episode__command_delay=args.command_delay,
         run__mode=args.mode,
+        run__watchdog=args.watchdog,
         run__bus=args.bus,
         run__plant=args.plant,
         run__out=None if args.out is None else str(args.out),
@@ -170,7 +186,9 @@ def print_report(r: LaunchResult) -> None:
         f"ticks     {s.get('ticks', r.ticks)} ({sim:.2f} s simulated) in {r.wall_s:.2f} s wall, "
         f"{rate} ({s.get('mode', '?')}, {s.get('bus', '?')})"
     )
-    print(f"late      {s.get('late_commands', 0)} late commands")
+    late = s.get("late_commands", 0)
+    streak = f" (longest run {s.get('longest_late', 0)} ticks)" if late else ""
+    print(f"late      {late} late commands{streak}")
     print(
         "rejected  "
         + (", ".join(f"{k} {v}" for k, v in rejected.items()) if rejected else "none counted")

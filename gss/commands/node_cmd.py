@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 from gss.nodes import EXIT_STOPPED, LAUNCHER, NODE_NAMES, Node, Peers, make_node, reason_file
+from gss.nodes.scheduling import apply_hints, freeze_heap
 from gss.parent_death import die_with_parent
 from gss.run_config import RunConfig, load_config
 
@@ -76,6 +77,9 @@ def serve(
     die_with_parent()
     if parent_pid is not None and os.getppid() != parent_pid:
         return EXIT_STOPPED  # the parent died before we could ask to follow it
+    hints = apply_hints(name, cfg.run.mode == "realtime")
+    if hints:
+        print(f"{name}: scheduling {', '.join(hints)}", file=sys.stderr)
     zc = cfg.zenoh
     with ZenohBus(listen=listen, connect=connect, lease_s=zc.lease, express=zc.express) as bus:
         node = make_node(name, bus, cfg)
@@ -90,6 +94,7 @@ def serve(
 
         peers = Peers(bus, on_lost)
         node.start()
+        freeze_heap()
         t0 = time.monotonic()
         try:
             while not node.done.is_set():

@@ -11,6 +11,7 @@ from tqdm import tqdm
 from gss.control.controllers import check_controller_ready
 from gss.episode import EpisodeSpec, run_episode
 from gss.recording.layout import episode_file, refuse_overwrite
+from gss.timeline import COMMAND_DELAY, COMMAND_DELAYS
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -22,6 +23,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, default=5.0, help="simulated seconds")
     p.add_argument("--impact", choices=["platform", "push"], default=None)
     p.add_argument("--no-noise", action="store_true", help="switch sensor noise off")
+    p.add_argument(
+        "--command-delay",
+        type=int,
+        choices=COMMAND_DELAYS,
+        default=COMMAND_DELAY,
+        help="ticks from a command's sensors to the step it drives (default 1; docs/timing.md)",
+    )
     p.add_argument(
         "--out", type=Path, default=None, help="output folder (default recordings/run-…)"
     )
@@ -42,6 +50,7 @@ def _run(args: argparse.Namespace) -> int:
         not args.no_noise,
         controller=args.controller,
         motion=args.motion,
+        command_delay=args.command_delay,
     )
     spec.validate()
     check_controller_ready(spec.controller)  # a bad model file or option: before the bar

@@ -24,6 +24,7 @@ from gss.learning.model import GssModel
 from gss.learning.ranking_report import Checkpoint
 from gss.learning.stabilizer import GlobalStabilizer
 from gss.learning.train import weighted_reward
+from gss.timeline import CommandPipe
 from robot_io.pybullet_plant import PlantConfig, PybulletPlant
 
 TAIL = 0.01  # the default window: until γ^n has fallen to this (99% of the discount mass)
@@ -144,11 +145,15 @@ def check_episode(
             ctrl = BalanceController(name, plant.kin, targets, dt)
             ctrl.take_over(state)
             rewards = np.zeros(n_win)
+            # The trunk's command of tick k-1 (its commanded state) still acts first when
+            # commands act a tick late, in the stance the plant already has.
+            pipe = CommandPipe(spec.command_delay, (state.theta, state.dtheta, plant.stance))
             for i, j in enumerate(range(k, k + n_win)):
                 stance = ctrl.stance  # rollouts run the plan's timer (no estimator in them)
+                cmd, vel = ctrl.command(traj.pose[j], traj.vel[j], traj.acc[j])
+                cmd, vel, stance = pipe.push((cmd, vel, stance))
                 if set(stance) != set(plant.stance):
                     plant.set_stance(stance)
-                cmd, vel = ctrl.command(traj.pose[j], traj.vel[j], traj.acc[j])
                 reading = plant.step(
                     cmd, vel, traj.pose[j + 1], traj.vel[j + 1], traj.acc[j + 1], traj.push[j]
                 )

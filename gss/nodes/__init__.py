@@ -182,6 +182,7 @@ class Node:
             "ticks": float(self.handled),
             "rejected": self.rejected,
             "lost_peer": 0.0,
+            "longest_late": 0.0,
         }
 
     def publish_status(self, key: str | None = None) -> None:

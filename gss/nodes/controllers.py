@@ -15,6 +15,7 @@ import numpy as np
 from gss.control.controllers import CONTROLLER_NAMES, parse_controller
 from gss.control.targets import stance_code
 from gss.schema import STABILIZER, Message
+from gss.timeline import COMMAND_DELAY, CommandPipe
 
 
 class Controller(Protocol):
@@ -33,12 +34,18 @@ class ModelBasedController:
     """A gss.control controller (TC1 … FB3, track1..3, fixed, switch, gss) on the episode's motion.
 
     It also runs the estimator on the sensor messages, exactly as the one-process runner does
-    (same stance sequence), so the learned stabilizer gets x and every tick's transition data
-    (`record`) can be published for the recordings.
+    (same stance sequence: the one the plant stepped in, its commands acting `command_delay`
+    ticks late), so the learned stabilizer gets x and every tick's transition data (`record`)
+    can be published for the recordings.
     """
 
     def __init__(
-        self, name: str, motion: str = "double", seed: int = 0, duration: float = 20.0
+        self,
+        name: str,
+        motion: str = "double",
+        seed: int = 0,
+        duration: float = 20.0,
+        command_delay: int = COMMAND_DELAY,
     ) -> None:
         from gss.control.controllers import make_controller as make
         from gss.control.targets import MotionTargets
@@ -50,7 +57,8 @@ class ModelBasedController:
         self.name = name
         self.estimator = Estimator(self.inner.kin)
         self.record = np.zeros(STABILIZER.size)
-        self._stance = self.targets.target(0).stance
+        self.command_delay = command_delay
+        self._reset_stances()
         self._started = False
         self._gated = motion != "double"  # as gss.episode: lift-offs wait for the contact
 
@@ -60,8 +68,13 @@ class ModelBasedController:
 
     def reset(self, rng: np.random.Generator) -> None:
         self.inner.reset(rng)
-        self._stance = self.targets.target(0).stance
+        self._reset_stances()
         self._started = False
+
+    def _reset_stances(self) -> None:
+        first = self.targets.target(0).stance  # the plant is reset in it
+        self._stance = first  # the stance the plant stepped in to reach this tick
+        self._stances = CommandPipe(self.command_delay, first)
 
     def command(self, sensors: Message, platform: Message) -> tuple[np.ndarray, np.ndarray]:
         from robot_io.pybullet_plant import SensorReading
@@ -81,7 +94,7 @@ class ModelBasedController:
         )
         x = self.estimator.update(reading, pose, vel, acc, self._stance)
         target = self.inner.current_target()  # the contact-gated motion tick
-        self._stance = target.stance
+        self._stance = self._stances.push(target.stance)  # the stance of the next step
         out = self.inner.command(pose, vel, acc, x, ft[:, 2] if self._gated else None)
         last = self.inner.last
         rec, sl = self.record, STABILIZER.slices
@@ -127,8 +140,12 @@ def check_controller(name: str) -> None:
 
 
 def make_controller(
-    name: str, motion: str = "double", seed: int = 0, duration: float = 20.0
+    name: str,
+    motion: str = "double",
+    seed: int = 0,
+    duration: float = 20.0,
+    command_delay: int = COMMAND_DELAY,
 ) -> Controller:
     """A new controller by name for one episode's motion."""
     check_controller(name)
-    return ModelBasedController(name, motion, seed, duration)
+    return ModelBasedController(name, motion, seed, duration, command_delay)

@@ -3,7 +3,10 @@
 Each tick k it publishes sensors(k) and truth(k) (truth on its own key, for the recorder only).
 Lock-step: it steps only once command(k) and platform(k+1) have both arrived, and aborts on a
 time-out or a lost peer. Real-time: it steps every control dt of wall-clock time with the newest
-command and platform state, counting the ticks whose command was not there in time (late).
+command and platform state. A command not there by its deadline is late: the plant holds the
+previous one (a servo keeps its last set-point), publishes ``robot/late`` for that tick and counts
+it; once commands have been late longer in a row than ``run.watchdog``, it stops the run with
+that reason, as a servo's watchdog would.
 
 Tick 0 is always a handshake: sensors(0) is repeated until both replies arrive, because a Zenoh
 route is only usable some time after the peer's token is visible. The push of platform(k) acts
@@ -33,7 +36,7 @@ from gss.nodes import (
     status_key,
 )
 from gss.run_config import RunConfig, episode_ticks
-from gss.schema import COMMAND, NODE_PEERS, PLATFORM, SENSORS, TRUTH, Message, encode
+from gss.schema import COMMAND, LATE, NODE_PEERS, PLATFORM, SENSORS, TRUTH, Message, encode
 from gss.transport.bus import Bus
 from robot_io.plants import Plant, make_plant
 from robot_io.pybullet_plant import GroundTruth, PlantConfig, PybulletPlant, SensorReading
@@ -45,6 +48,7 @@ PEERS = NODE_PEERS
 STATUS_EVERY = 20  # ticks between status messages (0.1 s of simulated time)
 RESEND_S = 0.1  # s between repeats of sensors(0) during the handshake
 LINGER_S = 1.0  # s to wait at the end for the recorder to confirm the final message
+WAIT_SLICE_S = 0.01  # s, the longest single wait for a message (the loop re-reads the clock)
 
 
 @dataclass(frozen=True)
@@ -70,6 +74,9 @@ class PlantNode(Node):
         self.n = episode_ticks(ep.duration, self.dt, ep.motion)
         self.realtime = cfg.run.mode == "realtime"
         self.late_commands = 0
+        self.late_streak = 0  # late commands in a row, up to this tick
+        self.longest_late = 0
+        self.watchdog_ticks = round(cfg.run.watchdog / self.dt)  # 0: no watchdog
         self._lost_peer = ""  # the peer whose loss ended the run, told to the recorder
         self.late_platform = 0
         self.run_wall = 0.0  # s from the first tick to the end
@@ -77,8 +84,11 @@ class PlantNode(Node):
         # The plan's contact phases decide which soles form the support zone (ground truth only;
         # built from the seed exactly as the stabilizer and gss.episode build it).
         self.targets = MotionTargets(episode_motion(ep.motion, ep.seed, ep.duration))
+        first = self.targets.target(0)
+        self._hold = (first.theta, None, first.stance)  # until the first command acts
         self._inbox: queue.SimpleQueue[Message | _Event] = queue.SimpleQueue()
-        self._cmd: Message | None = None  # newest command
+        self.delay = ep.command_delay  # command(k) drives the step k+delay -> k+delay+1
+        self._cmds: dict[int, Message] = {}  # commands received and not yet superseded
         self._plat: Message | None = None  # newest platform state
         self._prev_plat: Message | None = None  # platform(k): its push acts during tick k
         self._started = False
@@ -168,26 +178,49 @@ class PlantNode(Node):
                     return
             if not self.bus.threaded:
                 time.sleep(max(0.0, deadline - time.monotonic()))
-            assert self._cmd is not None and self._plat is not None
-            self.late_commands += self._cmd.tick != k
+            assert self._plat is not None
             self.late_platform += self._plat.tick != k + 1
+            due = k - self.delay
+            applied = self._applied(k)
+            on_time = applied is not None and applied.tick == due
+            if not on_time and not self._late(k, -1 if applied is None else applied.tick):
+                return
+            if on_time:
+                self.late_streak = 0
         self._advance()
+
+    def _late(self, k: int, held: int) -> bool:
+        """Count tick k's late command (the plant holds command(held) instead); False = the
+        watchdog ended the run."""
+        self.late_commands += 1
+        self.late_streak += 1
+        self.longest_late = max(self.longest_late, self.late_streak)
+        self.bus.publish(LATE.key, encode(LATE, k, k * self.dt, (held, self.late_streak)))
+        if self.watchdog_ticks and self.late_streak > self.watchdog_ticks:
+            ms = self.late_streak * self.dt * 1e3
+            self._end(
+                EXIT_ABORTED,
+                f"watchdog: {self.late_streak} commands late in a row ({ms:.0f} ms > "
+                f"run.watchdog {self.cfg.run.watchdog * 1e3:g} ms) at tick {k}",
+            )
+            return False
+        return True
 
     def _advance(self) -> None:
         truth = self._truth()
-        assert self._cmd is not None and self._plat is not None
+        assert self._plat is not None
         if self.tick >= self.n or (truth.failed and self.cfg.episode.stop_on_failure):
             self._end(EXIT_OK, "")
             return
         assert self._prev_plat is not None
-        cmd, plat = self._cmd, self._plat
-        stance = STANCES[int(cmd["stance"][0])]  # the controller's contact-gated stance
+        plat = self._plat
+        pos, vel, stance = self._command_now()
         if hasattr(self.plant, "set_stance") and set(stance) != set(self.plant.stance):
             self.plant.set_stance(stance)  # lift-off or touchdown
         try:
             reading = self.plant.step(
-                cmd["joint_pos"],
-                cmd["joint_vel"],
+                pos,
+                vel,
                 plat["pose"],
                 plat["vel"],
                 plat["acc"],
@@ -226,29 +259,56 @@ class PlantNode(Node):
                 self._resend_at = now + RESEND_S
         return True
 
+    def _applied(self, k: int) -> Message | None:
+        """The newest command that may drive the step k -> k+1 (tick <= k - delay)."""
+        due = [t for t in self._cmds if t <= k - self.delay]
+        return self._cmds[max(due)] if due else None
+
+    def _command_now(self) -> tuple[np.ndarray, np.ndarray | None, tuple[str, ...]]:
+        """(position, velocity, stance) for the step from this tick: the applied command, or
+        the posture the plant was reset in until the first command acts."""
+        cmd = self._applied(self.tick)
+        if cmd is None:
+            return self._hold
+        for old in [t for t in self._cmds if t < cmd.tick]:
+            del self._cmds[old]
+        # the controller's contact-gated stance
+        return cmd["joint_pos"], cmd["joint_vel"], STANCES[int(cmd["stance"][0])]
+
+    def _needed(self, k: int) -> int:
+        """The command tick tick k waits for in lock-step: command(k - delay), the one its step
+        applies. At tick 0 (the handshake) command(0), which proves the stabilizer's route even
+        when it acts only later, and at the last tick command(k), so the recording holds every
+        command the stabilizer computed whatever the delay."""
+        truth = self._truth()
+        last = k >= self.n or (truth.failed and self.cfg.episode.stop_on_failure)
+        return k if k == 0 or last else k - self.delay
+
     def _replied(self, k: int) -> bool:
-        return (
-            self._cmd is not None
-            and self._cmd.tick == k
-            and self._plat is not None
-            and self._plat.tick == k + 1
-        )
+        return self._needed(k) in self._cmds and self._plat is not None and self._plat.tick == k + 1
 
     def _awaited(self, k: int) -> list[str]:
         out = []
-        if self._cmd is None or self._cmd.tick != k:
-            out.append(f"command({k})")
+        if self._needed(k) not in self._cmds:
+            out.append(f"command({self._needed(k)})")
         if self._plat is None or self._plat.tick != k + 1:
             out.append(f"platform({k + 1})")
         return out
 
     def _next(self, deadline: float) -> Message | _Event | None:
-        try:
-            if not self.bus.threaded:
+        """The next inbox item, or None once `deadline` has passed."""
+        if not self.bus.threaded:
+            try:
                 return self._inbox.get_nowait()
-            return self._inbox.get(timeout=max(0.0, deadline - time.monotonic()))
-        except queue.Empty:
-            return None
+            except queue.Empty:
+                return None
+        while True:  # in slices, re-reading the clock: no single wait outlives its deadline
+            remaining = deadline - time.monotonic()
+            try:
+                return self._inbox.get(timeout=min(max(0.0, remaining), WAIT_SLICE_S))
+            except queue.Empty:
+                if remaining <= WAIT_SLICE_S:
+                    return None
 
     def _take(self, item: Message | _Event, k: int) -> bool:
         """Keep the newest reply of each kind (never one from the future); False = ended."""
@@ -262,8 +322,8 @@ class PlantNode(Node):
                 return False
             return True
         if item.spec is COMMAND:
-            if (self._cmd is None or item.tick > self._cmd.tick) and item.tick <= max(k, 0):
-                self._cmd = item
+            if item.tick <= max(k, 0) and item.tick not in self._cmds:
+                self._cmds[item.tick] = item
         elif (self._plat is None or item.tick > self._plat.tick) and item.tick <= k + 1:
             self._plat = item
         return True
@@ -293,6 +353,7 @@ class PlantNode(Node):
             "ticks": self.tick,
             "rejected": self.rejected,
             "lost_peer": PEERS.index(self._lost_peer) + 1 if self._lost_peer else 0,
+            "longest_late": self.longest_late,
         }
 
     def _on_recorder_status(self, msg: Message) -> None:

@@ -41,6 +41,7 @@ from gss.recording.streams import Stream
 from gss.run_config import RunConfig, episode_ticks
 from gss.schema import (
     COMMAND,
+    LATE,
     NODE_PEERS,
     PLATFORM,
     SENSORS,
@@ -60,6 +61,7 @@ LOCKSTEP_KEYS = frozenset((SENSORS.key, TRUTH.key, COMMAND.key, PLATFORM.key))
 SENDERS = {
     SENSORS.key: "plant",
     TRUTH.key: "plant",
+    LATE.key: "plant",
     PLANT_STATUS_KEY: "plant",
     COMMAND.key: "stabilizer",
     PLATFORM.key: "platform",
@@ -227,7 +229,13 @@ class RecorderNode(Node):
 
     def status_values(self) -> dict[str, float]:
         written = float(sum(self.counts.values()))
-        return {"late_commands": 0.0, "ticks": written, "rejected": self.rejected, "lost_peer": 0.0}
+        return {
+            "late_commands": 0.0,
+            "ticks": written,
+            "rejected": self.rejected,
+            "lost_peer": 0.0,
+            "longest_late": 0.0,
+        }
 
     def poll(self, timeout: float) -> None:
         with self._lock:
@@ -390,6 +398,7 @@ class RecorderNode(Node):
             "ticks": ticks,
             "sim_time": ticks * CONTROL_DT,
             "late_commands": int(plant.get("late_commands", 0)),
+            "longest_late": int(plant.get("longest_late", 0)),
             "rejected": rejected,
             "rejected_by_reason": dict(self.rejects),
             "duplicates": self.duplicates,

@@ -5,14 +5,17 @@ stance and the estimated x) so a recording of the run is also training data.
 
 It sees only ``robot/sensors`` and ``platform/state``, never ``robot/truth``. platform(k) left
 the platform before the plant could publish sensors(k), but routes differ, so a sensors message
-whose platform state has not arrived yet waits for it. The controller runs once per tick: when the
-plant repeats sensors(k) (it does at tick 0 while routes form), the cached command(k) is sent
-again, so the controller's state and random draws do not depend on the transport.
+whose platform state has not arrived yet waits for it, and sensors are handled in tick order
+(commands act a tick late, so the plant may send sensors(k+1) while command(k) is computed). The
+controller runs once per tick: when the plant repeats sensors(k) (it does at tick 0 while routes
+form), the cached command(k) is sent again, so the controller's state and random draws do not
+depend on the transport.
 """
 
 from __future__ import annotations
 
 import logging
+import threading
 
 import numpy as np
 
@@ -33,10 +36,11 @@ class StabilizerNode(Node):
         super().__init__(bus, cfg)
         ep = cfg.episode
         self.controller = controller or make_controller(
-            ep.controller, ep.motion, ep.seed, ep.duration
+            ep.controller, ep.motion, ep.seed, ep.duration, ep.command_delay
         )
         self._platform: dict[int, Message] = {}
-        self._waiting: Message | None = None
+        self._sensors: dict[int, Message] = {}  # sensors waiting for their platform state
+        self._lock = threading.Lock()
         self.controller.reset(episode_rngs(cfg.episode.seed)["controller"])
         self.bad_commands = 0
         self._last = -1
@@ -53,20 +57,38 @@ class StabilizerNode(Node):
         super().start()
 
     def _on_sensors(self, msg: Message) -> None:
-        if self.done.is_set() or msg.tick < self._last:
-            return
-        if msg.tick == self._last:
-            if self._cached:
-                self.bus.publish(COMMAND.key, self._cached)
-            return
-        platform = self._platform.get(msg.tick)
-        if platform is None:
-            self._waiting = msg
-            return
+        with self._lock:  # the two subscriptions may call back from different threads
+            if self.done.is_set() or msg.tick < self._last:
+                return
+            if msg.tick == self._last:
+                if self._cached:
+                    self.bus.publish(COMMAND.key, self._cached)
+                return
+            self._sensors[msg.tick] = msg
+            self._run_ready()
+
+    def _on_platform(self, msg: Message) -> None:
+        with self._lock:
+            if msg.tick < self._last or msg.tick in self._platform:
+                return
+            self._platform[msg.tick] = msg
+            self._run_ready()
+
+    def _run_ready(self) -> None:
+        """Handle the waiting sensor messages in tick order, each once its platform state is
+        in (the plant may already have sent sensors(k+1) while command(k) is computed)."""
+        while self._sensors and not self.done.is_set():
+            k = min(self._sensors)
+            platform = self._platform.get(k)
+            if platform is None:
+                return
+            self._handle(self._sensors.pop(k), platform)
+            for old in [t for t in self._platform if t < k]:
+                del self._platform[old]
+
+    def _handle(self, msg: Message, platform: Message) -> None:
         self._last = self.tick = msg.tick
         self.handled += 1
-        for old in [t for t in self._platform if t < msg.tick]:
-            del self._platform[old]
         stance = self.controller.stance_code  # the stance this command acts in
         pos, vel = self.controller.command(msg, platform)
         self._buf[self._pos] = pos
@@ -83,15 +105,6 @@ class StabilizerNode(Node):
         record = getattr(self.controller, "record", None)
         if record is not None:  # the tick's transition data, for the recordings
             self.bus.publish(STABILIZER.key, encode(STABILIZER, msg.tick, msg.sim_time, record))
-
-    def _on_platform(self, msg: Message) -> None:
-        if msg.tick < self._last or msg.tick in self._platform:
-            return
-        self._platform[msg.tick] = msg
-        waiting = self._waiting
-        if waiting is not None and waiting.tick == msg.tick:
-            self._waiting = None
-            self._on_sensors(waiting)
 
     def _on_final(self, msg: Message) -> None:
         self.finish()

@@ -34,6 +34,7 @@ def default_blueprint() -> rrb.Blueprint:
         rrb.TimeSeriesView(name="command", origin="robot/command"),
         rrb.TimeSeriesView(name="platform", origin="platform/state"),
         rrb.TimeSeriesView(name="stabilizer", origin="gss/stabilizer"),
+        rrb.TimeSeriesView(name="late commands (real time)", origin="robot/late"),
     )
     return rrb.Blueprint(
         rrb.Horizontal(
