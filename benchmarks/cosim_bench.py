@@ -2,7 +2,9 @@
 late-command fraction of a real-time run at 200 Hz, side by side with bare plant stepping.
 
 Run: python benchmarks/cosim_bench.py [--duration 10] [--realtime 60] [--seed 0] [--controller gss].
-Prints figures; asserts nothing (DESIGN section 16 budgets: Zenoh lock-step >= 800 ticks/s).
+Prints figures; asserts nothing. Targets (docs/timing.md): at most 0.5 % late commands in real
+time, Zenoh lock-step at least 0.6x the bare plant, the stabilizer in its node at most 1.3x its
+in-process compute.
 """
 
 from __future__ import annotations
@@ -89,6 +91,13 @@ def main() -> None:
         f"{'real-time 200 Hz, Zenoh':34s}{rt.ticks_per_s:10.0f}{rt.wall_s:9.2f}"
         f"{rt.wall_s - rt.run_s:12.2f}"
     )
+    print("stabilizer compute per tick (estimator + controller), ms:")
+    for label, r in (("in-process", local), ("Zenoh node, lock-step", zenoh), ("real time", rt)):
+        if r.compute_ms:
+            print(f"  {label:24s} median {r.compute_ms[0]:6.3f}   p99 {r.compute_ms[1]:6.3f}")
+    if local.compute_ms and zenoh.compute_ms:
+        print(f"  node / in-process median ratio {zenoh.compute_ms[0] / local.compute_ms[0]:.2f}")
+    print(f"Zenoh lock-step / bare plant ticks/s {zenoh.ticks_per_s / bare:.2f}")
     print(
         f"real-time {args.realtime:g} s: {late} late commands of {ticks} ticks "
         f"({100 * late / max(ticks, 1):.2f} %), longest run {rt.summary['longest_late']} ticks"

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -47,6 +48,9 @@ START_ORDER = ("recorder", "plant", "stabilizer", "platform")  # the recorder he
 DEATH_GRACE_S = 0.5  # s the others get to stop by themselves after a node died
 TERM_GRACE_S = 0.35  # s between SIGTERM and SIGKILL
 END_GRACE_S = 3.0  # s the others get to finish after the plant ended the episode
+# s without a status from a running plant after which it counts as hung (its liveliness token
+# can outlive a blocked main thread); it sends one at least every run.status_interval
+STALL_S = 10.0
 EXIT_INTERRUPTED = 130
 
 Progress = Callable[[int, int], None]
@@ -65,6 +69,8 @@ class LaunchResult:
     ticks: int
     messages: list[str] = field(default_factory=list)
     dead_node: str | None = None
+    # the stabilizer's compute per tick, ms (median, p99): its node's own figure
+    compute_ms: tuple[float, float] | None = None
 
     @property
     def ticks_per_s(self) -> float:
@@ -148,6 +154,8 @@ class _Watch:
         self.first: tuple[int, float] | None = None
         self.last: tuple[int, float] | None = None
         self.final: Message | None = None
+        self.heard_at: float | None = None  # when the plant's last status arrived
+        self.stalled_at: int | None = None  # the tick a hung plant stopped at
         self._subs = [
             TypedSubscriber(bus, PLANT_STATUS_KEY, self._on_status, name=LAUNCHER),
             TypedSubscriber(bus, FINAL_KEY, self._on_final, name=LAUNCHER),
@@ -155,6 +163,7 @@ class _Watch:
 
     def _on_status(self, msg: Message) -> None:
         now = time.monotonic()
+        self.heard_at = now
         if msg.tick > 0 and self.first is None:
             self.first = (msg.tick, now)
         if msg.tick > 0:
@@ -182,6 +191,12 @@ class _Watch:
         if text != self._said:
             self._said = text
             self.notice(text)
+
+    def stalled(self, limit: float) -> bool:
+        """Whether the running plant has sent nothing for `limit` s."""
+        if self.first is None or self.final is not None or self.heard_at is None:
+            return False
+        return time.monotonic() - self.heard_at > limit
 
     def run_s(self) -> tuple[int, float]:
         if self.first is None or self.last is None or self.last[0] == self.first[0]:
@@ -237,8 +252,16 @@ def run_inprocess(cfg: RunConfig, progress: Progress | None = None) -> LaunchRes
     summary = dict(nodes["recorder"].summary)
     if nodes["plant"].exit_code == EXIT_ABORTED and nodes["plant"].reason:
         summary["aborted"] = nodes["plant"].reason  # its own reason, not the peer it missed
+    stabilizer = nodes["stabilizer"]
     return LaunchResult(
-        nodes["recorder"].path, summary, code, time.monotonic() - t0, run_s, ticks, messages
+        nodes["recorder"].path,
+        summary,
+        code,
+        time.monotonic() - t0,
+        run_s,
+        ticks,
+        messages,
+        compute_ms=stabilizer.compute_ms() if hasattr(stabilizer, "compute_ms") else None,
     )
 
 
@@ -382,12 +405,23 @@ def run_processes(
     ticks, run_s = watch.run_s()
     summary = _read_summary(out, cfg, watch)
     cause = real_cause(sup, dead)
+    if watch.stalled_at is not None:
+        cause = f"plant stalled at tick {watch.stalled_at}: no status for {STALL_S:g} s"
     if cause and (code != EXIT_OK or summary.get("aborted")):
         summary["aborted"] = cause  # the recorder only saw which peer went; this is why
     if summary.get("aborted") and code == EXIT_OK:
         code = EXIT_FAILED
     rec = episode_file(out, cfg.episode.seed)
-    return LaunchResult(rec, summary, code, time.monotonic() - t0, run_s, ticks, messages, dead)
+    compute = _compute_ms(sup.log_tail("stabilizer", 2))
+    return LaunchResult(
+        rec, summary, code, time.monotonic() - t0, run_s, ticks, messages, dead, compute
+    )
+
+
+def _compute_ms(log: str) -> tuple[float, float] | None:
+    """The stabilizer's "compute median X ms p99 Y ms" from its last log line."""
+    found = re.search(r"compute median ([\d.na]+) ms p99 ([\d.na]+) ms", log)
+    return (float(found[1]), float(found[2])) if found else None
 
 
 def _supervise(sup: Supervisor, watch: _Watch, messages: list[str]) -> tuple[int, str | None]:
@@ -425,6 +459,14 @@ def _supervise(sup: Supervisor, watch: _Watch, messages: list[str]) -> tuple[int
             sup.stop_all(DEATH_GRACE_S)
             return EXIT_FAILED, gone[0] if gone else None
         watch.update()
+        if watch.stalled(STALL_S):
+            watch.stalled_at = watch.tick
+            messages.append(
+                f"the plant stalled: no status for {STALL_S:g} s after tick {watch.tick}"
+            )
+            sup.signal(["plant"], signal.SIGTERM)
+            sup.stop_all(DEATH_GRACE_S)
+            return EXIT_FAILED, None
         time.sleep(0.02)
 
 

@@ -21,6 +21,7 @@ from gss.nodes.recorder_node import NpzEpisodeWriter, RecorderNode, load_recordi
 from gss.nodes.stabilizer_node import StabilizerNode
 from gss.run_config import RunConfig
 from gss.schema import COMMAND, HEADER, PLATFORM, SENSORS, STATUS, TRUTH, decode, encode
+from gss.timeline import COMMAND_DELAY
 from gss.transport.inprocess import InProcessBus
 from robot_io.pybullet_plant import PybulletPlant
 
@@ -35,7 +36,12 @@ def _streams(result) -> dict:
 
 
 def _one_process_sensors(
-    seed: int, duration: float, impact: str, controller: str, motion: str = "double"
+    seed: int,
+    duration: float,
+    impact: str,
+    controller: str,
+    motion: str = "double",
+    command_delay: int = COMMAND_DELAY,
 ) -> np.ndarray:
     """The same episode through gss.episode's one-process runner: no bus, no nodes."""
     res = run_episode(
@@ -47,6 +53,7 @@ def _one_process_sensors(
             controller=controller,
             motion=motion,
             estimate=False,
+            command_delay=command_delay,
         )
     )
     sig = res.signals
@@ -55,9 +62,13 @@ def _one_process_sensors(
     )
 
 
-@pytest.mark.parametrize("controller, motion", [("fixed", "double"), ("TB2", "stepping")])
-def test_same_physics_as_the_one_process_runner(tmp_path, controller, motion):
-    """The four nodes reproduce gss.episode's one-process episode bit for bit."""
+@pytest.mark.parametrize(
+    "controller, motion, delay",
+    [("fixed", "double", 1), ("TB2", "stepping", 1), ("TB2", "single", 0)],
+)
+def test_same_physics_as_the_one_process_runner(tmp_path, controller, motion, delay):
+    """The four nodes reproduce gss.episode's one-process episode bit for bit, whichever
+    tick the commands act at."""
     cfg = _cfg(
         tmp_path,
         episode__seed=5,
@@ -65,13 +76,14 @@ def test_same_physics_as_the_one_process_runner(tmp_path, controller, motion):
         episode__duration=1.5,
         episode__controller=controller,
         episode__motion=motion,
+        episode__command_delay=delay,
     )
     result = launch(cfg)
     assert result.exit_code == 0 and result.summary["success"] is True
     sensors = _streams(result)[SENSORS.key]
-    ref = _one_process_sensors(5, 1.5, "push", controller, motion)
+    ref = _one_process_sensors(5, 1.5, "push", controller, motion, delay)
     assert sensors.data.tobytes() == ref.tobytes()
-    assert np.array_equal(sensors.sim_time, np.arange(301) * 0.005)
+    assert np.array_equal(sensors.sim_time, np.arange(len(ref)) * 0.005)
 
 
 def test_recording_has_every_tick_with_schema_columns(tmp_path):

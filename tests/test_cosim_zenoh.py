@@ -297,16 +297,47 @@ def test_well_formed_messages_far_from_the_expected_tick_are_rejected_and_counte
         assert np.array_equal(rec[key].ticks, np.arange(last + 1)), key
 
 
-def test_realtime_run_reports_late_commands(launcher):
-    run = launcher("--mode", "realtime", "--duration", "10")
+def test_realtime_run_counts_and_records_every_late_command(launcher):
+    """Paced by the wall clock; each late tick is one robot/late message in the recording, and
+    the summary's count and longest run agree with them."""
+    run = launcher("--mode", "realtime", "--duration", "3", "--watchdog", "0")
     t0 = time.monotonic()
     assert run.wait() == 0, run.stderr
     summary = run.summary()
-    assert summary["mode"] == "realtime" and summary["ticks"] == 2000
-    assert isinstance(summary["late_commands"], int) and 0 <= summary["late_commands"] <= 2000
-    assert f"{summary['late_commands']} late commands" in run.stdout
-    assert time.monotonic() - t0 > 10.0  # paced by the wall clock, not as fast as possible
-    print(f"real-time 10 s: {summary['late_commands']} late commands of 2000")
+    assert summary["mode"] == "realtime" and summary["ticks"] == 600
+    late = summary["late_commands"]
+    assert f"{late} late commands" in run.stdout
+    assert time.monotonic() - t0 > 3.0  # paced by the wall clock, not as fast as possible
+    rec = run.recording()
+    events = rec.get(schema.LATE.key)
+    ticks = np.zeros(0, int) if events is None else events.ticks.astype(int)
+    assert ticks.size == late
+    if late:
+        held, streak = events.field("command_tick")[:, 0], events.field("streak")[:, 0]
+        assert np.all(held < ticks - 1)  # the plant held an older command than command(k-1)
+        assert int(streak.max()) == summary["longest_late"]
+        runs = np.split(ticks, np.flatnonzero(np.diff(ticks) > 1) + 1)
+        assert max(len(r) for r in runs) == summary["longest_late"]
+    print(f"real-time 3 s: {late} late commands of 600, longest run {summary['longest_late']}")
+
+
+def test_a_stalled_stabilizer_trips_the_realtime_watchdog(launcher):
+    """Commands late for longer than run.watchdog stop the run, and the summary says why."""
+    run = launcher("--mode", "realtime", "--duration", "30", "--watchdog", "0.05")
+    stabilizer = run.node_pid("stabilizer")
+    _wait_until(lambda: _recorded_ticks(run.out) > 50, START_TIMEOUT, "the episode to run")
+    os.kill(stabilizer, signal.SIGSTOP)
+    try:
+        assert run.wait(timeout=10) == 1
+    finally:
+        if _running(stabilizer):
+            os.kill(stabilizer, signal.SIGCONT)
+    summary = run.summary()
+    assert "watchdog" in summary["aborted"] and summary["success"] is None
+    assert summary["longest_late"] == 11  # 0.05 s = 10 ticks; the 11th stops the run
+    assert "watchdog" in run.stderr
+    events = run.recording()[schema.LATE.key]
+    assert events.field("streak")[-1, 0] == 11
 
 
 def test_killed_launcher_leaves_no_node_behind(launcher):

@@ -68,6 +68,9 @@ def test_partial_file_keeps_the_other_defaults(tmp_path):
         ("[episode]\nimpact = 'earthquake'\n", "episode.impact"),
         ("[run]\nmode = 'fast'\n", "run.mode"),
         ("[run]\nstep_timeout = 0\n", "run.step_timeout"),
+        ("[run]\nwatchdog = -0.01\n", "run.watchdog"),
+        ("[episode]\ncommand_delay = 2\n", "episode.command_delay"),
+        ("[episode]\ncommand_delay = 1.0\n", "episode.command_delay"),
         ("[zenoh]\nhub_port = 70000\n", "zenoh.hub_port"),
         ("episode = 3\n", "episode"),
         ("[episode\nseed = 3\n", "not valid TOML"),
@@ -161,3 +164,31 @@ def test_the_result_blames_the_nodes_own_account_of_the_end(tmp_path):
     assert real_cause(sup, "platform") == "platform was stopped: SIGTERM"
     sup.exited["plant"] = EXIT_OK
     assert real_cause(sup, None) is None
+
+
+def test_a_plant_that_goes_silent_mid_run_counts_as_stalled():
+    """The launcher's guard for a plant whose token lives on while its loop is stuck."""
+    from gss.launch import _Watch
+    from gss.nodes import FINAL_KEY, PLANT_STATUS_KEY
+    from gss.schema import STATUS
+    from gss.transport.inprocess import InProcessBus
+
+    bus = InProcessBus()
+    watch = _Watch(bus, None, 100)
+    try:
+        assert not watch.stalled(0.0)  # not started: nothing to miss
+        bus.publish_msg(STATUS, 0, 0.0, STATUS.zeros(), key=PLANT_STATUS_KEY)
+        time.sleep(0.03)
+        assert not watch.stalled(0.01)  # tick 0 is the start-up: not running yet
+        bus.publish_msg(STATUS, 20, 0.1, STATUS.zeros(), key=PLANT_STATUS_KEY)
+        assert not watch.stalled(0.02)
+        time.sleep(0.03)
+        assert watch.stalled(0.02) and watch.tick == 20
+        bus.publish_msg(STATUS, 40, 0.2, STATUS.zeros(), key=PLANT_STATUS_KEY)
+        assert not watch.stalled(0.02)
+        bus.publish_msg(STATUS, 100, 0.5, STATUS.zeros(), key=FINAL_KEY)
+        time.sleep(0.03)
+        assert not watch.stalled(0.02)  # the episode is over
+    finally:
+        watch.close()
+        bus.close()

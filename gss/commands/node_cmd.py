@@ -131,6 +131,9 @@ def _report(node: Node, wall: float) -> None:
     run_wall = getattr(node, "run_wall", 0.0)
     if run_wall > 0:
         extra = f", {node.tick} ticks in {run_wall:.2f} s ({node.tick / run_wall:.0f} ticks/s)"
+    compute = getattr(node, "compute_ms", None)
+    if compute is not None:
+        extra += ", compute median {:.3f} ms p99 {:.3f} ms".format(*compute())
     why = f" ({node.reason})" if node.reason else ""
     usage = resource.getrusage(resource.RUSAGE_SELF)
     print(

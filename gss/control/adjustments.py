@@ -16,6 +16,7 @@ import numpy as np
 from gss.control.actions import COM, FORCE, JOINT, MOMENT, N_ACTIONS, SWING, TORSO, ZMP
 from gss.control.gains import LevelGains
 from gss.control.task_model import PlatformKinematics, TaskState, rotation_error
+from robot_io.contact import cross3
 
 
 @dataclass
@@ -78,8 +79,8 @@ def _upright_about(
     w, al = platform.omega, platform.alpha
     pos = rt @ r
     u = rt @ v
-    vel = u - np.cross(w, pos)
-    acc = rt @ a - 2.0 * np.cross(w, u) - np.cross(al, pos) + np.cross(w, np.cross(w, pos))
+    vel = u - cross3(w, pos)  # cross3: np.cross's arithmetic without its per-call overhead
+    acc = rt @ a - 2.0 * cross3(w, u) - cross3(al, pos) + cross3(w, cross3(w, pos))
     return pos, vel, acc
 
 

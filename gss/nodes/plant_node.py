@@ -232,20 +232,23 @@ class PlantNode(Node):
         self._prev_plat = plat
         self.tick = self.plant.tick
         self._publish_tick(reading)
-        if self.tick % STATUS_EVERY == 0:
-            self.publish_status()
+        if self.tick % STATUS_EVERY == 0 or time.monotonic() >= self._next_status:
+            self.publish_status()  # and at least every status interval: the launcher's heartbeat
 
     def _collect(self, k: int) -> bool:
         """Wait for command(k) and platform(k+1); False once the episode was ended."""
         limit = self.cfg.run.start_timeout if k == 0 else self.cfg.run.step_timeout
         deadline = time.monotonic() + limit
         while not self._replied(k):
-            wait_until = min(deadline, self._resend_at) if k == 0 else deadline
+            wait_until = min(deadline, self._next_status)  # a long wait still sends its status
+            if k == 0:
+                wait_until = min(wait_until, self._resend_at)
             item = self._next(wait_until)
             if item is not None:
                 if not self._take(item, k):
                     return False
                 continue
+            self._status_if_due()
             now = time.monotonic()
             if not self.bus.threaded:  # nothing can arrive while we wait
                 self._end(EXIT_ABORTED, f"nobody sent {', '.join(self._awaited(k))}")

@@ -359,6 +359,13 @@ class RecorderNode(Node):
         if 0 < told <= len(NODE_PEERS):
             return f"{NODE_PEERS[told - 1]} lost"
         if self.final is not None:
+            run = self.cfg.run
+            streak, limit = int(plant.get("longest_late", 0)), round(run.watchdog / CONTROL_DT)
+            if run.mode == "realtime" and limit and streak > limit:
+                return (
+                    f"watchdog: {streak} commands late in a row "
+                    f"(run.watchdog {run.watchdog * 1e3:g} ms)"
+                )
             return "the plant stopped the episode (its log says why)"
         lost = [n for n in self.peers.lost if n in HEAR_FROM]
         if lost:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 
 import numpy as np
 
@@ -41,6 +42,7 @@ class StabilizerNode(Node):
         self._platform: dict[int, Message] = {}
         self._sensors: dict[int, Message] = {}  # sensors waiting for their platform state
         self._lock = threading.Lock()
+        self._compute: list[float] = []  # s per controller tick (estimator and command)
         self.controller.reset(episode_rngs(cfg.episode.seed)["controller"])
         self.bad_commands = 0
         self._last = -1
@@ -90,7 +92,9 @@ class StabilizerNode(Node):
         self._last = self.tick = msg.tick
         self.handled += 1
         stance = self.controller.stance_code  # the stance this command acts in
+        t0 = time.perf_counter()
         pos, vel = self.controller.command(msg, platform)
+        self._compute.append(time.perf_counter() - t0)
         self._buf[self._pos] = pos
         self._buf[self._vel] = np.zeros(12) if vel is None else vel
         self._buf[self._stance] = stance
@@ -105,6 +109,13 @@ class StabilizerNode(Node):
         record = getattr(self.controller, "record", None)
         if record is not None:  # the tick's transition data, for the recordings
             self.bus.publish(STABILIZER.key, encode(STABILIZER, msg.tick, msg.sim_time, record))
+
+    def compute_ms(self) -> tuple[float, float]:
+        """(median, 99th percentile) of the controller's compute per tick, ms (NaN: none)."""
+        if not self._compute:
+            return float("nan"), float("nan")
+        ms = np.array(self._compute) * 1e3
+        return float(np.median(ms)), float(np.percentile(ms, 99))
 
     def _on_final(self, msg: Message) -> None:
         self.finish()
