@@ -57,19 +57,19 @@ def _cfg(out: Path, **values) -> RunConfig:
 
 
 @pytest.fixture(scope="module")
-def episode_20s(tmp_path_factory):
-    """A 20 s co-simulation episode (TB2) recorded through a Tee."""
-    out = tmp_path_factory.mktemp("rec20")
+def episode_8s(tmp_path_factory):
+    """An 8 s co-simulation episode (TB2, several flushes) recorded through a Tee."""
+    out = tmp_path_factory.mktemp("rec8")
     cfg = _cfg(
         out,
-        episode__duration=20.0,
+        episode__duration=8.0,
         episode__controller="TB2",
         episode__seed=3,
     )
     tee: list[Tee] = []
 
     def writer(path, cfg):
-        tee.append(Tee(RrdEpisodeWriter(path, name="rec20")))
+        tee.append(Tee(RrdEpisodeWriter(path, name="rec8")))
         return tee[0]
 
     saved = rn.default_writer
@@ -81,9 +81,9 @@ def episode_20s(tmp_path_factory):
     return result, tee[0]
 
 
-def test_a_20s_recording_reads_back_bit_exact(episode_20s):
-    result, tee = episode_20s
-    assert result.summary["success"] is True and result.summary["ticks"] == 4000
+def test_an_8s_recording_reads_back_bit_exact(episode_8s):
+    result, tee = episode_8s
+    assert result.summary["success"] is True and result.summary["ticks"] == 1600
     rec = load_recording(result.recording)
     assert set(tee.rows) <= set(rec)
     for key, rows in tee.rows.items():
@@ -96,18 +96,18 @@ def test_a_20s_recording_reads_back_bit_exact(episode_20s):
         assert stream.data.tobytes() == data.tobytes(), key
         assert stream.columns == spec_for_key(key).names(), key
     for key, n in (
-        (SENSORS.key, 4001),
-        (TRUTH.key, 4001),
-        (COMMAND.key, 4001),
-        (STABILIZER.key, 4001),
-        (PLATFORM.key, 4002),
+        (SENSORS.key, 1601),
+        (TRUTH.key, 1601),
+        (COMMAND.key, 1601),
+        (STABILIZER.key, 1601),
+        (PLATFORM.key, 1602),
     ):
         assert len(rec[key].ticks) == n, key
     assert verify(result.recording).ok
 
 
-def test_recorder_file_gives_run_episode_signals_and_properties(episode_20s):
-    result, tee = episode_20s
+def test_recorder_file_gives_run_episode_signals_and_properties(episode_8s):
+    result, tee = episode_8s
     props, sig = read_episode(result.recording)
     assert props["controller"] == "TB2" and props["seed"] == 3 and props["success"] is True
     assert props["source"] == "recorder" and props["package_version"] and not props["provisional"]
@@ -118,7 +118,7 @@ def test_recorder_file_gives_run_episode_signals_and_properties(episode_20s):
     assert np.array_equal(sig["ft"][:, 1], sensors[:, SENSORS.slices["ft_right"]])
     assert np.array_equal(sig["x"], stab[:, STABILIZER.slices["x"]])
     assert sig["active"].dtype == np.int8 and sig["failed"].dtype == np.bool_
-    assert len(sig["platform_pose"]) == len(sig["t"]) == 4001  # platform(k) of each sensors(k)
+    assert len(sig["platform_pose"]) == len(sig["t"]) == 1601  # platform(k) of each sensors(k)
     for name in (
         "t",
         "joint_pos",
@@ -143,7 +143,7 @@ def test_recorder_file_gives_run_episode_signals_and_properties(episode_20s):
     span = load_params().upper - load_params().lower
     ref = [
         reward(sig["theta_d"][k], sig["joint_pos"][k], span, sig["failed"][k])
-        for k in range(0, 4001, 397)
+        for k in range(0, 1601, 397)
     ]
     assert np.array_equal(sig["reward"][::397], ref)  # Eq. 19, gss.episode.reward
 

@@ -197,7 +197,7 @@ def test_typed_subscriber_pull_mode_and_wildcards():
     bus = InProcessBus()
     sub = TypedSubscriber(bus, "**")
     bus.publish_msg(SENSORS, 4, 0.02, SENSORS.zeros())
-    bus.publish_msg(schema.STATUS, 4, 0.02, [0, 4, 0, 0], key="sim/status/plant")
+    bus.publish_msg(schema.STATUS, 4, 0.02, [0, 4, 0, 0, 0], key="sim/status/plant")
     bus.publish(COMMAND.key, encode(SENSORS, 5, 0.025, SENSORS.zeros()))  # wrong key for type
     bus.publish("unknown/topic", encode(SENSORS, 5, 0.025, SENSORS.zeros()))
     first, second = sub.get(1.0), sub.get(1.0)

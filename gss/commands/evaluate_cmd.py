@@ -6,9 +6,9 @@ import argparse
 import json
 from pathlib import Path
 
+from gss.commands.options import add_command_delay
 from gss.control.controllers import CONTROLLER_NAMES, MOTIONS
 from gss.evaluate import all_cells, evaluate, expand, fall_table, table8
-from gss.timeline import COMMAND_DELAY, COMMAND_DELAYS
 from platform_sim.presets import PRESETS
 
 
@@ -40,13 +40,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="Ray cluster address (default: $RAY_ADDRESS; unset: the local pool)",
     )
     p.add_argument("--no-noise", action="store_true", help="switch sensor noise off")
-    p.add_argument(
-        "--command-delay",
-        type=int,
-        choices=COMMAND_DELAYS,
-        default=COMMAND_DELAY,
-        help="ticks from a command's sensors to the step it drives (default 1; docs/timing.md)",
-    )
+    add_command_delay(p)
     p.add_argument("--out", type=Path, default=Path("recordings/evaluate"))
     p.set_defaults(func=_run)
 

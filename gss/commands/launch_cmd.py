@@ -9,8 +9,8 @@ from typing import TYPE_CHECKING
 
 from tqdm import tqdm
 
+from gss.commands.options import add_command_delay
 from gss.run_config import BUSES, IMPACTS, MODES, load_config
-from gss.timeline import COMMAND_DELAYS
 
 if TYPE_CHECKING:
     from gss.launch import LaunchResult
@@ -44,13 +44,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="real time: s of consecutive late commands that stop the run (default 0.02; 0: off)",
     )
-    p.add_argument(
-        "--command-delay",
-        type=int,
-        choices=COMMAND_DELAYS,
-        default=None,
-        help="ticks from a command's sensors to the step it drives (default 1; docs/timing.md)",
-    )
+    add_command_delay(p, None)
     p.add_argument(
         "--plant",
         default=None,

@@ -8,10 +8,10 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from gss.commands.options import add_command_delay
 from gss.control.controllers import check_controller_ready
 from gss.episode import EpisodeSpec, run_episode
 from gss.recording.layout import episode_file, refuse_overwrite
-from gss.timeline import COMMAND_DELAY, COMMAND_DELAYS
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -23,13 +23,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, default=5.0, help="simulated seconds")
     p.add_argument("--impact", choices=["platform", "push"], default=None)
     p.add_argument("--no-noise", action="store_true", help="switch sensor noise off")
-    p.add_argument(
-        "--command-delay",
-        type=int,
-        choices=COMMAND_DELAYS,
-        default=COMMAND_DELAY,
-        help="ticks from a command's sensors to the step it drives (default 1; docs/timing.md)",
-    )
+    add_command_delay(p)
     p.add_argument(
         "--out", type=Path, default=None, help="output folder (default recordings/run-…)"
     )

@@ -78,7 +78,7 @@ def run(bus: ZenohBus, sub: TypedSubscriber, args: argparse.Namespace, parent: i
         if now >= next_status:
             next_status = now + 0.05
             status = {"late_commands": 0.0, "ticks": counted, "rejected": sub.rejected}
-            status["lost_peer"] = 0.0
+            status["lost_peer"] = status["longest_late"] = 0.0
             bus.publish_msg(schema.STATUS, last_tick, 0.0, status, key=f"sim/status/{args.name}")
 
 
