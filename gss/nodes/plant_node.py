@@ -201,7 +201,8 @@ class PlantNode(Node):
             self._end(
                 EXIT_ABORTED,
                 f"watchdog: {self.late_streak} commands late in a row ({ms:.0f} ms > "
-                f"run.watchdog {self.cfg.run.watchdog * 1e3:g} ms) at tick {k}",
+                f"run.watchdog {self.cfg.run.watchdog * 1e3:g} ms) at tick {k}; --watchdog 0 "
+                "runs on and only counts them",
             )
             return False
         return True
