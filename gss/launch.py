@@ -252,7 +252,6 @@ def run_inprocess(cfg: RunConfig, progress: Progress | None = None) -> LaunchRes
     summary = dict(nodes["recorder"].summary)
     if nodes["plant"].exit_code == EXIT_ABORTED and nodes["plant"].reason:
         summary["aborted"] = nodes["plant"].reason  # its own reason, not the peer it missed
-    stabilizer = nodes["stabilizer"]
     return LaunchResult(
         nodes["recorder"].path,
         summary,
@@ -261,7 +260,7 @@ def run_inprocess(cfg: RunConfig, progress: Progress | None = None) -> LaunchRes
         run_s,
         ticks,
         messages,
-        compute_ms=stabilizer.compute_ms() if hasattr(stabilizer, "compute_ms") else None,
+        compute_ms=nodes["stabilizer"].compute_ms(),
     )
 
 

@@ -178,17 +178,15 @@ def test_a_plant_that_goes_silent_mid_run_counts_as_stalled():
     try:
         assert not watch.stalled(0.0)  # not started: nothing to miss
         bus.publish_msg(STATUS, 0, 0.0, STATUS.zeros(), key=PLANT_STATUS_KEY)
-        time.sleep(0.03)
-        assert not watch.stalled(0.01)  # tick 0 is the start-up: not running yet
+        assert not watch.stalled(0.0)  # tick 0 is the start-up: not running yet
         bus.publish_msg(STATUS, 20, 0.1, STATUS.zeros(), key=PLANT_STATUS_KEY)
-        assert not watch.stalled(0.02)
-        time.sleep(0.03)
-        assert watch.stalled(0.02) and watch.tick == 20
+        assert not watch.stalled(5.0)
+        time.sleep(0.05)
+        assert watch.stalled(0.01) and watch.tick == 20
         bus.publish_msg(STATUS, 40, 0.2, STATUS.zeros(), key=PLANT_STATUS_KEY)
-        assert not watch.stalled(0.02)
+        assert not watch.stalled(5.0)
         bus.publish_msg(STATUS, 100, 0.5, STATUS.zeros(), key=FINAL_KEY)
-        time.sleep(0.03)
-        assert not watch.stalled(0.02)  # the episode is over
+        assert not watch.stalled(0.0)  # the episode is over
     finally:
         watch.close()
         bus.close()

@@ -1,12 +1,13 @@
 """The plant node: the pybullet robot, and the owner of simulation time.
 
 Each tick k it publishes sensors(k) and truth(k) (truth on its own key, for the recorder only).
-Lock-step: it steps only once command(k) and platform(k+1) have both arrived, and aborts on a
-time-out or a lost peer. Real-time: it steps every control dt of wall-clock time with the newest
-command and platform state. A command not there by its deadline is late: the plant holds the
-previous one (a servo keeps its last set-point), publishes ``robot/late`` for that tick and counts
-it; once commands have been late longer in a row than ``run.watchdog``, it stops the run with
-that reason, as a servo's watchdog would.
+Commands act one tick after their sensors (``episode.command_delay``, docs/timing.md): the step
+k -> k+1 applies command(k - delay). Lock-step: it steps only once that command and platform(k+1)
+have both arrived, and aborts on a time-out or a lost peer. Real-time: it steps every control dt
+of wall-clock time with the newest command and platform state. A command not there by its
+deadline is late: the plant holds the previous one (a servo keeps its last set-point), publishes
+``robot/late`` for that tick and counts it; once commands have been late longer in a row than
+``run.watchdog``, it stops the run with that reason, as a servo's watchdog would.
 
 Tick 0 is always a handshake: sensors(0) is repeated until both replies arrive, because a Zenoh
 route is only usable some time after the peer's token is visible. The push of platform(k) acts
@@ -180,13 +181,11 @@ class PlantNode(Node):
                 time.sleep(max(0.0, deadline - time.monotonic()))
             assert self._plat is not None
             self.late_platform += self._plat.tick != k + 1
-            due = k - self.delay
             applied = self._applied(k)
-            on_time = applied is not None and applied.tick == due
-            if not on_time and not self._late(k, -1 if applied is None else applied.tick):
-                return
-            if on_time:
+            if applied is not None and applied.tick == k - self.delay:
                 self.late_streak = 0
+            elif not self._late(k, -1 if applied is None else applied.tick):
+                return
         self._advance()
 
     def _late(self, k: int, held: int) -> bool:
@@ -237,10 +236,12 @@ class PlantNode(Node):
             self.publish_status()  # and at least every status interval: the launcher's heartbeat
 
     def _collect(self, k: int) -> bool:
-        """Wait for command(k) and platform(k+1); False once the episode was ended."""
+        """Wait for the command tick k needs (`_needed`) and platform(k+1); False once the
+        episode was ended."""
         limit = self.cfg.run.start_timeout if k == 0 else self.cfg.run.step_timeout
         deadline = time.monotonic() + limit
-        while not self._replied(k):
+        needed = self._needed(k)
+        while not self._replied(k, needed):
             wait_until = min(deadline, self._next_status)  # a long wait still sends its status
             if k == 0:
                 wait_until = min(wait_until, self._resend_at)
@@ -252,10 +253,12 @@ class PlantNode(Node):
             self._status_if_due()
             now = time.monotonic()
             if not self.bus.threaded:  # nothing can arrive while we wait
-                self._end(EXIT_ABORTED, f"nobody sent {', '.join(self._awaited(k))}")
+                self._end(EXIT_ABORTED, f"nobody sent {', '.join(self._awaited(k, needed))}")
                 return False
             if now >= deadline:
-                self._end(EXIT_ABORTED, f"no {', '.join(self._awaited(k))} after {limit:g} s")
+                self._end(
+                    EXIT_ABORTED, f"no {', '.join(self._awaited(k, needed))} after {limit:g} s"
+                )
                 return False
             if k == 0 and now >= self._resend_at:
                 for key, payload in zip((SENSORS.key, TRUTH.key), self._sent, strict=True):
@@ -280,7 +283,7 @@ class PlantNode(Node):
         return cmd["joint_pos"], cmd["joint_vel"], STANCES[int(cmd["stance"][0])]
 
     def _needed(self, k: int) -> int:
-        """The command tick tick k waits for in lock-step: command(k - delay), the one its step
+        """The command tick k waits for in lock-step: command(k - delay), the one its step
         applies. At tick 0 (the handshake) command(0), which proves the stabilizer's route even
         when it acts only later, and at the last tick command(k), so the recording holds every
         command the stabilizer computed whatever the delay."""
@@ -288,13 +291,13 @@ class PlantNode(Node):
         last = k >= self.n or (truth.failed and self.cfg.episode.stop_on_failure)
         return k if k == 0 or last else k - self.delay
 
-    def _replied(self, k: int) -> bool:
-        return self._needed(k) in self._cmds and self._plat is not None and self._plat.tick == k + 1
+    def _replied(self, k: int, needed: int) -> bool:
+        return needed in self._cmds and self._plat is not None and self._plat.tick == k + 1
 
-    def _awaited(self, k: int) -> list[str]:
+    def _awaited(self, k: int, needed: int) -> list[str]:
         out = []
-        if self._needed(k) not in self._cmds:
-            out.append(f"command({self._needed(k)})")
+        if needed not in self._cmds:
+            out.append(f"command({needed})")
         if self._plat is None or self._plat.tick != k + 1:
             out.append(f"platform({k + 1})")
         return out
