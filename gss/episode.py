@@ -91,6 +91,9 @@ class EpisodeResult:
     # joint_torque (n, 12), sole_platform (n, 2, 3) sole positions in the platform frame,
     # rejected (n,) the control law's damped fallback.
     diagnostics: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+    # Seconds the contact gate held the motion at lift-offs (gss.control.gating): how long the
+    # robot waited for its swing foot to unload and its balance point to reach the stance sole.
+    liftoff_wait_s: float = 0.0
 
     def summary(self) -> dict:
         s = self.signals
@@ -106,6 +109,7 @@ class EpisodeResult:
             "max_flip_deg": float(np.degrees(np.abs(s["flip"]).max())),
             "min_support_margin_m": float(np.nanmin(s["support_margin"])),
             "impacts": int(np.count_nonzero(np.diff(s["impact"].astype(int)) == 1)),
+            "liftoff_wait_s": self.liftoff_wait_s,
         }
 
     def save(self, out_dir: Path, overwrite: bool = False) -> Path:
@@ -278,6 +282,7 @@ def run_episode(
         wall,
         signals,
         diagnostics,
+        round(controller.gate.state.liftoff_wait * dt, 3),
     )
 
 

@@ -114,6 +114,7 @@ def _run_one(job: EpisodeJob | EpisodeSpec) -> dict:
         "failure_reason": res.failure_reason,
         **diagnosis,
         "torque_p99": round(torque_p99(res.diagnostics["joint_torque"]), 2),
+        "liftoff_wait_s": res.liftoff_wait_s,
         "wall_s": round(res.wall_time, 3),
     }
     if job.trace or job.window:
@@ -213,6 +214,7 @@ def evaluate(
                     "fall_phase": "",
                     "saturated": "",
                     "torque_p99": "",
+                    "liftoff_wait_s": "",
                     "wall_s": 0.0,
                 }
             )
@@ -221,7 +223,9 @@ def evaluate(
         _write_windows(out / "windows.csv", rows)
     rows = [{k: v for k, v in r.items() if k != "windows"} for r in rows]
     with (out / "episodes.csv").open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(rows[0]) if rows else ["seed"])
+        # every column any row has, in first-seen order (a journal may predate a column)
+        fields = list(dict.fromkeys(k for r in rows for k in r)) if rows else ["seed"]
+        writer = csv.DictWriter(fh, fieldnames=fields)
         writer.writeheader()
         writer.writerows(rows)
     summary = []

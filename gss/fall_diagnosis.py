@@ -92,8 +92,8 @@ def tip_onset(flip: np.ndarray, k: int) -> int:
 def _slip(diagnostics: Mapping[str, np.ndarray], signals: Mapping[str, np.ndarray], sl) -> float:
     """The largest horizontal travel of a stance sole on the platform over the window (m)."""
     soles = np.asarray(diagnostics["sole_platform"])[sl]  # (n, 2, 3) in the platform frame
-    single = _single(np.asarray(signals["stance"])[sl])
     legs = np.asarray(signals["stance"])[sl]
+    single = _single(legs)
     travel = 0.0
     for leg in (0, 1):  # a sole counts while it is a stance sole (L: codes 0, 1, 2; R: 0, 1, 3)
         stance_leg = ~single | (legs == 2 + leg)

@@ -51,3 +51,26 @@ def test_first_layer_joint_ranges_fail_the_check(kin):
     roll = JOINT_NAMES.index("L_ankle_roll")
     used = np.abs(reach.joints[:, roll]).max()
     assert used > np.deg2rad(35.0 - 10.0)
+
+
+def _disc(steps: int = 11) -> np.ndarray:
+    grid = tilt_grid(SIM_TILT, steps)
+    return grid[np.hypot(grid[:, 0], grid[:, 1]) <= SIM_TILT + 1e-9]
+
+
+def test_a_step_reaches_the_platform_when_the_com_height_counts_from_the_feet(kin):
+    """The touchdown posture (CoM over one sole, both soles down) within ±25° of tilt, ε spare;
+    with the height counted from the stance sole the downhill leg is too short there."""
+    eps = max(gains(level).eps_joint[0] for level in (1, 2, 3))
+    reach = balanced_posture_reach(_disc(), "touchdown", kin)
+    assert reach.margin.min() >= eps
+    from_sole = balanced_posture_reach(_disc(), "touchdown", kin, height_from="sole")
+    out = np.isnan(from_sole.joints).any(axis=1)
+    assert out.any() and np.all(from_sole.margin[out] < 0)
+    # where it is out of reach the swing (right) leg is downhill: positive roll
+    assert np.all(from_sole.tilt[out, 0] > 0)
+
+
+def test_an_unknown_stance_is_refused(kin):
+    with pytest.raises(ValueError, match="touchdown"):
+        balanced_posture_reach(_disc(3), "kneeling", kin)

@@ -10,7 +10,10 @@ from gss.episode import EpisodeSpec, run_episode
     ("motion", "best", "seed", "duration", "fixed_falls_by"),
     [
         ("double", "TC1", 1010, 3.0, 1.8),  # the stiff posture falls at 1.75 s
-        ("single", "TE1", 1010, 2.0, 4.5),  # at 4.4 s: 1.4 s after the 3 s still lead-in
+        ("single", "TC1", 1010, 2.0, 4.5),  # at 4.4 s: 1.4 s after the 3 s still lead-in
+        # Two steps; the stiff posture falls at 1.75 s, TC1 before the swing foot was anchored
+        # and the CoM height counted from the feet's centre (docs/motions.md) at 2.6 s.
+        ("stepping", "TC1", 1010, 6.0, 1.8),
     ],
 )
 def test_best_teacher_stands_where_the_stiff_posture_falls(

@@ -124,6 +124,28 @@ def test_bad_verify_settings_are_refused():
         VerifyConfig(window=5.0, experiment_duration=3.0).validate()
 
 
+def test_verify_runs_both_protocols_and_a_second_run_runs_nothing(tmp_path, capsys):
+    """The short form of the next test (which covers single stance and a foot family too)."""
+    out = tmp_path / "run"
+    args = ["verify", "--motion", "double", "--controller", "TB2", "--episodes", "1"]
+    args += ["--duration", "0.5", "--seed", "1000", "--workers", "1", "--window", "0.5"]
+    args += ["--experiment-episodes", "1", "--experiment-duration", "1.0", "--out", str(out)]
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    assert "Simulation (Table 8)" in printed and "Section 6.2" in printed
+    with (out / "simulation" / "episodes.csv").open() as fh:
+        sim = list(csv.DictReader(fh))
+    assert {(r["controller"], r["impact"]) for r in sim} == {
+        (c, i) for c in ("gss", "TB2", "fixed") for i in ("none", "platform")
+    }
+    with (out / "experiment" / "windows.csv").open() as fh:
+        assert len(list(csv.DictReader(fh))) >= 3 * 1  # one episode per controller, ≥ 1 window
+    before = (out / "simulation" / "episodes.jsonl").read_text()
+    assert main(args) == 0
+    assert (out / "simulation" / "episodes.jsonl").read_text() == before
+
+
+@pytest.mark.slow  # about a minute: both stances, a foot family, every recorded file
 def test_verify_runs_both_protocols_into_one_directory_and_resumes(tmp_path, capsys):
     out = tmp_path / "run"
     args = ["verify", "--motion", "double,single", "--controller", "TB2,FB1"]

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from gss.control.gains import gains
-from gss.motions.reachability import Reach, balanced_posture_reach, tilt_grid
+from gss.motions.reachability import STANCES, Reach, balanced_posture_reach, tilt_grid
 from robot_io.robot_model import JOINT_NAMES
 
 
@@ -28,14 +28,14 @@ def _run(args: argparse.Namespace) -> int:
         raise ValueError("--tilt must be in (0, 60) degrees and --steps at least 2")
     amp = np.deg2rad(args.tilt)
     grid = tilt_grid(amp, args.steps)
-    reach = {s: balanced_posture_reach(grid, s) for s in ("double", "single")}
+    reach = {s: balanced_posture_reach(grid, s) for s in STANCES}
     eps = np.degrees(max(gains(level).eps_joint[0] for level in (1, 2, 3)))
     disc = np.hypot(grid[:, 0], grid[:, 1]) <= amp + 1e-9
     for stance, r in reach.items():
         worst = np.degrees(r.margin[disc].min(axis=0))
         i = int(np.argmin(worst))
         print(
-            f"{stance:7s} smallest margin within {args.tilt:g}° of tilt: "
+            f"{stance:9s} smallest margin within {args.tilt:g}° of tilt: "
             f"{worst[i]:.1f}° ({JOINT_NAMES[i]}); ε = {eps:g}°"
         )
     plot(reach, disc, eps, args.tilt, args.out)
@@ -51,7 +51,7 @@ def plot(reach: dict[str, Reach], disc: np.ndarray, eps: float, tilt: float, out
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 2, figsize=(12, 8))
+    fig, axes = plt.subplots(len(reach), 2, figsize=(12, 4 * len(reach)))
     for row, (stance, r) in zip(axes, reach.items(), strict=True):
         worst = np.degrees(r.margin[disc].min(axis=0))
         row[0].bar(range(12), worst, color=["C3" if w < eps else "C0" for w in worst])

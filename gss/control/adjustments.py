@@ -45,6 +45,40 @@ class Target:
     # Seconds to the next planned touchdown (0 in double support, inf if none is planned): the
     # foot families balance with the swing foot only while enough is left (controllers.py).
     touchdown_in: float = 0.0
+    # Single support: the swing sole's planned pose (position, rotation) and twist and its rate
+    # ((6,) linear, angular) in the platform frame; None in double support.
+    swing_sole: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+    # The midpoint of the two feet's footprints on the platform (a swing foot's is its landing
+    # point), platform frame; None where no foot is to be put down again (single-leg stance).
+    footprint_centre: np.ndarray | None = None
+
+
+def com_support_target(
+    ground: np.ndarray,
+    ground_rate: np.ndarray,
+    up: np.ndarray,
+    com_height: float,
+    platform: PlatformKinematics,
+    footprint_centre: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. 5's CoM target (platform frame) and its inertial velocity: above the support point
+    `ground` along `up`, at `com_height` counted from the feet's footprint centre where one is
+    given, from `ground` itself otherwise.
+
+    Counted from the footprint centre, a weight shift moves the CoM sideways in the world but
+    not up: on a tilted platform the CoM over the uphill sole would otherwise rise by half the
+    feet's spacing × sin(tilt), and the downhill leg could not reach the platform to put its
+    foot down (out of reach within 25° of tilt: gss.motions.reachability, "touchdown").
+    On a level platform, and wherever the support point is the footprint centre, both agree.
+    """
+    com_target = ground + com_height * up
+    v_target = platform.point_velocity(ground) + ground_rate
+    if footprint_centre is None:
+        return com_target, v_target
+    rise = float(up @ (footprint_centre - ground))
+    if abs(rise) < 1e-9:  # numerically the same point: a standing motion's arithmetic untouched
+        return com_target, v_target
+    return com_target + rise * up, v_target - float(up @ ground_rate) * up
 
 
 def limit_compensation(
@@ -117,9 +151,12 @@ def adjustments(
     # its CoM above it along gravity (as Eq. 5 places the CoM, and as gss.motions.reachability
     # checks the joint ranges for). Read in platform axes instead, the torso height held by TB's
     # z̈_T row over-extended the downhill leg: the knee went straight at ~22° of roll (measured).
+    # In a step the pivot is the feet's footprint centre, for the reason com_support_target
+    # gives (the torso would rise over the uphill sole); elsewhere it is the support centre.
+    pivot = target.support_centre if target.footprint_centre is None else target.footprint_centre
     torso_rot_d = platform.rot.T @ target.torso_rot
     torso_pos_d, lin_vel_d, lin_acc_d = _upright_about(
-        target.torso_pos - target.support_centre,
+        target.torso_pos - pivot,
         target.torso_vel[:3],
         target.torso_acc[:3],
         platform,
@@ -127,7 +164,7 @@ def adjustments(
     torso_vel_d = np.concatenate([lin_vel_d, target.torso_vel[3:] - platform.omega])
     torso_acc_d = np.concatenate([lin_acc_d, target.torso_acc[3:] - platform.alpha])
     q[TORSO] = _pose_pd(
-        target.support_centre + torso_pos_d,
+        pivot + torso_pos_d,
         torso_rot_d,
         torso_vel_d,
         torso_acc_d,
@@ -149,12 +186,14 @@ def adjustments(
     # Eq. 5: CoM held vertically above the support point, at height l_C, in world axes; the
     # target's (inertial) velocity is that of the support point (DESIGN §19). The support point
     # is the motion's CoM ground point: the support centre when the motion stands still, the
-    # stance sole as the motion shifts its weight (our reading for motions that move the CoM).
+    # stance sole as the motion shifts its weight (our reading for motions that move the CoM);
+    # the height counts from the feet's footprint centre (com_support_target).
     up = -platform.gravity / np.linalg.norm(platform.gravity)
     ground = np.array([target.com_ref[0], target.com_ref[1], 0.0])
     ground_rate = np.array([target.com_vel_ref[0], target.com_vel_ref[1], 0.0])
-    com_target = ground + com_height * up
-    v_target = platform.point_velocity(ground) + ground_rate
+    com_target, v_target = com_support_target(
+        ground, ground_rate, up, com_height, platform, target.footprint_centre
+    )
     a_com = g.kp * (com_target - state.com) + g.kd * (v_target - state.com_vel)
     q[COM] = a_com - state.com_acc_induced
     # Eq. 6: energy attenuation, F = −K51 m v_C and M = −K52 L_C (negative work on the robot).

@@ -33,9 +33,9 @@ from gss.control.actions import (
 from gss.control.adjustments import JointLimits, Target, adjustments
 from gss.control.control_law import joints_near_limits, replace_for_limits, solve
 from gss.control.gains import LevelGains, gains
-from gss.control.gating import GateState, contact_gate
+from gss.control.gating import ContactGate, GateState, contact_gate
 from gss.control.handback import SwingHandback
-from gss.control.targets import MotionTargets, motion_targets
+from gss.control.targets import MotionTargets, anchored_swing, motion_targets
 from gss.control.task_model import PlatformKinematics, TaskModel, TaskState
 from robot_io.kinematics import RobotKinematics
 from robot_io.robot_model import JOINT_NAMES
@@ -87,6 +87,15 @@ def selection(family: str) -> np.ndarray:
 # "?selection=families&mapping=learned&omega=0.2" (see gss.learning.stabilizer).
 LEARNED = "gss"
 SWITCH = "switch"  # random switches between the Table 5 controllers (data generation)
+
+
+_POSITION_ROWS = np.concatenate([TORSO[:3], COM, ZMP])
+
+
+def holds_position(selected: np.ndarray) -> bool:
+    """Whether a selection holds the body's position on the platform (torso or CoM position, or
+    the ZMP); TE's forces and moments do not, and its swing foot rides with the body."""
+    return bool(np.isin(_POSITION_ROWS, selected).any())
 
 
 def swing_rows_tracked(selected: np.ndarray) -> np.ndarray:
@@ -161,7 +170,25 @@ class CommandedState:
     gate: GateState
 
 
-class BalanceController:
+class GatedMotionClock:
+    """A controller's own clock over its motion (`motion`, its contact `gate`, the motion
+    `tick`): what the next command acts on."""
+
+    motion: MotionTargets
+    gate: ContactGate
+    tick: int
+
+    def current_target(self) -> Target:
+        """The target this tick's command acts on: the motion tick's, after contact gating."""
+        return self.motion.target(self.tick, landed=self.gate.landing(self.tick))
+
+    @property
+    def stance(self) -> tuple[str, ...]:
+        """The stance this tick's command acts in: the motion tick's, after contact gating."""
+        return self.current_target().stance
+
+
+class BalanceController(GatedMotionClock):
     """One of the Table 5 controllers (or the plain tracking selection) at one level."""
 
     def __init__(
@@ -247,15 +274,6 @@ class BalanceController:
         self.handback = copy.deepcopy(state.handback)
         self.gate.state = copy.deepcopy(state.gate)
 
-    def current_target(self) -> Target:
-        """The target this tick's command acts on: the motion tick's, after contact gating."""
-        return self.motion.target(self.tick, landed=self.gate.landing(self.tick))
-
-    @property
-    def stance(self) -> tuple[str, ...]:
-        """The stance this tick's command acts in: the motion tick's, after contact gating."""
-        return self.current_target().stance
-
     def command(
         self,
         platform_pose: np.ndarray,
@@ -276,7 +294,7 @@ class BalanceController:
         if family in FOOT_FAMILIES and not swing_free(family, target):
             family = _TORSO_COUNTERPART[family]
         base = selection(family)
-        target = self.handback.target(target, state, swing_rows_tracked(base))
+        target = self.swing_target(target, state, base)
         q = self.adjust(state, target, platform, self.gains)
         self.apply(base, np.full(N_ACTIONS, self.level), q, state.B, state.offset)
         return self.theta.copy(), self.dtheta.copy()
@@ -296,6 +314,12 @@ class BalanceController:
         )
         self.state = state
         return target, platform, state
+
+    def swing_target(self, target: Target, state: TaskState, selected: np.ndarray) -> Target:
+        """The swing foot's plan on the platform, read from the torso as it is, then the
+        hand-back blend of rows the selection takes back (docs/motions.md)."""
+        anchored = anchored_swing(target, state, target.torso_acc, holds_position(selected))
+        return self.handback.target(anchored, state, swing_rows_tracked(selected))
 
     def adjust(
         self,
@@ -364,7 +388,7 @@ class BalanceController:
         self.ddtheta = dd
 
 
-class FixedPosture:
+class FixedPosture(GatedMotionClock):
     """The stiff baseline: hold the motion's nominal posture, no balance control."""
 
     name = "fixed"
@@ -381,15 +405,6 @@ class FixedPosture:
     def reset(self, rng: np.random.Generator | None = None) -> None:
         self.tick = 0
         self.gate.reset()
-
-    def current_target(self) -> Target:
-        """The target this tick's command acts on (the motion tick's, after contact gating)."""
-        return self.motion.target(self.tick, landed=self.gate.landing(self.tick))
-
-    @property
-    def stance(self) -> tuple[str, ...]:
-        """The stance this tick's command acts in (the motion tick's, after contact gating)."""
-        return self.current_target().stance
 
     def command(
         self,

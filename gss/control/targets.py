@@ -8,12 +8,15 @@ conversion is done once, vectorised over every tick, so a controller tick only i
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from gss.control.adjustments import Target
+from gss.control.task_model import TaskState
 from gss.motions import STANCE, ReferenceMotion, make_motion
 from platform_sim.motion import euler_rates_to_angular_acceleration, euler_rates_to_angular_velocity
-from robot_io.contact import euler321_matrix
+from robot_io.contact import cross3, euler321_matrix
 
 LEGS = ("L", "R")
 # Stance configurations as one number per tick (recorded, and keys of the learned mappings: B
@@ -51,6 +54,9 @@ class MotionTargets:
         self.torso_vel, self.torso_acc = _twist(arr.torso_pose, arr.torso_vel, arr.torso_acc)
         self.sole_pos = {leg: arr.sole_pose[leg][:, :3] for leg in LEGS}
         self.sole_rot = {leg: euler321_matrix(arr.sole_pose[leg][:, 3:]) for leg in LEGS}
+        self.sole_twist = {
+            leg: _twist(arr.sole_pose[leg], arr.sole_vel[leg], arr.sole_acc[leg]) for leg in LEGS
+        }
         self.foot_pos = arr.foot_pose[:, :3]
         self.foot_rot = euler321_matrix(arr.foot_pose[:, 3:])
         self.foot_vel, self.foot_acc = _twist(arr.foot_pose, arr.foot_vel, arr.foot_acc)
@@ -58,6 +64,7 @@ class MotionTargets:
         self.com, self.com_vel, self.com_acc = arr.com, arr.com_vel, arr.com_acc
         self.zmp = arr.zmp[:, :2]
         self.touchdown_in = self._touchdown_in(arr.dt)
+        self.footprint_centre = self._footprint_centre()
         self.ang, self.ang_rate = self._reference_momentum(arr)
 
     def _touchdown_in(self, dt: float) -> np.ndarray:
@@ -69,6 +76,20 @@ class MotionTargets:
         j = np.searchsorted(nxt, ticks)  # the first double-support tick at or after each tick
         left = np.where(j < len(nxt), (nxt[np.minimum(j, len(nxt) - 1)] - ticks) * dt, np.inf)
         return np.where(double, 0.0, left)
+
+    def _footprint_centre(self) -> np.ndarray:
+        """Per tick: the midpoint of the feet where they stand or will next stand on the
+        platform (the sole positions at the next double-support tick, z = 0 on the platform);
+        NaN where no double support follows (a foot that is never put down again)."""
+        double = np.array([len(STANCE[int(p)]) == 2 for p in self.phase])
+        nxt = np.flatnonzero(double)
+        j = np.searchsorted(nxt, np.arange(self.n))
+        out = np.full((self.n, 3), np.nan)
+        ok = j < len(nxt)
+        at = nxt[np.minimum(j, len(nxt) - 1)][ok]
+        out[ok] = 0.5 * (self.sole_pos["L"][at] + self.sole_pos["R"][at])
+        out[ok, 2] = 0.0
+        return out
 
     def _reference_momentum(self, arr) -> tuple[np.ndarray, np.ndarray]:
         """The motion's centroidal angular momentum per tick (zero for a motion at rest)."""
@@ -103,6 +124,7 @@ class MotionTargets:
         other = "R" if ref == "L" else "L"
         legs = STANCE[int(self.phase[k])]
         double = len(legs) == 2 or landed is not None
+        sole = None
         stance = (ref, other) if double else legs
         ref_leg = stance[0]
         ref_pos, ref_rot = self.sole_pos[ref_leg][k], self.sole_rot[ref_leg][k]
@@ -117,6 +139,9 @@ class MotionTargets:
             swing_pos, swing_rot = self.foot_pos[k], self.foot_rot[k]
             swing_vel, swing_acc = self.foot_vel[k], self.foot_acc[k]
             centre = ref_pos
+            vel, acc = self.sole_twist[other]
+            sole = (self.sole_pos[other][k], self.sole_rot[other][k], vel[k], acc[k])
+        footprint = self.footprint_centre[k]
         return Target(
             stance=stance,
             ref_sole_pos=ref_pos,
@@ -138,6 +163,8 @@ class MotionTargets:
             ang_momentum_ref=self.ang[k] if momentum else np.zeros(3),
             ang_momentum_rate_ref=self.ang_rate[k] if momentum else np.zeros(3),
             touchdown_in=float(self.touchdown_in[k]),
+            swing_sole=sole,
+            footprint_centre=None if np.isnan(footprint[0]) else footprint,
         )
 
 
@@ -146,3 +173,69 @@ def motion_targets(
 ) -> MotionTargets:
     """Targets of the motion called `name` ("double", "single", "stepping")."""
     return MotionTargets(make_motion(name, rng or np.random.default_rng(0), duration))
+
+
+def anchored_swing(
+    target: Target, state: TaskState, torso_acc: np.ndarray, horizontal: bool = True
+) -> Target:
+    """The swing-foot target relative to the robot's torso as it is, not as planned.
+
+    The plan gives the swing sole relative to its own torso; a balance controller moves the
+    torso away from the plan (it leans upright on a tilted platform, shifts the CoM), and a foot
+    held relative to that torso lands tilted and displaced on the platform, or meets a platform
+    that tilts up under it. Here the sole's planned pose in the platform frame is expressed
+    relative to the torso's current pose and twist (`state`, platform frame), with the exact
+    relative rates; `torso_acc` (6,) is the torso's expected acceleration.
+
+    `horizontal` False anchors only the sole's height above the platform and its attitude; its
+    position along the platform rides with the torso as planned. That is for selections that do
+    not hold the body's position on the platform (TE: forces and moments only): their body
+    drifts, feet put down where planned fall behind it step after step, and feet carried with it
+    keep the gait consistent (measured: docs/motions.md). Double support is returned unchanged.
+    """
+    if target.swing_sole is None:
+        return target
+    pos_f, rot_f, twist_f, acc_f = target.swing_sole
+    if not horizontal:
+        pos_f, twist_f, acc_f = _carried_along(target, state, torso_acc, pos_f, twist_f, acc_f)
+    rt = state.torso_rot.T
+    w_b = rt @ state.torso_vel[3:]
+    wd_b = rt @ torso_acc[3:]
+    r = rt @ (pos_f - state.torso_pos)
+    dv = rt @ (twist_f[:3] - state.torso_vel[:3])
+    dr = dv - cross3(w_b, r)
+    ddr = rt @ (acc_f[:3] - torso_acc[:3]) - cross3(w_b, dv) - cross3(wd_b, r) - cross3(w_b, dr)
+    w_rel = rt @ (twist_f[3:] - state.torso_vel[3:])
+    wd_rel = rt @ (acc_f[3:] - torso_acc[3:]) - cross3(w_b, w_rel)
+    return dataclasses.replace(
+        target,
+        swing_pos=r,
+        swing_rot=rt @ rot_f,
+        swing_vel=np.concatenate([dr, w_rel]),
+        swing_acc=np.concatenate([ddr, wd_rel]),
+    )
+
+
+def _carried_along(
+    target: Target,
+    state: TaskState,
+    torso_acc: np.ndarray,
+    pos_f: np.ndarray,
+    twist_f: np.ndarray,
+    acc_f: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The planned sole with its platform x, y (and their rates) where the plan's torso-relative
+    target puts it from the torso as it is; z and the attitude stay the plan's on the platform."""
+    rot = state.torso_rot
+    arm = rot @ target.swing_pos
+    w = state.torso_vel[3:]
+    rel_v = rot @ target.swing_vel[:3]
+    pos = state.torso_pos + arm
+    vel = state.torso_vel[:3] + cross3(w, arm) + rel_v
+    acc = torso_acc[:3] + cross3(torso_acc[3:], arm) + rot @ target.swing_acc[:3]
+    acc = acc + cross3(w, cross3(w, arm)) + 2.0 * cross3(w, rel_v)
+    return (
+        np.r_[pos[:2], pos_f[2]],
+        np.r_[vel[:2], twist_f[2:]],
+        np.r_[acc[:2], acc_f[2:]],
+    )

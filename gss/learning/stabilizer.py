@@ -21,7 +21,6 @@ from gss.control.controllers import (
     FAMILIES,
     BalanceController,
     selection,
-    swing_rows_tracked,
     usable_families,
 )
 from gss.control.gains import gains
@@ -155,7 +154,7 @@ class GlobalStabilizer(BalanceController):
             choice = best_family(va, b, self.omega, families)
         else:
             choice = select_actions(va, b, 12, omega=self.omega, required=SWING if double else None)
-        target = self.handback.target(target, state, swing_rows_tracked(choice.selected))
+        target = self.swing_target(target, state, choice.selected)
         used = np.unique(levels)  # "controllers" uses one level: one evaluation, not three
         q = np.zeros(N_ACTIONS)
         for lv in used:  # ≤ 3 levels

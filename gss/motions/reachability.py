@@ -15,12 +15,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gss.motions.leg_ik import default_kinematics, torso_pose_for_com
+from gss.motions.leg_ik import IKError, default_kinematics, torso_pose_for_com
 from gss.motions.reference import nominal_stance
 from robot_io.contact import euler321_matrix
 from robot_io.kinematics import RobotKinematics
 
+STANCES = ("double", "single", "touchdown")
 SWING_LIFT_M = 0.05  # the hanging foot of single stance: this far above the stance sole, level
+UNREACHABLE = -np.pi  # the margin of a posture the legs cannot reach at all
 
 
 @dataclass(frozen=True)
@@ -30,6 +32,7 @@ class Reach:
     tilt: np.ndarray  # (N, 2) platform roll, pitch
     joints: np.ndarray  # (N, 12) the balanced posture's joint angles
     margin: np.ndarray  # (N, 12) distance to the nearer joint limit (< 0: beyond it)
+    # Where a leg cannot reach its sole at all, the joints are NaN and the margins UNREACHABLE.
 
 
 def tilt_grid(amplitude: float, steps: int = 11) -> np.ndarray:
@@ -40,21 +43,34 @@ def tilt_grid(amplitude: float, steps: int = 11) -> np.ndarray:
 
 
 def balanced_posture_reach(
-    tilt: np.ndarray, stance: str = "double", kin: RobotKinematics | None = None
+    tilt: np.ndarray,
+    stance: str = "double",
+    kin: RobotKinematics | None = None,
+    height_from: str = "centre",
 ) -> Reach:
     """The balanced posture at each tilt: soles on the platform (pivot at the support centre),
     torso upright, CoM above the support centre at its nominal height, in the gravity frame.
 
     `stance` "double" keeps both soles on the platform; "single" stands on the left sole with
-    the right foot hanging level SWING_LIFT_M above it, where single-leg stance lifts it.
+    the right foot hanging level SWING_LIFT_M above it, where single-leg stance lifts it;
+    "touchdown" is a step's extreme: both soles on the platform and the CoM above the left
+    sole, at the double-stance height counted from the feet's centre (as the stepping
+    controllers hold it; `gss.control.adjustments`, Eq. 5). `height_from` "sole" counts that
+    height from the stance sole instead, which the downhill leg cannot reach at 25°.
     """
     kin = kin or default_kinematics()
     tilt = np.atleast_2d(np.asarray(tilt, float))
     n = len(tilt)
     nom = nominal_stance(kin)
     rot = euler321_matrix(np.c_[tilt, np.zeros(n)])  # platform attitude per tilt
-    centre = nom.sole_pose["L"][:3] if stance == "single" else np.zeros(3)
-    height = float(np.linalg.norm(nom.com - centre))
+    if stance not in STANCES:
+        raise ValueError(f"stance must be one of {', '.join(STANCES)}, got {stance!r}")
+    centre = nom.sole_pose["L"][:3] if stance != "double" else np.zeros(3)
+    height = np.full(n, float(np.linalg.norm(nom.com - centre)))
+    if stance == "touchdown":
+        height = np.full(n, float(nom.com[2]))
+        if height_from == "centre":  # the feet's centre lies this far above the stance sole
+            height += np.einsum("nij,j->ni", rot, -centre)[:, 2]
     soles = {}
     for side in ("L", "R"):
         pos = np.einsum("nij,j->ni", rot, nom.sole_pose[side][:3] - centre)
@@ -62,10 +78,19 @@ def balanced_posture_reach(
     if stance == "single":  # the hanging foot: level, beside and above the stance sole
         beside = nom.sole_pose["R"][:3] - nom.sole_pose["L"][:3] + [0.0, 0.0, SWING_LIFT_M]
         soles["R"] = (soles["L"][0] + beside, np.broadcast_to(np.eye(3), (n, 3, 3)))
-    elif stance != "double":
-        raise ValueError(f"stance must be 'double' or 'single', got {stance!r}")
-    com = np.tile([0.0, 0.0, height], (n, 1))
-    _, joints = torso_pose_for_com(com, np.eye(3), soles["L"], soles["R"], kin=kin)
+    com = np.c_[np.zeros((n, 2)), height]
+    try:
+        _, joints = torso_pose_for_com(com, np.eye(3), soles["L"], soles["R"], kin=kin)
+    except IKError:  # some tilt is out of reach: solve one by one, NaN where a leg is too short
+        joints = np.full((n, 12), np.nan)
+        for i in range(n):
+            one = {s: (pos[i : i + 1], r[i : i + 1]) for s, (pos, r) in soles.items()}
+            try:
+                joints[i] = torso_pose_for_com(
+                    com[i : i + 1], np.eye(3), one["L"], one["R"], kin=kin
+                )[1][0]
+            except IKError:
+                pass
     p = kin.params
     margin = np.minimum(joints - p.lower, p.upper - joints)
-    return Reach(tilt, joints, margin)
+    return Reach(tilt, joints, np.where(np.isnan(margin), UNREACHABLE, margin))
