@@ -208,7 +208,7 @@ def _slow_unless(keep: bool, *values):
 
 @pytest.mark.parametrize(
     "name",
-    [_slow_unless(n.endswith("1"), n) for n in CONTROLLER_NAMES if applies(n, "double")],
+    [_slow_unless(n == "TC1", n) for n in CONTROLLER_NAMES if applies(n, "double")],
 )
 def test_controller_keeps_double_stance_20_s_on_static_platform(name):
     with PybulletPlant(PlantConfig(sensor_noise=True)) as plant:

@@ -107,22 +107,3 @@ def test_in_an_episode_no_foot_lifts_while_it_carries_more_than_the_threshold(mo
     for k in lifts:
         swing = 1 if stance[k] == 2 else 0  # stance code 2: on the left, the right swings
         assert ft[k - 1, swing, 2] < GateConfig().unload * WEIGHT
-
-
-def test_the_episode_summary_reports_how_long_lift_offs_waited():
-    """Each lift-off's delay behind the plan is the gate's wait, summed in the summary."""
-    from gss.episode import EpisodeSpec, episode_motion, run_episode
-    from gss.motions import STANCE
-
-    spec = EpisodeSpec(preset="sim-tilt", seed=1010, duration=6.0, controller="TC1")
-    spec.motion = "stepping"
-    res = run_episode(spec)
-    stance = res.signals["stance"]
-    lifts = np.flatnonzero((stance[1:] >= 2) & (stance[:-1] < 2)) + 1
-    phase = episode_motion("stepping", 1010, 6.0).arrays.phase
-    single = np.array([len(STANCE[int(p)]) == 1 for p in phase])
-    planned = np.flatnonzero(single[1:] & ~single[:-1]) + 1
-    assert res.success and len(lifts) == len(planned) == 2
-    waited = lifts[-1] - planned[-1]  # the clock only ever holds, at lift-offs
-    assert waited > 0  # this seed's second lift waited for its foot to unload (measured: 4 ticks)
-    assert res.summary()["liftoff_wait_s"] == pytest.approx(waited * 0.005)

@@ -1,9 +1,11 @@
 """Physics: on the Section 5.1 preset the best teacher of each stance stands where the stiff
 posture falls (seeds and times measured with `gss evaluate`; 16-seed screen, seeds from 1000)."""
 
+import numpy as np
 import pytest
 
-from gss.episode import EpisodeSpec, run_episode
+from gss.episode import EpisodeSpec, episode_motion, run_episode
+from gss.motions import STANCE
 
 
 @pytest.mark.parametrize(
@@ -24,3 +26,14 @@ def test_best_teacher_stands_where_the_stiff_posture_falls(
     assert not stiff.success and stiff.failure_time < fixed_falls_by
     teacher = run_episode(EpisodeSpec(**{**spec.__dict__, "controller": best}))
     assert teacher.success, f"{best} fell at {teacher.failure_time} ({teacher.failure_reason})"
+    # The summary's lift-off wait is how far the lifts fell behind the plan (the gate's clock
+    # only ever holds, at lift-offs); on the stepping seed the second lift waited 4 ticks.
+    stance = teacher.signals["stance"]
+    lifts = np.flatnonzero((stance[1:] >= 2) & (stance[:-1] < 2)) + 1
+    phase = episode_motion(motion, seed, duration).arrays.phase
+    single = np.array([len(STANCE[int(p)]) == 1 for p in phase])
+    planned = np.flatnonzero(single[1:] & ~single[:-1]) + 1
+    assert len(lifts) == len(planned)
+    waited = lifts[-1] - planned[-1] if len(lifts) else 0
+    assert teacher.summary()["liftoff_wait_s"] == pytest.approx(waited * 0.005)
+    assert waited > 0 or motion != "stepping"
