@@ -74,3 +74,8 @@ def test_a_step_reaches_the_platform_when_the_com_height_counts_from_the_feet(ki
 def test_an_unknown_stance_is_refused(kin):
     with pytest.raises(ValueError, match="touchdown"):
         balanced_posture_reach(_disc(3), "kneeling", kin)
+
+
+def test_an_unknown_height_origin_is_refused(kin):
+    with pytest.raises(ValueError, match="height_from"):
+        balanced_posture_reach(_disc(3), "touchdown", kin, height_from="hip")

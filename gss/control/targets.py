@@ -63,30 +63,34 @@ class MotionTargets:
         self.joints = arr.joints
         self.com, self.com_vel, self.com_acc = arr.com, arr.com_vel, arr.com_acc
         self.zmp = arr.zmp[:, :2]
+        self.double = np.array([len(STANCE[int(p)]) == 2 for p in self.phase])
+        self.next_double = self._next_double()
         self.touchdown_in = self._touchdown_in(arr.dt)
         self.footprint_centre = self._footprint_centre()
         self.ang, self.ang_rate = self._reference_momentum(arr)
 
+    def _next_double(self) -> np.ndarray:
+        """Per tick: the first double-support tick at or after it; -1 where none follows."""
+        nxt = np.flatnonzero(self.double)
+        if not len(nxt):
+            return np.full(self.n, -1)
+        j = np.searchsorted(nxt, np.arange(self.n))
+        return np.where(j < len(nxt), nxt[np.minimum(j, len(nxt) - 1)], -1)
+
     def _touchdown_in(self, dt: float) -> np.ndarray:
         """Per tick: seconds left before the next touchdown; 0 in double support, inf for a foot
         that is never put down again (the foot families' landing guard is measured by it)."""
-        double = np.array([len(STANCE[int(p)]) == 2 for p in self.phase])
         ticks = np.arange(self.n)
-        nxt = np.flatnonzero(double)
-        j = np.searchsorted(nxt, ticks)  # the first double-support tick at or after each tick
-        left = np.where(j < len(nxt), (nxt[np.minimum(j, len(nxt) - 1)] - ticks) * dt, np.inf)
-        return np.where(double, 0.0, left)
+        left = np.where(self.next_double >= 0, (self.next_double - ticks) * dt, np.inf)
+        return np.where(self.double, 0.0, left)
 
     def _footprint_centre(self) -> np.ndarray:
         """Per tick: the midpoint of the feet where they stand or will next stand on the
         platform (the sole positions at the next double-support tick, z = 0 on the platform);
         NaN where no double support follows (a foot that is never put down again)."""
-        double = np.array([len(STANCE[int(p)]) == 2 for p in self.phase])
-        nxt = np.flatnonzero(double)
-        j = np.searchsorted(nxt, np.arange(self.n))
         out = np.full((self.n, 3), np.nan)
-        ok = j < len(nxt)
-        at = nxt[np.minimum(j, len(nxt) - 1)][ok]
+        ok = self.next_double >= 0
+        at = self.next_double[ok]
         out[ok] = 0.5 * (self.sole_pos["L"][at] + self.sole_pos["R"][at])
         out[ok, 2] = 0.0
         return out

@@ -65,6 +65,8 @@ def balanced_posture_reach(
     rot = euler321_matrix(np.c_[tilt, np.zeros(n)])  # platform attitude per tilt
     if stance not in STANCES:
         raise ValueError(f"stance must be one of {', '.join(STANCES)}, got {stance!r}")
+    if height_from not in ("centre", "sole"):
+        raise ValueError(f"height_from must be 'centre' or 'sole', got {height_from!r}")
     centre = nom.sole_pose["L"][:3] if stance != "double" else np.zeros(3)
     height = np.full(n, float(np.linalg.norm(nom.com - centre)))
     if stance == "touchdown":
