@@ -10,7 +10,8 @@ import time
 
 import numpy as np
 
-from gss.control.controllers import FAMILIES, make_controller
+from gss.catalog import FAMILIES
+from gss.episode.controllers import make_controller
 from platform_sim.motion import generate_motion
 
 

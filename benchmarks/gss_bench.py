@@ -14,7 +14,8 @@ import tracemalloc
 
 import numpy as np
 
-from gss.episode import EpisodeSpec, run_episode
+from gss.episode.run import run_episode
+from gss.episode.spec import EpisodeSpec
 from gss.learning import stabilizer as st
 from gss.learning.model import GssModel
 

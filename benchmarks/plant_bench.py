@@ -11,7 +11,8 @@ import time
 import numpy as np
 import pybullet as pb
 
-from gss.episode import EpisodeSpec, run_episode
+from gss.episode.run import run_episode
+from gss.episode.spec import EpisodeSpec
 from robot_io.pybullet_plant import PlantConfig, PybulletPlant
 
 
@@ -41,9 +42,9 @@ def main() -> None:
     sim_s = args.seconds
 
     # 1. A plant episode (fixed posture on a moving platform, sensor noise on).
-    res = run_episode(EpisodeSpec("table9-row1", seed=0, duration=sim_s, estimate=False))
+    res = run_episode(EpisodeSpec("table9-row1", seed=0, duration=sim_s), estimate=False)
     episode_per_s = res.wall_time / (res.ticks * 0.005)
-    res_x = run_episode(EpisodeSpec("table9-row1", seed=0, duration=sim_s, estimate=True))
+    res_x = run_episode(EpisodeSpec("table9-row1", seed=0, duration=sim_s), estimate=True)
     with_estimator_per_s = res_x.wall_time / (res_x.ticks * 0.005)
 
     # 2. Bare pybullet stepping of the same world with the same physics step and solver.

@@ -11,7 +11,8 @@ import argparse
 import os
 import time
 
-from gss.episode import EpisodeSpec, run_episode
+from gss.episode.run import run_episode
+from gss.episode.spec import EpisodeSpec
 from gss.evaluate import _run_one
 from gss.runner import Task, run_tasks
 

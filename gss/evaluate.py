@@ -19,14 +19,10 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import binomtest
 
-from gss.control.controllers import (
-    CONTROLLER_NAMES,
-    MOTIONS,
-    applies,
-    check_controller_ready,
-    parse_controller,
-)
-from gss.episode import EpisodeSpec, run_episode
+from gss.catalog import CONTROLLER_NAMES, LEARNED, MOTIONS, applies, parse_controller
+from gss.episode.controllers import check_controller_ready
+from gss.episode.run import run_episode
+from gss.episode.spec import EpisodeSpec
 from gss.fall_diagnosis import PHASES, SATURATIONS, diagnose
 from gss.fall_diagnosis import count as count_falls
 from gss.runner import Task, run_tasks
@@ -93,7 +89,7 @@ def _run_one(job: EpisodeJob | EpisodeSpec) -> dict:
     if isinstance(job, EpisodeSpec):
         job = EpisodeJob(job)
     spec = job.spec
-    res = run_episode(spec)
+    res = run_episode(spec, estimate=parse_controller(spec.controller)[0] == LEARNED)
     p = _robot_params()
     dt = res.signals["t"][1] - res.signals["t"][0] if res.ticks else 0.005
     diagnosis = diagnose(
@@ -175,7 +171,6 @@ def evaluate(
             True,
             c.controller,
             c.motion,
-            estimate=parse_controller(c.controller)[0] == "gss",
             command_delay=command_delay,
         )
         for c in cells

@@ -14,9 +14,10 @@ from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from gss.control.controllers import CONTROLLER_NAMES, SWITCH, applies
+from gss.catalog import CONTROLLER_NAMES, SWITCH, applies
 from gss.control.switching import check_dither
-from gss.episode import EpisodeSpec, run_episode
+from gss.episode.run import run_episode
+from gss.episode.spec import EpisodeSpec
 from gss.runner import Task, run_tasks
 
 

@@ -23,8 +23,9 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from gss.catalog import CONTROL_DT
+from gss.episode.spec import episode_ticks
 from gss.nodes import (
-    CONTROL_DT,
     EXIT_ABORTED,
     EXIT_FAILED,
     EXIT_OK,
@@ -38,7 +39,7 @@ from gss.nodes import (
     reason_file,
 )
 from gss.recording.layout import VIEWER_ENV, episode_file, refuse_overwrite
-from gss.run_config import RunConfig, episode_ticks
+from gss.run_config import RunConfig
 from gss.schema import Message
 from gss.transport.bus import Bus, TypedSubscriber
 
@@ -113,7 +114,7 @@ def preflight(cfg: RunConfig) -> None:
     """Check all that can be checked before a node starts (config, earlier recording, model
     file, serial ports), so a bad argument fails at once with its own cause rather than as a
     node that died seconds later."""
-    from gss.control.controllers import check_controller_ready
+    from gss.episode.controllers import check_controller_ready
     from robot_io.plants import check_serial_ports
 
     cfg.validate()

@@ -19,7 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from gss.nodes import CONTROL_DT, FINAL_KEY
+from gss.catalog import CONTROL_DT
+from gss.nodes import FINAL_KEY
 from gss.recording.rrd_reader import RecordingError, read_raw, streams
 from gss.recording.streams import Stream
 from gss.run_config import RunConfig, config_from_dict

@@ -14,27 +14,10 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from gss.timeline import COMMAND_DELAY, check_command_delay, platform_start
+from gss.episode.spec import EpisodeSpec
 
-MOTIONS_AVAILABLE = ("double", "single", "stepping")
-IMPACTS = ("none", "platform", "push")
 MODES = ("lockstep", "realtime")
 BUSES = ("zenoh", "inprocess")
-
-
-@dataclass(frozen=True)
-class EpisodeConfig:
-    """What is simulated: these values decide the trajectories."""
-
-    duration: float = 10.0
-    seed: int = 0
-    controller: str = "fixed"
-    motion: str = "double"
-    preset: str = "table9-row1"
-    impact: str = "none"
-    sensor_noise: bool = True
-    stop_on_failure: bool = True
-    command_delay: int = COMMAND_DELAY  # ticks from a command's sensors to its step (0 or 1)
 
 
 @dataclass(frozen=True)
@@ -71,7 +54,7 @@ class ZenohOptions:
 class RunConfig:
     """The whole configuration; ``RunConfig()`` is the default run."""
 
-    episode: EpisodeConfig = field(default_factory=EpisodeConfig)
+    episode: EpisodeSpec = field(default_factory=EpisodeSpec)
     run: RunOptions = field(default_factory=RunOptions)
     zenoh: ZenohOptions = field(default_factory=ZenohOptions)
 
@@ -109,25 +92,8 @@ class RunConfig:
                 _check_type(f"{section.name}.{f.name}", getattr(obj, f.name), f.type)
         ep, run, zc = self.episode, self.run, self.zenoh
         _check_positive("episode.duration", ep.duration)
-        if ep.duration < 0.005:
-            raise ValueError(
-                f"episode.duration must be at least one tick (0.005 s), got {ep.duration}"
-            )
-        if ep.seed < 0:
-            raise ValueError(f"episode.seed must be >= 0, got {ep.seed}")
-        _check_controller(ep.controller)
-        _check_preset(ep.preset)
-        _check_motion(ep.motion)
-        from gss.control.controllers import applies
-
-        if not applies(ep.controller, ep.motion):
-            raise ValueError(
-                f"episode.controller: {ep.controller} does not apply to the "
-                f"{ep.motion} motion (the foot families need a swing foot)"
-            )
-        _check_choice("episode.impact", ep.impact, IMPACTS)
         try:
-            check_command_delay(ep.command_delay)
+            ep.validate()
         except ValueError as err:
             raise ValueError(f"episode.{err}") from None
         _check_choice("run.mode", run.mode, MODES)
@@ -194,12 +160,6 @@ def config_from_dict(data: dict[str, Any]) -> RunConfig:
     return cfg
 
 
-def episode_ticks(duration: float, dt: float, motion: str = "double") -> int:
-    """Control ticks in an episode: the platform trajectory has samples 0..n (generate_motion),
-    after the motion's still lead-in (gss.timeline.platform_start)."""
-    return int(math.floor(duration / dt + 1e-9)) + int(round(platform_start(motion) / dt))
-
-
 def _field_names(obj: object) -> set[str]:
     return {f.name for f in fields(obj)}
 
@@ -230,25 +190,3 @@ def _check_positive(key: str, value: float) -> None:
 def _check_choice(key: str, value: str, choices: tuple[str, ...]) -> None:
     if value not in choices:
         raise ValueError(f"{key}: unknown value {value!r}; valid: {', '.join(choices)}")
-
-
-def _check_motion(value: str) -> None:
-    _check_choice("episode.motion", value, MOTIONS_AVAILABLE)
-
-
-def _check_controller(name: str) -> None:
-    from gss.nodes.controllers import check_controller
-
-    try:
-        check_controller(name)
-    except ValueError as err:
-        raise ValueError(f"episode.controller: {err}") from None
-
-
-def _check_preset(name: str) -> None:
-    from platform_sim.presets import get_preset
-
-    try:
-        get_preset(name)
-    except ValueError as err:
-        raise ValueError(f"episode.preset: {err}") from None

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from gss.episode import EpisodeResult
+from gss.episode.run import EpisodeResult
 
 TRACE_VERSION = 1
 EVERY = 4  # keep every 4th control tick: 50 Hz

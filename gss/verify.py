@@ -22,7 +22,7 @@ import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from gss.control.controllers import CONTROLLER_NAMES, MOTIONS, applies
+from gss.catalog import CONTROLLER_NAMES, MOTIONS, applies
 from gss.evaluate import all_cells, evaluate
 from platform_sim.presets import get_preset
 

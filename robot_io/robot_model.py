@@ -27,6 +27,9 @@ BASE_LINK = "torso"
 SOLE_LINKS = {"L": "L_sole", "R": "R_sole"}
 SOLE_JOINTS = {"L": "L_sole_joint", "R": "R_sole_joint"}
 SIDE_SIGN = {"L": 1.0, "R": -1.0}
+# s, the control period: the servos and the platform run at 200 Hz, and every node, plant and
+# controller ticks at this period (the serial protocol carries it in microseconds).
+CONTROL_DT = 0.005
 
 
 @dataclass(frozen=True)

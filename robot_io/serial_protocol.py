@@ -23,6 +23,8 @@ from enum import IntEnum, IntFlag
 
 import numpy as np
 
+from robot_io.robot_model import CONTROL_DT
+
 SYNC = b"\xa5\x5a"
 _HEAD = struct.Struct("<2sHBH")  # sync, payload length, type, sequence
 _CRC = struct.Struct("<I")
@@ -30,7 +32,7 @@ HEADER_SIZE = _HEAD.size  # 7
 CRC_SIZE = _CRC.size  # 4
 OVERHEAD = HEADER_SIZE + CRC_SIZE
 PROTOCOL_VERSION = 1
-CONTROL_PERIOD_US = 5000  # 200 Hz lock-step control
+CONTROL_PERIOD_US = round(CONTROL_DT * 1e6)  # the wire carries the period in whole µs
 DEFAULT_BAUDRATE = 921600
 N_JOINTS = 12
 N_PLATFORM_AXES = 2  # the 2-DOF experimental platform: roll (θ_P1) and pitch (θ_P2)

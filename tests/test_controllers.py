@@ -6,19 +6,14 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from gss.catalog import CONTROLLER_NAMES, applies, parse_controller
 from gss.control.actions import COM, FORCE, JOINT, MOMENT, N_ACTIONS, SWING, TORSO, ZMP
 from gss.control.adjustments import JointLimits, Target, adjustments, limit_compensation
 from gss.control.control_law import DAMPING, mutual_influence, replace_for_limits, solve
-from gss.control.controllers import (
-    CONTROLLER_NAMES,
-    BalanceController,
-    applies,
-    make_controller,
-    parse_controller,
-    selection,
-)
+from gss.control.controllers import BalanceController, selection
 from gss.control.gains import gains
 from gss.control.task_model import PlatformKinematics, TaskModel, TaskState
+from gss.episode.controllers import make_controller
 from robot_io.kinematics import RobotKinematics
 from robot_io.pybullet_plant import PlantConfig, PybulletPlant
 
@@ -228,13 +223,11 @@ def test_controller_keeps_double_stance_20_s_on_static_platform(name):
 
 
 def _static_episode(name: str, motion: str, seconds: float = 20.0):
-    from gss.episode import EpisodeSpec, run_episode
+    from gss.episode.run import run_episode
+    from gss.episode.spec import EpisodeSpec
 
-    return run_episode(
-        EpisodeSpec(
-            "static", seed=0, duration=seconds, controller=name, motion=motion, estimate=False
-        )
-    )
+    spec = EpisodeSpec("static", seed=0, duration=seconds, controller=name, motion=motion)
+    return run_episode(spec, estimate=False)
 
 
 @pytest.mark.parametrize(

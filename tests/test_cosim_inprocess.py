@@ -11,18 +11,20 @@ import numpy as np
 import pytest
 
 from gss import schema
-from gss.episode import EpisodeSpec, run_episode
+from gss.episode.run import run_episode
+from gss.episode.spec import EpisodeSpec
+from gss.episode.steps import StabilizerStep
 from gss.launch import launch
 from gss.nodes import EXIT_ABORTED, EXIT_OK
-from gss.nodes.controllers import FixedPosture, ModelBasedController, make_controller
 from gss.nodes.plant_node import PlantNode
 from gss.nodes.platform_node import PlatformNode
 from gss.nodes.recorder_node import NpzEpisodeWriter, RecorderNode, load_recording
 from gss.nodes.stabilizer_node import StabilizerNode
 from gss.run_config import RunConfig
-from gss.schema import COMMAND, HEADER, PLATFORM, SENSORS, STATUS, TRUTH, decode, encode
+from gss.schema import COMMAND, HEADER, PLATFORM, SENSORS, STABILIZER, STATUS, TRUTH, decode, encode
 from gss.timeline import COMMAND_DELAY
 from gss.transport.inprocess import InProcessBus
+from robot_io.kinematics import RobotKinematics, standing_posture
 from robot_io.pybullet_plant import PybulletPlant
 
 
@@ -52,9 +54,9 @@ def _one_process_sensors(
             impact,
             controller=controller,
             motion=motion,
-            estimate=False,
             command_delay=command_delay,
-        )
+        ),
+        estimate=False,
     )
     sig = res.signals
     return np.concatenate(
@@ -102,7 +104,9 @@ def test_recording_has_every_tick_with_schema_columns(tmp_path):
         assert np.array_equal(stream.sim_time, ticks * 0.005)
         assert stream.data.shape == (ticks.size, spec.size)
     np.testing.assert_allclose(
-        rec[COMMAND.key].field("joint_pos")[0], FixedPosture().posture, atol=1e-12
+        rec[COMMAND.key].field("joint_pos")[0],
+        standing_posture(RobotKinematics.default()),
+        atol=1e-12,
     )
     summary = json.loads(result.recording.with_suffix(".json").read_text())
     assert summary["ticks"] == n and summary["success"] is True and summary["aborted"] is None
@@ -114,18 +118,19 @@ def test_recording_has_every_tick_with_schema_columns(tmp_path):
 
 
 def test_a_fall_ends_the_episode_with_failure_time_and_reason(tmp_path):
-    class Collapse(FixedPosture):
+    class Collapse(StabilizerStep):
         """Straighten one leg and fold the other: the robot tips over."""
 
-        def command(self, sensors, platform):
-            pos = self.posture.copy()
-            pos[:6] = 0.0
-            pos[9] = 2.0
-            return pos, self._zeros
+        def step(self, reading, pose, vel, acc):
+            out = super().step(reading, pose, vel, acc)
+            out.pos = out.pos.copy()
+            out.pos[:6] = 0.0
+            out.pos[9] = 2.0
+            return out
 
     bus = InProcessBus()
     cfg = _cfg(tmp_path, episode__duration=6.0)
-    nodes = _nodes(bus, cfg, controller=Collapse())
+    nodes = _nodes(bus, cfg, step=Collapse(cfg.episode))
     _run(nodes)
     summary = nodes["recorder"].summary
     assert summary["success"] is False and summary["aborted"] is None
@@ -134,10 +139,10 @@ def test_a_fall_ends_the_episode_with_failure_time_and_reason(tmp_path):
     assert nodes["plant"].exit_code == EXIT_OK
 
 
-def _nodes(bus, cfg, controller=None, skip=()) -> dict:
+def _nodes(bus, cfg, step=None, skip=()) -> dict:
     nodes = {"recorder": RecorderNode(bus, cfg), "plant": PlantNode(bus, cfg)}
     if "stabilizer" not in skip:
-        nodes["stabilizer"] = StabilizerNode(bus, cfg, controller)
+        nodes["stabilizer"] = StabilizerNode(bus, cfg, step)
     nodes["platform"] = PlatformNode(bus, cfg)
     for node in nodes.values():
         node.start()
@@ -170,14 +175,16 @@ def test_a_missing_peer_aborts_the_start(tmp_path):
 def test_a_missing_reply_aborts_the_lock_step(tmp_path):
     """A NaN command is never sent; the plant then aborts instead of stepping without it."""
 
-    class NanAt50(FixedPosture):
-        def command(self, sensors, platform):
-            pos = self.posture.copy()
-            if sensors.tick == 50:
-                pos[0] = np.nan
-            return pos, self._zeros
+    class NanAt50(StabilizerStep):
+        def step(self, reading, pose, vel, acc):
+            out = super().step(reading, pose, vel, acc)
+            if reading.tick == 50:
+                out.pos = out.pos.copy()
+                out.pos[0] = np.nan
+            return out
 
-    nodes = _nodes(InProcessBus(), _cfg(tmp_path), controller=NanAt50())
+    cfg = _cfg(tmp_path)
+    nodes = _nodes(InProcessBus(), cfg, step=NanAt50(cfg.episode))
     _run(nodes)
     plant = nodes["plant"]
     assert plant.exit_code == EXIT_ABORTED and "command(50)" in plant.reason
@@ -289,24 +296,27 @@ def test_npz_writer_is_readable_after_every_flush(tmp_path):
     assert json.loads(path.with_suffix(".json").read_text()) == {"provisional": False}
 
 
-def test_controller_registry():
-    fixed = make_controller("fixed")
-    with pytest.raises(ValueError, match="unknown controller 'nope'.*fixed"):
+def test_stabilizer_step_on_messages_is_the_runner_step():
+    """The stabilizer node's step turns sensor and platform messages into the command the
+    one-process runner computes from the same reading, with the tick's transition data."""
+    from gss.episode.controllers import make_controller
+    from gss.nodes.readings import fill_sensors, sensor_reading
+    from gss.nodes.stabilizer_node import fill_record
+
+    with pytest.raises(ValueError, match="unknown controller 'nope'"):
         make_controller("nope")
     with PybulletPlant() as plant:
-        assert np.array_equal(FixedPosture().posture, plant.nominal_posture)
-        z = PLATFORM.zeros()
-        msg = decode(encode(PLATFORM, 0, 0.0, z))
         r = plant.reset(np.random.default_rng(0))
-        data = np.concatenate([r.joint_pos, r.gyro, r.accel, r.ft[0], r.ft[1]])
-        sensors = decode(encode(SENSORS, 0, 0.0, data))
-        np.testing.assert_allclose(
-            fixed.command(sensors, msg)[0], plant.nominal_posture, atol=1e-12
-        )
-        assert np.all(np.isfinite(fixed.record))  # the transition data of the tick
-    assert isinstance(
-        make_controller("TB2", "stepping", seed=1, duration=2.0), ModelBasedController
-    )
+        sensors = decode(encode(SENSORS, 0, 0.0, fill_sensors(SENSORS.zeros(), r)))
+        back = sensor_reading(sensors)
+        assert all(np.array_equal(getattr(back, f), getattr(r, f)) for f in ("joint_pos", "ft"))
+        step = StabilizerStep(EpisodeSpec(controller="fixed"))
+        step.reset(np.random.default_rng(0))
+        z = np.zeros(6)
+        out = step.step(back, z, z, z)
+        np.testing.assert_allclose(out.pos, plant.nominal_posture, atol=1e-12)
+        record = fill_record(STABILIZER.zeros(), out)
+        assert np.all(np.isfinite(record)) and out.x is not None
 
 
 def test_in_process_same_seed_twice_is_identical(tmp_path):

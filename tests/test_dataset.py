@@ -15,7 +15,8 @@ import pytest
 from gss.cli import main
 from gss.control.actions import ACTION_NAMES
 from gss.dataset import TASK, DatasetError, build_dataset, load_dataset, load_episodes
-from gss.episode import EpisodeSpec, run_episode
+from gss.episode.run import run_episode
+from gss.episode.spec import EpisodeSpec
 from gss.estimation import VARIABLE_NAMES
 from gss.launch import launch
 from gss.learning.transitions import Transitions, build_transitions

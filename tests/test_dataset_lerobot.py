@@ -160,7 +160,8 @@ def check(seen: dict[str, object], episodes: int) -> None:
 def test_lerobot_loads_edits_and_plots_a_gss_dataset(tmp_path):
     pytest.importorskip("lerobot")
     from gss.dataset import build_dataset
-    from gss.episode import EpisodeSpec, run_episode
+    from gss.episode.run import run_episode
+    from gss.episode.spec import EpisodeSpec
 
     for seed in (0, 1, 2, 3):
         run_episode(EpisodeSpec(seed=seed, duration=0.5, controller="TB2")).save(tmp_path / "r")

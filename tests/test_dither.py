@@ -5,11 +5,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gss.catalog import applies
 from gss.control.actions import JOINT, N_ACTIONS
 from gss.control.control_law import COND_MAX
-from gss.control.controllers import applies, make_controller
 from gss.control.switching import DITHER_SCALE, SwitchingController, parse_switch
 from gss.control.targets import motion_targets
+from gss.episode.controllers import make_controller
 from gss.generate import plan
 
 Z6 = np.zeros(6)

@@ -12,7 +12,8 @@ import pybullet as pb
 import pytest
 
 from gss.cli import main
-from gss.episode import EpisodeSpec, run_episode
+from gss.episode.run import run_episode
+from gss.episode.spec import EpisodeSpec
 from gss.recording import read_episode
 
 

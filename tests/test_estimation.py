@@ -28,7 +28,7 @@ import pytest
 from scipy.linalg import expm
 from scipy.spatial.transform import Rotation
 
-from gss.episode import episode_rngs
+from gss.episode.spec import episode_rngs
 from gss.estimation import (
     GROUPS,
     Differentiator,

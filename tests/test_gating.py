@@ -97,7 +97,8 @@ def test_without_measurements_the_plan_runs_on_its_timer():
 
 @pytest.mark.parametrize("motion", ["single", "stepping"])
 def test_in_an_episode_no_foot_lifts_while_it_carries_more_than_the_threshold(motion):
-    from gss.episode import EpisodeSpec, run_episode
+    from gss.episode.run import run_episode
+    from gss.episode.spec import EpisodeSpec
 
     spec = EpisodeSpec(preset="static", seed=2, duration=5.0, controller="TC1", motion=motion)
     res = run_episode(spec)

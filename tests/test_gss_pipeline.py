@@ -10,10 +10,11 @@ import pytest
 
 from gss.cli import main
 from gss.control.actions import JOINT, SWING
-from gss.control.controllers import make_controller
 from gss.control.switching import SwitchingController
 from gss.control.targets import motion_targets
-from gss.episode import EpisodeSpec, run_episode
+from gss.episode.controllers import make_controller
+from gss.episode.run import run_episode
+from gss.episode.spec import EpisodeSpec
 from gss.generate import generate, plan
 from gss.learning.model import GssModel, default_model_path
 from gss.learning.sources import load_transitions, recording_files

@@ -76,7 +76,7 @@ def _selector(**state):
 
 def _random_case(rng: np.random.Generator):
     """Small random values and rows, the written-out scores, their best and a random current."""
-    from gss.control.controllers import FAMILIES
+    from gss.catalog import FAMILIES
 
     v, b = rng.normal(scale=0.3, size=(35, 3)), rng.normal(size=(35, 12))
     plain = _plain_scores(v, b, FAMILIES)
@@ -100,7 +100,8 @@ def _plain_scores(v: np.ndarray, b: np.ndarray, families) -> dict:
 
 def test_controller_scores_equal_a_plain_sum_over_every_family_and_level():
     """The stabilizer's vectorised "controllers" selection against the sums written out."""
-    from gss.control.controllers import FAMILIES, selection
+    from gss.catalog import FAMILIES
+    from gss.control.controllers import selection
     from gss.learning.stabilizer import GlobalStabilizer
 
     rng = np.random.default_rng(11)
@@ -125,7 +126,7 @@ def test_controller_scores_equal_a_plain_sum_over_every_family_and_level():
 
 
 def test_controller_selection_holds_the_current_one_within_its_margin_and_dwell():
-    from gss.control.controllers import FAMILIES
+    from gss.catalog import FAMILIES
     from gss.learning.stabilizer import GlobalStabilizer
 
     rng = np.random.default_rng(12)
@@ -177,7 +178,7 @@ def test_controller_selection_needs_data_support_to_switch():
 def test_controller_selection_keeps_a_current_controller_above_the_floor():
     """At or above the floor the current controller is kept whatever the others score; below
     it the margin rule decides, and before any choice the largest score does."""
-    from gss.control.controllers import FAMILIES
+    from gss.catalog import FAMILIES
     from gss.learning.stabilizer import GlobalStabilizer
 
     rng = np.random.default_rng(14)

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 
 from gss.cli import main
-from gss.episode import EpisodeSpec
+from gss.episode.spec import EpisodeSpec
 from gss.learning.mapping_check import check_mapping
 from gss.learning.model import GssModel
 

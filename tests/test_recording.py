@@ -15,7 +15,9 @@ import pytest
 
 import gss.nodes.recorder_node as rn
 from gss.cli import main
-from gss.episode import EpisodeSpec, reward, run_episode
+from gss.control.reward import reward
+from gss.episode.run import run_episode
+from gss.episode.spec import EpisodeSpec
 from gss.launch import launch
 from gss.nodes.recorder_node import load_recording
 from gss.recording import layout as L
@@ -24,7 +26,6 @@ from gss.recording.repair import repair, verify
 from gss.recording.robot_view import RobotView, euler321_quat, qrot
 from gss.recording.rrd_reader import RecordingError, read_episode, read_raw
 from gss.recording.rrd_writer import RrdEpisodeWriter, RrdWriter
-from gss.recording.signals import reward_eq19
 from gss.run_config import RunConfig
 from gss.schema import COMMAND, PLATFORM, SENSORS, STABILIZER, TRUTH, spec_for_key
 from robot_io.contact import euler321_matrix
@@ -164,7 +165,7 @@ def test_run_episode_save_reads_back_bit_exact(tmp_path):
     assert rec[COMMAND.key].ticks[-1] == len(res.signals["t"]) - 2  # no command at the end
     assert verify(path).ok
     span = load_params().upper - load_params().lower
-    vec = reward_eq19(sig["theta_d"], sig["joint_pos"], span, sig["failed"])
+    vec = reward(sig["theta_d"], sig["joint_pos"], span, sig["failed"])
     ref = [
         reward(a, b, span, f)
         for a, b, f in zip(sig["theta_d"], sig["joint_pos"], sig["failed"], strict=True)

@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 
 from gss.cli import main
-from gss.episode import EpisodeSpec, run_episode
+from gss.episode.run import run_episode
+from gss.episode.spec import EpisodeSpec
 from gss.launch import launch
 from gss.replay import replay
 from gss.run_config import RunConfig

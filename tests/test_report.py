@@ -18,9 +18,10 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
+from gss.catalog import CONTROLLER_NAMES
 from gss.cli import main
-from gss.control.controllers import CONTROLLER_NAMES
-from gss.episode import EpisodeSpec, run_episode
+from gss.episode.run import run_episode
+from gss.episode.spec import EpisodeSpec
 from gss.evaluate import oracle_cells, wilson
 from gss.learning.model import GssModel, default_model_path
 from gss.recording.repair import verify
@@ -154,8 +155,8 @@ def run_dir(tmp_path_factory) -> Path:
                 True,
                 ctrl,
                 motion,
-                estimate=ctrl == "gss",
-            )
+            ),
+            estimate=ctrl == "gss",
         )
         for ctrl, motion, preset, imp, seeds, dur in SIM
         for seed in seeds

@@ -103,7 +103,7 @@ def test_duplicate_keys_are_refused():
 def test_local_pool_and_ray_give_the_same_episode_results(tmp_path, monkeypatch):
     """Same seeds, same per-episode results, on the pool and on a local 2-CPU Ray instance."""
     ray = pytest.importorskip("ray")
-    from gss.episode import EpisodeSpec
+    from gss.episode.spec import EpisodeSpec
     from gss.evaluate import _run_one
 
     specs = [

@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from gss.cli import main
-from gss.episode import episode_rngs
+from gss.episode.spec import episode_rngs
 from platform_sim.motion import generate_motion
 from robot_io import serial_protocol as sp
 from robot_io.emulator import Emulator, EmulatorConfig, PtyPort

@@ -151,6 +151,7 @@ def test_a_selection_that_holds_no_position_carries_the_foot_along_the_platform(
 
 
 def test_only_te_holds_no_position():
-    from gss.control.controllers import FAMILIES, holds_position, selection
+    from gss.catalog import FAMILIES
+    from gss.control.controllers import holds_position, selection
 
     assert [f for f in FAMILIES if not holds_position(selection(f))] == ["TE"]

@@ -4,7 +4,8 @@ posture falls (seeds and times measured with `gss evaluate`; 16-seed screen, see
 import numpy as np
 import pytest
 
-from gss.episode import EpisodeSpec, episode_motion, run_episode
+from gss.episode.run import run_episode
+from gss.episode.spec import EpisodeSpec, episode_motion
 from gss.motions import STANCE
 
 

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from gss.control.targets import MotionTargets
-from gss.episode import EpisodeSpec, episode_motion, platform_trajectory, run_episode
-from gss.run_config import episode_ticks
+from gss.episode.run import run_episode
+from gss.episode.spec import EpisodeSpec, episode_motion, episode_ticks, platform_trajectory
 from gss.timeline import (
     SINGLE_HOLD_S,
     SINGLE_LIFT_S,

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from gss.cli import main
-from gss.episode import EpisodeSpec, run_episode
+from gss.episode.run import run_episode
+from gss.episode.spec import EpisodeSpec
 from gss.timeline import platform_start
 from gss.traces import (
     Trace,

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from gss.control.controllers import MOTIONS
-from gss.episode import EpisodeSpec
+from gss.catalog import MOTIONS
+from gss.episode.spec import EpisodeSpec
 from gss.evaluate import expand
 from gss.learning.mapping_check import check_mapping
 from gss.learning.model import GssModel

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gss.control.controllers import CONTROLLER_NAMES, MOTIONS, applies
-from gss.episode import EpisodeSpec
+from gss.catalog import CONTROLLER_NAMES, MOTIONS, applies
+from gss.episode.spec import EpisodeSpec
 from gss.evaluate import expand
 from gss.learning.model import GssModel
 from gss.learning.ranking_check import RankingJob, check_episode, rescore

@@ -64,7 +64,7 @@ def _report_host_gone(path: str) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from gss.episode import episode_rngs
+    from gss.episode.spec import episode_rngs
     from robot_io.emulator import Emulator, EmulatorConfig
 
     if args.platform and args.preset is not None:

@@ -7,7 +7,7 @@ import sys
 from collections import Counter
 from pathlib import Path
 
-from gss.control.controllers import CONTROLLER_NAMES, MOTIONS
+from gss.catalog import CONTROLLER_NAMES, MOTIONS
 from gss.evaluate import expand
 from gss.generate import generate, plan
 from platform_sim.presets import get_preset

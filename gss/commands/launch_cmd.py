@@ -9,8 +9,9 @@ from typing import TYPE_CHECKING
 
 from tqdm import tqdm
 
+from gss.catalog import IMPACTS
 from gss.commands.options import add_command_delay
-from gss.run_config import BUSES, IMPACTS, MODES, load_config
+from gss.run_config import BUSES, MODES, load_config
 
 if TYPE_CHECKING:
     from gss.launch import LaunchResult

@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from gss.control.controllers import CONTROLLER_NAMES, MOTIONS
+from gss.catalog import CONTROLLER_NAMES, MOTIONS
 from gss.evaluate import expand, table8
 from gss.verify import VerifyConfig, episode_count, experiment_counts, experiment_table, run_verify
 

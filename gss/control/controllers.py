@@ -13,12 +13,12 @@ stepping only (in stepping's double-support phases they use their torso counterp
 from __future__ import annotations
 
 import copy
-import re
 from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
 
+from gss.catalog import FAMILIES, FIXED, FOOT_FAMILIES, parse_controller
 from gss.control.actions import (
     COM,
     FORCE,
@@ -39,11 +39,6 @@ from gss.control.targets import MotionTargets, anchored_swing, motion_targets
 from gss.control.task_model import PlatformKinematics, TaskModel, TaskState
 from robot_io.kinematics import RobotKinematics
 from robot_io.robot_model import JOINT_NAMES
-
-FAMILIES = ("TC", "FC", "TE", "FE", "TB", "FB")
-FOOT_FAMILIES = frozenset({"FC", "FE", "FB"})
-MOTIONS = ("double", "single", "stepping")
-CONTROLLER_NAMES = tuple(f"{f}{lvl}" for f in FAMILIES for lvl in (1, 2, 3))
 
 _SELECTIONS: dict[str, np.ndarray] = {
     "track": np.concatenate([TORSO, SWING]),
@@ -83,12 +78,6 @@ def selection(family: str) -> np.ndarray:
         raise ValueError(f"unknown controller family {family!r}") from None
 
 
-# The global self-stabilizer: "gss" (embedded model) or "gss:PATH", optionally with options
-# "?selection=families&mapping=learned&omega=0.2" (see gss.learning.stabilizer).
-LEARNED = "gss"
-SWITCH = "switch"  # random switches between the Table 5 controllers (data generation)
-
-
 _POSITION_ROWS = np.concatenate([TORSO[:3], COM, ZMP])
 
 
@@ -103,45 +92,6 @@ def swing_rows_tracked(selected: np.ndarray) -> np.ndarray:
     mask = np.zeros(N_ACTIONS, dtype=bool)
     mask[selected] = True
     return mask[SWING]
-
-
-def parse_controller(name: str) -> tuple[str, int]:
-    """'TB2' → ('TB', 2); also 'track1'..'track3' (tracking selection only), 'fixed',
-    'switch' / 'switch?dither=0.1' (random switching, for data) and 'gss' / 'gss:MODEL.npz'
-    (the learned stabilizer)."""
-    if name in ("fixed", SWITCH, LEARNED) or name.startswith(
-        (LEARNED + ":", LEARNED + "?", SWITCH + "?")
-    ):
-        return name.split(":", 1)[0].split("?", 1)[0], 0
-    m = re.fullmatch(r"(TC|FC|TE|FE|TB|FB|track)([123])", name)
-    if not m:
-        raise ValueError(
-            f"unknown controller {name!r}; use one of {', '.join(CONTROLLER_NAMES)}, "
-            "track1..3, fixed, switch, gss or gss:MODEL.npz"
-        )
-    return m.group(1), int(m.group(2))
-
-
-def check_controller_ready(name: str) -> None:
-    """Parse every option and read any model file the controller names, so a bad name fails at
-    once (ValueError, FileNotFoundError) rather than inside an episode or a node process."""
-    family, _ = parse_controller(name)
-    if family == SWITCH:
-        from gss.control.switching import parse_switch
-
-        parse_switch(name)
-    elif family == LEARNED:
-        from gss.learning.stabilizer import check_learned
-
-        check_learned(name)
-
-
-def applies(controller: str, motion: str) -> bool:
-    """Whether a controller applies to a motion (foot families need a swing foot)."""
-    family, _ = parse_controller(controller)
-    if motion not in MOTIONS:
-        raise ValueError(f"unknown motion {motion!r}; use one of {', '.join(MOTIONS)}")
-    return not (family in FOOT_FAMILIES and motion == "double")
 
 
 @dataclass
@@ -200,7 +150,7 @@ class BalanceController(GatedMotionClock):
     ) -> None:
         self.name = name
         self.family, self.level = parse_controller(name)
-        if self.family == "fixed":
+        if self.family == FIXED:
             raise ValueError("use FixedPosture for the 'fixed' controller")
         self.kin = kin or RobotKinematics.default()
         p = self.kin.params
@@ -242,7 +192,7 @@ class BalanceController(GatedMotionClock):
         uses it to give switched behaviour support (DESIGN §20).
         """
         family, level = parse_controller(name)
-        if family == "fixed":
+        if family == FIXED:
             raise ValueError("cannot switch to the fixed posture")
         self.name, self.family, self.level = name, family, level
         self.gains = gains(level)
@@ -418,23 +368,3 @@ class FixedPosture(GatedMotionClock):
         theta = np.array(self.motion.target(self.tick).theta, dtype=float)
         self.tick = self.gate.advance(self.tick, loads, x)
         return theta, np.zeros(len(JOINT_NAMES))
-
-
-def make_controller(
-    name: str, kin: RobotKinematics | None = None, motion: MotionTargets | None = None
-) -> BalanceController | FixedPosture:
-    """A controller by name: TC1 … FB3, track1..3, fixed, switch, gss or gss:MODEL.npz."""
-    family, _ = parse_controller(name)
-    if family == "fixed":
-        return FixedPosture(kin, motion)
-    motion = motion or motion_targets("double")
-    if family == SWITCH:
-        from gss.control.switching import SwitchingController, parse_switch
-
-        return SwitchingController(motion.motion.name, kin, motion, **parse_switch(name))
-    if family == LEARNED:
-        from gss.learning.stabilizer import GlobalStabilizer, parse_learned
-
-        path, options = parse_learned(name)
-        return GlobalStabilizer(path, kin, motion, **options)
-    return BalanceController(name, kin, motion)

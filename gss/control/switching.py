@@ -21,8 +21,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from gss.catalog import CONTROLLER_NAMES, SWITCH, applies
 from gss.control.actions import COM, FORCE, JOINT, MOMENT, N_ACTIONS, SWING, TORSO, ZMP
-from gss.control.controllers import CONTROLLER_NAMES, SWITCH, BalanceController, applies
+from gss.control.controllers import BalanceController
 from gss.control.targets import MotionTargets
 from robot_io.kinematics import RobotKinematics
 

@@ -16,7 +16,8 @@ import numpy as np
 
 from gss.control.actions import ACTION_NAMES, SWING
 from gss.control.targets import stance_code
-from gss.episode import EpisodeSpec, run_episode
+from gss.episode.run import run_episode
+from gss.episode.spec import EpisodeSpec
 from gss.learning.model import GssModel
 from gss.learning.rbf_mapping import cosine_similarity
 

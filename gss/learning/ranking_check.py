@@ -19,7 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from gss.control.controllers import BalanceController, CommandedState, usable_families
-from gss.episode import EpisodeResult, EpisodeSpec, platform_trajectory, reward, run_episode
+from gss.control.reward import reward
+from gss.episode.run import EpisodeResult, run_episode
+from gss.episode.spec import EpisodeSpec, platform_trajectory
 from gss.learning.model import GssModel
 from gss.learning.ranking_report import Checkpoint
 from gss.learning.stabilizer import GlobalStabilizer

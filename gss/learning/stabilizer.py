@@ -15,14 +15,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gss.catalog import FAMILIES
 from gss.control.actions import N_ACTIONS, N_LEVELS, SWING
 from gss.control.control_law import mutual_influence
-from gss.control.controllers import (
-    FAMILIES,
-    BalanceController,
-    selection,
-    usable_families,
-)
+from gss.control.controllers import BalanceController, selection, usable_families
 from gss.control.gains import gains
 from gss.control.targets import MotionTargets, stance_code
 from gss.learning.model import GssModel

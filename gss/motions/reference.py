@@ -23,8 +23,9 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from gss.catalog import CONTROL_DT
 from gss.motions.leg_ik import default_kinematics, torso_pose_for_com, whole_body_rates
-from gss.motions.lipm import CONTROL_DT, preview_control, preview_gains
+from gss.motions.lipm import preview_control, preview_gains
 from gss.motions.swing import DEFAULT_STEP_HEIGHT, SwingTrajectory, quintic
 from gss.timeline import SINGLE_HOLD_S, SINGLE_LIFT_S, SINGLE_SHIFT_S
 from platform_sim.motion import (

@@ -19,7 +19,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from gss.run_config import RunConfig, episode_ticks
+from gss.episode.spec import episode_ticks
+from gss.run_config import RunConfig
 from gss.schema import STATUS
 from gss.transport.bus import Bus, Handle, TypedSubscriber
 

@@ -21,12 +21,11 @@ import queue
 import time
 from dataclasses import dataclass
 
-import numpy as np
-
+from gss.catalog import CONTROL_DT
 from gss.control.targets import STANCES, MotionTargets
-from gss.episode import episode_motion, episode_rngs
+from gss.episode.spec import episode_motion, episode_rngs, episode_ticks
+from gss.episode.steps import Command, PlantStep
 from gss.nodes import (
-    CONTROL_DT,
     EXIT_ABORTED,
     EXIT_OK,
     EXIT_STOPPED,
@@ -36,10 +35,11 @@ from gss.nodes import (
     Peers,
     status_key,
 )
-from gss.run_config import RunConfig, episode_ticks
+from gss.nodes.readings import device_truth, fill_sensors, fill_truth
+from gss.run_config import RunConfig
 from gss.schema import COMMAND, LATE, NODE_PEERS, PLATFORM, SENSORS, TRUTH, Message, encode
 from gss.transport.bus import Bus
-from robot_io.plants import Plant, make_plant
+from robot_io.plants import make_plant
 from robot_io.pybullet_plant import GroundTruth, PlantConfig, PybulletPlant, SensorReading
 from robot_io.serial_plant import SerialPlantError
 
@@ -85,8 +85,7 @@ class PlantNode(Node):
         # The plan's contact phases decide which soles form the support zone (ground truth only;
         # built from the seed exactly as the stabilizer and gss.episode build it).
         self.targets = MotionTargets(episode_motion(ep.motion, ep.seed, ep.duration))
-        first = self.targets.target(0)
-        self._hold = (first.theta, None, first.stance)  # until the first command acts
+        self.plant_step = PlantStep(self.plant, self.targets.target(0))
         self._inbox: queue.SimpleQueue[Message | _Event] = queue.SimpleQueue()
         self.delay = ep.command_delay  # command(k) drives the step k+delay -> k+delay+1
         self._cmds: dict[int, Message] = {}  # commands received and not yet superseded
@@ -144,14 +143,8 @@ class PlantNode(Node):
 
     def _begin(self) -> None:
         assert self._plat is not None
-        first = self.targets.target(0)
         try:
-            reading = self.plant.reset(
-                self._rng,
-                platform_pose=self._plat["pose"],
-                posture=first.theta,
-                stance=first.stance,
-            )
+            reading = self.plant_step.reset(self._rng, self._plat["pose"])
         except SerialPlantError as err:  # the robot on the serial link refused or is gone
             self._end(EXIT_ABORTED, str(err))
             return
@@ -214,17 +207,9 @@ class PlantNode(Node):
             return
         assert self._prev_plat is not None
         plat = self._plat
-        pos, vel, stance = self._command_now()
-        if hasattr(self.plant, "set_stance") and set(stance) != set(self.plant.stance):
-            self.plant.set_stance(stance)  # lift-off or touchdown
         try:
-            reading = self.plant.step(
-                pos,
-                vel,
-                plat["pose"],
-                plat["vel"],
-                plat["acc"],
-                self._prev_plat["push"],
+            reading = self.plant_step.step(
+                self._command_now(), plat["pose"], plat["vel"], plat["acc"], self._prev_plat["push"]
             )
         except SerialPlantError as err:  # disconnect, silence or a device fault: stop cleanly
             self._end(EXIT_ABORTED, str(err))
@@ -271,12 +256,12 @@ class PlantNode(Node):
         due = [t for t in self._cmds if t <= k - self.delay]
         return self._cmds[max(due)] if due else None
 
-    def _command_now(self) -> tuple[np.ndarray, np.ndarray | None, tuple[str, ...]]:
+    def _command_now(self) -> Command | None:
         """(position, velocity, stance) for the step from this tick: the applied command, or
-        the posture the plant was reset in until the first command acts."""
+        None (the plant step holds the posture it was reset in) until the first command acts."""
         cmd = self._applied(self.tick)
         if cmd is None:
-            return self._hold
+            return None
         for old in [t for t in self._cmds if t < cmd.tick]:
             del self._cmds[old]
         # the controller's contact-gated stance
@@ -392,49 +377,3 @@ class PlantNode(Node):
         super().close()
         if self._own_plant:
             self.plant.close()
-
-
-def fill_sensors(buf: np.ndarray, r: SensorReading) -> np.ndarray:
-    """The sensors message data of a reading, in schema order."""
-    s = SENSORS.slices
-    buf[s["joint_pos"]] = r.joint_pos
-    buf[s["gyro"]] = r.gyro
-    buf[s["accel"]] = r.accel
-    buf[s["ft_left"]] = r.ft[0]
-    buf[s["ft_right"]] = r.ft[1]
-    return buf
-
-
-def device_truth(plant: Plant) -> GroundTruth:
-    """A truth record for a plant without ground truth: only the failure verdict is known."""
-
-    def nan(n: int) -> np.ndarray:
-        return np.full(n, np.nan)
-
-    return GroundTruth(
-        tick=plant.tick,
-        sim_time=plant.tick * plant.config.control_dt,
-        base_pos=nan(3),
-        base_quat=nan(4),
-        base_lin_vel=nan(3),
-        base_ang_vel=nan(3),
-        joint_pos=nan(12),
-        joint_vel=nan(12),
-        joint_torque=nan(12),
-        com=nan(3),
-        com_vel=nan(3),
-        zmp=nan(3),
-        normal_force=float("nan"),
-        flip=nan(2),
-        support_margin=float("nan"),
-        failed=bool(plant.failed),
-        failure_code=int(plant.failure_code),
-        failure_time=float(plant.failure_time),
-    )
-
-
-def fill_truth(buf: np.ndarray, t: GroundTruth) -> np.ndarray:
-    """The truth message data of the plant's ground truth, in schema order."""
-    for name, sl in TRUTH.slices.items():
-        buf[sl] = getattr(t, name)
-    return buf

@@ -12,8 +12,9 @@ import time
 
 import numpy as np
 
-from gss.episode import EpisodeSpec, platform_trajectory
-from gss.nodes import CONTROL_DT, FINAL_KEY, Node
+from gss.catalog import CONTROL_DT
+from gss.episode.spec import platform_trajectory
+from gss.nodes import FINAL_KEY, Node
 from gss.run_config import RunConfig
 from gss.schema import PLATFORM, SENSORS, Message, encode
 from gss.transport.bus import Bus
@@ -31,12 +32,7 @@ def platform_rows(traj: PlatformTrajectory) -> np.ndarray:
 
 def make_trajectory(cfg: RunConfig) -> PlatformTrajectory:
     """The run's platform motion, drawn exactly as an in-process episode of the same seed."""
-    ep = cfg.episode
-    impact = None if ep.impact == "none" else ep.impact
-    spec = EpisodeSpec(
-        preset=ep.preset, seed=ep.seed, duration=ep.duration, impact=impact, motion=ep.motion
-    )
-    return platform_trajectory(spec, CONTROL_DT)
+    return platform_trajectory(cfg.episode, CONTROL_DT)
 
 
 class PlatformNode(Node):

@@ -26,19 +26,12 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from gss.nodes import (
-    CONTROL_DT,
-    EXIT_FAILED,
-    EXIT_OK,
-    EXIT_STOPPED,
-    FINAL_KEY,
-    PLANT_STATUS_KEY,
-    Node,
-    Peers,
-)
+from gss.catalog import CONTROL_DT
+from gss.episode.spec import episode_ticks
+from gss.nodes import EXIT_FAILED, EXIT_OK, EXIT_STOPPED, FINAL_KEY, PLANT_STATUS_KEY, Node, Peers
 from gss.recording.layout import episode_file, refuse_overwrite
 from gss.recording.streams import Stream
-from gss.run_config import RunConfig, episode_ticks
+from gss.run_config import RunConfig
 from gss.schema import (
     COMMAND,
     LATE,

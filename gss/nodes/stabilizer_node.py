@@ -1,4 +1,5 @@
-"""The stabilizer node: runs a controller on sensors(k) and platform(k), publishes command(k).
+"""The stabilizer node: runs the stabilizer's step on sensors(k) and platform(k), publishes
+command(k).
 
 After each command it publishes ``gss/stabilizer`` (selected actions, formula levels, θ̈, q, θ^d,
 stance and the estimated x) so a recording of the run is also training data.
@@ -20,9 +21,11 @@ import time
 
 import numpy as np
 
-from gss.episode import episode_rngs
+from gss.control.targets import stance_code
+from gss.episode.spec import episode_rngs
+from gss.episode.steps import StabilizerStep, StepOutput
 from gss.nodes import FINAL_KEY, Node
-from gss.nodes.controllers import Controller, make_controller
+from gss.nodes.readings import sensor_reading
 from gss.run_config import RunConfig
 from gss.schema import COMMAND, PLATFORM, SENSORS, STABILIZER, Message, SchemaError, encode
 from gss.transport.bus import Bus
@@ -33,17 +36,15 @@ log = logging.getLogger(__name__)
 class StabilizerNode(Node):
     name = "stabilizer"
 
-    def __init__(self, bus: Bus, cfg: RunConfig, controller: Controller | None = None) -> None:
+    def __init__(self, bus: Bus, cfg: RunConfig, step: StabilizerStep | None = None) -> None:
         super().__init__(bus, cfg)
-        ep = cfg.episode
-        self.controller = controller or make_controller(
-            ep.controller, ep.motion, ep.seed, ep.duration, ep.command_delay
-        )
+        # the estimator and the controller, as in the one-process runner (gss.episode.steps)
+        self.step = step or StabilizerStep(cfg.episode)
         self._platform: dict[int, Message] = {}
         self._sensors: dict[int, Message] = {}  # sensors waiting for their platform state
         self._lock = threading.Lock()
         self._compute: list[float] = []  # s per controller tick (estimator and command)
-        self.controller.reset(episode_rngs(cfg.episode.seed)["controller"])
+        self.step.reset(episode_rngs(cfg.episode.seed)["controller"])
         self.bad_commands = 0
         self._last = -1
         self._cached = b""
@@ -51,6 +52,7 @@ class StabilizerNode(Node):
         self._pos = COMMAND.slices["joint_pos"]
         self._vel = COMMAND.slices["joint_vel"]
         self._stance = COMMAND.slices["stance"]
+        self._record = STABILIZER.zeros()
 
     def start(self) -> None:
         self.subscribe(SENSORS.key, self._on_sensors, expect=lambda: self._last + 1)
@@ -91,13 +93,14 @@ class StabilizerNode(Node):
     def _handle(self, msg: Message, platform: Message) -> None:
         self._last = self.tick = msg.tick
         self.handled += 1
-        stance = self.controller.stance_code  # the stance this command acts in
         t0 = time.perf_counter()
-        pos, vel = self.controller.command(msg, platform)
+        out = self.step.step(
+            sensor_reading(msg), platform["pose"], platform["vel"], platform["acc"]
+        )
         self._compute.append(time.perf_counter() - t0)
-        self._buf[self._pos] = pos
-        self._buf[self._vel] = np.zeros(12) if vel is None else vel
-        self._buf[self._stance] = stance
+        self._buf[self._pos] = out.pos
+        self._buf[self._vel] = out.vel
+        self._buf[self._stance] = stance_code(out.stance)
         try:
             self._cached = encode(COMMAND, msg.tick, msg.sim_time, self._buf)
         except SchemaError as err:  # a NaN command never leaves the process
@@ -106,9 +109,9 @@ class StabilizerNode(Node):
             log.error("stabilizer: command of tick %d not sent: %s", msg.tick, err)
             return
         self.bus.publish(COMMAND.key, self._cached)
-        record = getattr(self.controller, "record", None)
-        if record is not None:  # the tick's transition data, for the recordings
-            self.bus.publish(STABILIZER.key, encode(STABILIZER, msg.tick, msg.sim_time, record))
+        # the tick's transition data, for the recordings
+        record = fill_record(self._record, out)
+        self.bus.publish(STABILIZER.key, encode(STABILIZER, msg.tick, msg.sim_time, record))
 
     def compute_ms(self) -> tuple[float, float]:
         """(median, 99th percentile) of the controller's compute per tick, ms (NaN: none)."""
@@ -119,3 +122,15 @@ class StabilizerNode(Node):
 
     def _on_final(self, msg: Message) -> None:
         self.finish()
+
+
+def fill_record(buf: np.ndarray, out: StepOutput) -> np.ndarray:
+    """The stabilizer message data of a tick, in schema order (x is zero without an estimate;
+    the node always runs the estimator)."""
+    sl, last = STABILIZER.slices, out.last
+    buf[sl["active"]], buf[sl["level"]] = last.active, last.level
+    buf[sl["ddtheta"]], buf[sl["q"]] = last.ddtheta, last.q
+    buf[sl["theta_d"]] = out.theta_d
+    buf[sl["stance"]] = stance_code(out.stance)
+    buf[sl["x"]] = 0.0 if out.x is None else out.x
+    return buf

@@ -18,8 +18,9 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
+from gss.control.reward import reward
 from gss.recording import layout as L
-from gss.recording.signals import FT, FT_FIELDS, SIGNAL_FIELDS, TIME, reward_eq19
+from gss.recording.signals import FT, FT_FIELDS, SIGNAL_FIELDS, TIME
 from gss.recording.streams import Stream
 from gss.schema import SENSORS, spec_for_key
 
@@ -218,9 +219,7 @@ def signals(raw: RawRecording) -> dict[str, np.ndarray]:
         from robot_io.robot_model import load_params
 
         p = load_params()
-        out["reward"] = reward_eq19(
-            out["theta_d"], out["joint_pos"], p.upper - p.lower, out["failed"]
-        )
+        out["reward"] = reward(out["theta_d"], out["joint_pos"], p.upper - p.lower, out["failed"])
     return out
 
 

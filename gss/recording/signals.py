@@ -61,12 +61,3 @@ def schema_blocks(
         else:
             rest[name] = values
     return blocks, rest
-
-
-def reward_eq19(
-    theta_d: np.ndarray, theta: np.ndarray, span: np.ndarray, failed: np.ndarray
-) -> np.ndarray:
-    """Eq. 19 per tick (as gss.episode.reward, vectorised): mean normalised tracking closeness,
-    −100 on a failed tick."""
-    r = np.mean(1.0 - np.abs(theta_d - theta) / span, axis=1)
-    return np.where(np.asarray(failed, bool), -100.0, r)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from gss.control.controllers import MOTIONS
+from gss.catalog import MOTIONS
 from gss.report.rundir import EpisodeRef, is_gss
 
 

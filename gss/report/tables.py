@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections import defaultdict
 from typing import Any
 
-from gss.control.controllers import CONTROLLER_NAMES, MOTIONS
+from gss.catalog import CONTROLLER_NAMES, MOTIONS
 from gss.evaluate import wilson
 
 

@@ -1,7 +1,8 @@
 """One seeded episode of the robot on the moving platform, in one process.
 
-The fast path for batch work (evaluation, data generation): plant, platform and controller in
-one loop, every tick recorded. The co-simulation nodes run the same steps over a bus.
+The fast path for batch work (evaluation, data generation): the platform's trajectory, the plant
+and the stabilizer's step in one loop, every tick recorded. The co-simulation nodes run the same
+two steps (gss.episode.steps) over a bus.
 """
 
 from __future__ import annotations
@@ -13,69 +14,16 @@ from pathlib import Path
 
 import numpy as np
 
+from gss.catalog import CONTROL_DT, LEARNED, parse_controller
 from gss.control.actions import N_ACTIONS
-from gss.control.controllers import applies, make_controller, parse_controller
-from gss.control.targets import MotionTargets, stance_code
-from gss.estimation import N_VARIABLES, Estimator
-from gss.motions import ReferenceMotion, make_motion
-from gss.timeline import COMMAND_DELAY, CommandPipe, check_command_delay, platform_start
-from platform_sim.impacts import ImpactConfig
-from platform_sim.motion import PlatformTrajectory, delayed, generate_motion
-from platform_sim.presets import get_preset
+from gss.control.reward import reward
+from gss.control.targets import stance_code
+from gss.episode.spec import EpisodeSpec, episode_rngs, platform_trajectory
+from gss.episode.steps import Command, PlantStep, StabilizerStep
+from gss.estimation import N_VARIABLES
+from gss.timeline import CommandPipe
 from robot_io.contact import euler321_matrix
 from robot_io.pybullet_plant import PlantConfig, PybulletPlant
-
-
-@dataclass
-class EpisodeSpec:
-    """What to run; every field has a default so a bare `EpisodeSpec()` is a valid episode."""
-
-    preset: str = "table9-row1"
-    seed: int = 0
-    duration: float = 5.0
-    impact: str | None = None  # None, "platform" or "push"
-    sensor_noise: bool = True
-    stop_on_failure: bool = True
-    controller: str = "fixed"  # TC1 … FB3, track1..3 or fixed (the stiff posture)
-    motion: str = "double"
-    estimate: bool = True  # compute the 113 system variables x every tick (sensor data only)
-    command_delay: int = COMMAND_DELAY  # ticks from a command's sensors to its step (timeline)
-
-    def validate(self) -> None:
-        get_preset(self.preset)
-        if not applies(self.controller, self.motion):
-            raise ValueError(
-                f"controller {self.controller} does not apply to {self.motion} "
-                "stance (the foot families need a swing foot)"
-            )
-        if not (np.isfinite(self.duration) and self.duration > 0):
-            raise ValueError(f"duration must be a positive number of seconds, got {self.duration}")
-        if parse_controller(self.controller)[0] == "gss" and not self.estimate:
-            raise ValueError("the learned stabilizer needs the estimator (estimate=True)")
-        check_command_delay(self.command_delay)
-        if self.impact not in (None, "platform", "push"):
-            raise ValueError(f"impact must be 'platform' or 'push', got {self.impact!r}")
-
-
-def episode_rngs(seed: int) -> dict[str, np.random.Generator]:
-    """One independent generator per consumer, all derived from the episode seed."""
-    names = ("platform", "sensors", "plan", "controller")
-    children = np.random.SeedSequence(int(seed)).spawn(len(names))
-    return {n: np.random.default_rng(s) for n, s in zip(names, children, strict=True)}
-
-
-def platform_trajectory(spec: EpisodeSpec, dt: float) -> PlatformTrajectory:
-    """The platform motion (with its impacts) of an episode, drawn from its seed alone, after
-    the motion's still lead-in (gss.timeline: the single-leg stance settles first)."""
-    impacts = ImpactConfig(kind=spec.impact) if spec.impact else None
-    rng = episode_rngs(spec.seed)["platform"]
-    traj = generate_motion(spec.preset, rng, spec.duration, dt, impacts)
-    return delayed(traj, round(platform_start(spec.motion) / dt))
-
-
-def episode_motion(motion: str, seed: int, duration: float) -> ReferenceMotion:
-    """The reference motion of an episode, from its seed, covering the lead-in and `duration`."""
-    return make_motion(motion, episode_rngs(seed)["plan"], duration + platform_start(motion))
 
 
 @dataclass
@@ -103,7 +51,7 @@ class EpisodeResult:
             "failure_time": None if np.isnan(self.failure_time) else self.failure_time,
             "failure_reason": self.failure_reason,
             "ticks": self.ticks,
-            "simulated_s": self.ticks * 0.005,
+            "simulated_s": self.ticks * CONTROL_DT,
             "wall_s": round(self.wall_time, 3),
             "max_platform_tilt_deg": float(np.degrees(np.abs(s["platform_pose"][:, 3:5]).max())),
             "max_flip_deg": float(np.degrees(np.abs(s["flip"]).max())),
@@ -125,25 +73,23 @@ class EpisodeResult:
         return write_signals(path, self.signals, self.summary())
 
 
-def reward(theta_d: np.ndarray, theta: np.ndarray, span: np.ndarray, failed: bool) -> float:
-    """Eq. 19: mean normalised joint-tracking closeness while not failed, −100 on failure."""
-    if failed:
-        return -100.0
-    return float(np.mean(1.0 - np.abs(theta_d - theta) / span))
-
-
 def run_episode(
     spec: EpisodeSpec,
     plant: PybulletPlant | None = None,
     on_tick: Callable[[int, int], None] | None = None,
     on_control: Callable[[int, object], None] | None = None,
+    estimate: bool = True,
 ) -> EpisodeResult:
     """Run one episode of `spec.controller` on `spec.motion`; `on_tick(k, n)` reports progress.
 
-    `on_control(k, controller)` sees the controller right after its tick-k command (studies read
-    its task model there, e.g. the analytic B to check the learned mapping against).
+    `estimate` records the 113 system variables x every tick (sensor data only; the learned
+    stabilizer needs them, and the gated motions run the estimator anyway). `on_control(k,
+    controller)` sees the controller right after its tick-k command (studies read its task
+    model there, e.g. the analytic B to check the learned mapping against).
     """
     spec.validate()
+    if parse_controller(spec.controller)[0] == LEARNED and not estimate:
+        raise ValueError("the learned stabilizer needs the estimator (estimate=True)")
     own_plant = plant is None
     plant = plant or PybulletPlant(PlantConfig(sensor_noise=spec.sensor_noise))
     dt = plant.config.control_dt
@@ -174,7 +120,7 @@ def run_episode(
         "stance": np.zeros(n + 1, dtype=np.int8),
         "reward": np.zeros(n + 1),
     }
-    if spec.estimate:
+    if estimate:
         rec["x"] = np.zeros((n + 1, N_VARIABLES))
     diag = {
         "joint_torque": np.zeros((n + 1, 12)),
@@ -183,24 +129,14 @@ def run_episode(
     }
     start = time.perf_counter()
     try:
-        targets = MotionTargets(episode_motion(spec.motion, spec.seed, spec.duration))
-        controller = make_controller(spec.controller, plant.kin, targets)
-        controller.reset(rngs["controller"])
-        first = targets.target(0)
-        reading = plant.reset(
-            rngs["sensors"], platform_pose=traj.pose[0], posture=first.theta, stance=first.stance
-        )
-        # The estimator runs when x is recorded or when the motion's lift-offs and touchdowns
-        # are gated on it (gss.control.gating).
-        gated = spec.motion != "double"
-        estimate = spec.estimate or gated
-        estimator = Estimator(plant.kin, plant.config.control_dt) if estimate else None
-        if estimator is not None:
-            estimator.reset(traj.at(0), first.stance)
+        stabilizer = StabilizerStep(spec, None, estimate)
+        stabilizer.reset(rngs["controller"])
+        controller = stabilizer.controller
+        plant_step = PlantStep(plant, stabilizer.first)
+        reading = plant_step.reset(rngs["sensors"], traj.pose[0])
         span = plant.params.upper - plant.params.lower
-        # (position, velocity, stance) of a command; until the first one acts, the plant holds
-        # the posture it was reset to.
-        pipe = CommandPipe(spec.command_delay, (first.theta, None, first.stance))
+        # the commands computed and not yet at the servos (None: the plant holds its posture)
+        pipe: CommandPipe[Command | None] = CommandPipe(spec.command_delay, None)
         k = 0
         while True:
             truth = plant.truth
@@ -218,31 +154,20 @@ def run_episode(
             rec["failed"][k] = truth.failed
             diag["joint_torque"][k] = truth.joint_torque
             diag["sole_world"][k] = truth.sole_pos
-            x_k = None
-            if estimator is not None:
-                x_k = estimator.update(
-                    reading, traj.pose[k], traj.vel[k], traj.acc[k], plant.stance
-                )
-                if spec.estimate:
-                    rec["x"][k] = x_k
-            target = controller.current_target()  # the contact-gated motion tick
-            theta_d = target.theta
-            rec["theta_d"][k] = theta_d
+            pose, vel, acc = traj.pose[k], traj.vel[k], traj.acc[k]
+            x_k, target = stabilizer.observe(reading, pose, vel, acc)
+            if estimate:
+                rec["x"][k] = x_k
+            rec["theta_d"][k] = target.theta
             rec["stance"][k] = stance_code(target.stance)
-            rec["reward"][k] = reward(theta_d, reading.joint_pos, span, truth.failed)
+            rec["reward"][k] = reward(target.theta, reading.joint_pos, span, truth.failed)
             if k == n or (truth.failed and spec.stop_on_failure):
                 break
-            loads = reading.ft[:, 2] if gated else None
-            cmd_pos, cmd_vel = controller.command(
-                traj.pose[k], traj.vel[k], traj.acc[k], x_k, loads
-            )
-            pos, vel, stance = pipe.push((cmd_pos, cmd_vel, target.stance))
-            if set(stance) != set(plant.stance):  # lift-off or touchdown
-                plant.set_stance(stance)
+            out = stabilizer.command(reading, pose, vel, acc, x_k, target)
             if on_control is not None:
                 on_control(k, controller)
-            last = controller.last
-            rec["command_pos"][k], rec["command_vel"][k] = cmd_pos, cmd_vel
+            last = out.last
+            rec["command_pos"][k], rec["command_vel"][k] = out.pos, out.vel
             rec["command_stance"][k] = rec["stance"][k]
             rec["ddtheta"][k], rec["active"][k], rec["level"][k], rec["q"][k] = (
                 last.ddtheta,
@@ -251,8 +176,12 @@ def run_episode(
                 last.q,
             )
             diag["rejected"][k] = last.rejected
-            reading = plant.step(
-                pos, vel, traj.pose[k + 1], traj.vel[k + 1], traj.acc[k + 1], traj.push[k]
+            reading = plant_step.step(
+                pipe.push(out.command),
+                traj.pose[k + 1],
+                traj.vel[k + 1],
+                traj.acc[k + 1],
+                traj.push[k],
             )
             k += 1
             if on_tick is not None:
