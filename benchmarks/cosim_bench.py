@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gss.launch import LaunchResult, launch
+from gss.cosim.launch import LaunchResult, launch
 from gss.run_config import RunConfig
 from robot_io.pybullet_plant import PybulletPlant
 

@@ -67,7 +67,7 @@ def bench_tick(model_path: str | None, duration: float) -> None:
 
 
 def bench_training(data: str, scale: float) -> None:
-    from gss.learning.sources import concat, load_transitions
+    from gss.data.sources import concat, load_transitions
     from gss.learning.train import train
 
     tr = load_transitions([data])

@@ -14,10 +14,10 @@ import time
 from pathlib import Path
 
 import gss.nodes.recorder_node as rn
-from gss.dataset import build_dataset
+from gss.cosim.launch import launch
+from gss.data.dataset import build_dataset
 from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec
-from gss.launch import launch
 from gss.recording.rrd_reader import read_episode
 from gss.recording.rrd_writer import write_signals
 from gss.run_config import RunConfig

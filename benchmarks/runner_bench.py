@@ -13,8 +13,8 @@ import time
 
 from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec
-from gss.evaluate import _run_one
-from gss.runner import Task, run_tasks
+from gss.studies.evaluate import _run_one
+from gss.studies.runner import Task, run_tasks
 
 
 def main() -> None:

@@ -234,7 +234,7 @@ def test_launch_says_what_it_waits_for_and_how_to_view_the_recording(tmp_path):
 
 def test_the_summary_never_names_a_recording_that_is_not_there(tmp_path, capsys):
     from gss.commands.launch_cmd import print_report
-    from gss.launch import LaunchResult
+    from gss.cosim.launch import LaunchResult
 
     missing = tmp_path / "episode_000000.rrd"
     aborted = {"success": None, "aborted": "recorder died (killed by SIGKILL)", "ticks": 0}

@@ -11,14 +11,16 @@ import numpy as np
 import pytest
 
 from gss import schema
+from gss.cosim.launch import launch
+from gss.data.npz_episode import NpzEpisodeWriter
+from gss.data.recordings import load_recording
 from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec
 from gss.episode.steps import StabilizerStep
-from gss.launch import launch
 from gss.nodes import EXIT_ABORTED, EXIT_OK
 from gss.nodes.plant_node import PlantNode
 from gss.nodes.platform_node import PlatformNode
-from gss.nodes.recorder_node import NpzEpisodeWriter, RecorderNode, load_recording
+from gss.nodes.recorder_node import RecorderNode
 from gss.nodes.stabilizer_node import StabilizerNode
 from gss.run_config import RunConfig
 from gss.schema import COMMAND, HEADER, PLATFORM, SENSORS, STABILIZER, STATUS, TRUTH, decode, encode

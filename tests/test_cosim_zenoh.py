@@ -20,10 +20,10 @@ import numpy as np
 import pytest
 
 from gss import schema
-from gss.launch import launch
+from gss.cosim.launch import launch
+from gss.data.recordings import load_recording
 from gss.learning.model import default_model_path
 from gss.nodes import NODE_NAMES
-from gss.nodes.recorder_node import load_recording
 from gss.run_config import RunConfig
 from gss.schema import COMMAND, HEADER, PLATFORM, SENSORS, STATUS, TRUTH, encode
 from gss.transport.zenoh_bus import ZenohBus, free_ports, loopback_endpoint

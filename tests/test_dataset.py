@@ -14,12 +14,12 @@ import pytest
 
 from gss.cli import main
 from gss.control.actions import ACTION_NAMES
-from gss.dataset import TASK, DatasetError, build_dataset, load_dataset, load_episodes
+from gss.cosim.launch import launch
+from gss.data.dataset import TASK, DatasetError, build_dataset, load_dataset, load_episodes
+from gss.data.transitions import Transitions, build_transitions
 from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec
 from gss.estimation import VARIABLE_NAMES
-from gss.launch import launch
-from gss.learning.transitions import Transitions, build_transitions
 from gss.recording.rrd_reader import read_episode
 from gss.recording.rrd_writer import write_signals
 from gss.run_config import RunConfig
@@ -112,10 +112,10 @@ def test_parquet_rows_are_the_transitions_and_metadata_survives(recordings, tmp_
 
 
 def test_data_files_rotate_without_splitting_episodes(recordings, tmp_path, monkeypatch):
-    import gss.dataset
+    import gss.data.dataset
 
     root, signals = recordings
-    monkeypatch.setattr(gss.dataset, "EPISODES_PER_FILE", 3)
+    monkeypatch.setattr(gss.data.dataset, "EPISODES_PER_FILE", 3)
     build_dataset([root], tmp_path / "ds", rows_per_file=150, progress=False)
     # 200, 200, 101 and 200 rows: a file takes episodes until it holds 150 rows or more.
     assert len(list((tmp_path / "ds" / "data").glob("*/*.parquet"))) == 3
@@ -167,7 +167,7 @@ def test_the_command_line(recordings, tmp_path, capsys):
 
 
 def test_gss_train_sources_read_datasets_and_recordings(recordings, tmp_path):
-    from gss.learning.sources import load_transitions
+    from gss.data.sources import load_transitions
 
     root, signals = recordings
     build_dataset([root / "one"], tmp_path / "ds", progress=False)
@@ -340,7 +340,7 @@ def _write_earlier_layout(root: Path, t: Transitions, seeds: list[int]) -> None:
 
 
 def test_datasets_of_the_earlier_layout_are_still_read(recordings, tmp_path):
-    from gss.learning.sources import episode_seeds, load_transitions
+    from gss.data.sources import episode_seeds, load_transitions
 
     root, signals = recordings
     ref = build_transitions(signals[:2])

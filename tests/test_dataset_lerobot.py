@@ -159,7 +159,7 @@ def check(seen: dict[str, object], episodes: int) -> None:
 @pytest.mark.slow
 def test_lerobot_loads_edits_and_plots_a_gss_dataset(tmp_path):
     pytest.importorskip("lerobot")
-    from gss.dataset import build_dataset
+    from gss.data.dataset import build_dataset
     from gss.episode.run import run_episode
     from gss.episode.spec import EpisodeSpec
 

@@ -39,7 +39,6 @@ from gss.estimation import (
 )
 from gss.estimation.attitude import AttitudeFilter, small_inverse
 from gss.estimation.com_filter import lipm_transition
-from gss.schema import SENSORS
 from platform_sim.impacts import ImpactConfig
 from platform_sim.motion import euler_rates_to_angular_velocity, generate_motion
 from robot_io.contact import euler321_matrix
@@ -357,12 +356,8 @@ def test_non_finite_sensor_and_platform_values_keep_the_last_good_estimate():
 def test_input_layouts_and_stance_change(perturbed):
     readings = perturbed["reading"][:80]
     pose, vel, acc = perturbed["pose"], perturbed["vel"], perturbed["acc"]
-    ests = [Estimator() for _ in range(3)]
+    ests = [Estimator() for _ in range(2)]
     for k, rd in enumerate(readings):
-        flat = SENSORS.zeros()
-        s = SENSORS.slices
-        flat[s["joint_pos"]], flat[s["gyro"]], flat[s["accel"]] = rd.joint_pos, rd.gyro, rd.accel
-        flat[s["ft_left"]], flat[s["ft_right"]] = rd.ft
         mapping = {
             "joint_pos": rd.joint_pos,
             "gyro": rd.gyro,
@@ -371,10 +366,9 @@ def test_input_layouts_and_stance_change(perturbed):
         }
         xs = [
             e.update(inp, pose[k], vel[k], acc[k])
-            for e, inp in zip(ests, (rd, mapping, flat), strict=True)
+            for e, inp in zip(ests, (rd, mapping), strict=True)
         ]
         np.testing.assert_allclose(xs[1], xs[0], atol=1e-12)
-        np.testing.assert_allclose(xs[2], xs[0], atol=1e-12)
     # Single stance on the left foot: Σ_S moves to the left sole centre (half the hip width
     # sideways), and the filters move with it, so no rate spike appears.
     est = ests[0]

@@ -8,7 +8,7 @@ import json
 import pytest
 
 from gss.cli import main
-from gss.evaluate import expand, wilson
+from gss.studies.evaluate import expand, wilson
 
 
 def test_wilson_interval_known_values():
@@ -86,7 +86,7 @@ def test_evaluate_rejects_bad_arguments(tmp_path):
 
 
 def test_oracle_counts_seeds_some_controller_survived():
-    from gss.evaluate import oracle_cells
+    from gss.studies.evaluate import oracle_cells
 
     def row(ctrl, seed, ok):
         return {

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from gss.fall_diagnosis import count, diagnose, fall_phase, saturations, tip_onset
+from gss.studies.fall_diagnosis import count, diagnose, fall_phase, saturations, tip_onset
 
 DT = 0.005
 N = 400  # 2 s

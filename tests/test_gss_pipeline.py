@@ -12,15 +12,16 @@ from gss.cli import main
 from gss.control.actions import JOINT, SWING
 from gss.control.switching import SwitchingController
 from gss.control.targets import motion_targets
+from gss.data.recordings import recording_files
+from gss.data.sources import load_transitions
+from gss.data.transitions import build_transitions, episode_rows
 from gss.episode.controllers import make_controller
 from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec
-from gss.generate import generate, plan
 from gss.learning.model import GssModel, default_model_path
-from gss.learning.sources import load_transitions, recording_files
 from gss.learning.stabilizer import GlobalStabilizer
 from gss.learning.train import TrainConfig, table7, train
-from gss.learning.transitions import build_transitions, episode_rows
+from gss.studies.generate import generate, plan
 
 SMALL = TrainConfig(min_rows=20, value_features=3, map_features=2, width=1.0, threshold=0.1)
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from gss.cli import build_parser, main
-from gss.launch import Supervisor, describe_exit, node_argv
+from gss.cosim.launch import Supervisor, describe_exit, node_argv
 from gss.run_config import RunConfig, config_from_dict, load_config
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -149,7 +149,7 @@ def test_supervisor_kills_a_child_that_ignores_sigterm(tmp_path):
 
 def test_the_result_blames_the_nodes_own_account_of_the_end(tmp_path):
     """The plant's reason (a lost serial link) or the dead node, never a downstream loss."""
-    from gss.launch import real_cause
+    from gss.cosim.launch import real_cause
     from gss.nodes import EXIT_ABORTED, EXIT_OK, EXIT_STOPPED, reason_file
 
     sup = Supervisor(tmp_path / "logs")
@@ -168,7 +168,7 @@ def test_the_result_blames_the_nodes_own_account_of_the_end(tmp_path):
 
 def test_a_plant_that_goes_silent_mid_run_counts_as_stalled():
     """The launcher's guard for a plant whose token lives on while its loop is stuck."""
-    from gss.launch import _Watch
+    from gss.cosim.launch import _Watch
     from gss.nodes import FINAL_KEY, PLANT_STATUS_KEY
     from gss.schema import STATUS
     from gss.transport.inprocess import InProcessBus

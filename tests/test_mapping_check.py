@@ -8,8 +8,8 @@ import numpy as np
 
 from gss.cli import main
 from gss.episode.spec import EpisodeSpec
-from gss.learning.mapping_check import check_mapping
 from gss.learning.model import GssModel
+from gss.studies.mapping_check import check_mapping
 
 
 def _specs(motion: str) -> list[EpisodeSpec]:

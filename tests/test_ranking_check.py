@@ -14,14 +14,15 @@ from gss.episode.controllers import make_controller
 from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec, episode_rngs
 from gss.learning.model import GssModel
-from gss.learning.ranking_check import (
+from gss.motions import make_motion
+from gss.studies.ranking_check import (
     RankingJob,
     check_episode,
     discounted_return,
     rescore,
     window_ticks,
 )
-from gss.learning.ranking_report import (
+from gss.studies.ranking_report import (
     Checkpoint,
     RankingReport,
     checkpoints_from_rows,
@@ -29,7 +30,6 @@ from gss.learning.ranking_report import (
     score_bias,
     separation_auc,
 )
-from gss.motions import make_motion
 from platform_sim.impacts import ImpactConfig
 from platform_sim.motion import generate_motion
 from robot_io.pybullet_plant import PlantConfig, PybulletPlant

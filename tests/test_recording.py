@@ -16,10 +16,10 @@ import pytest
 import gss.nodes.recorder_node as rn
 from gss.cli import main
 from gss.control.reward import reward
+from gss.cosim.launch import launch
+from gss.data.recordings import load_recording
 from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec
-from gss.launch import launch
-from gss.nodes.recorder_node import load_recording
 from gss.recording import layout as L
 from gss.recording import viewer
 from gss.recording.repair import repair, verify

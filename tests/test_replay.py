@@ -10,10 +10,10 @@ from pathlib import Path
 import pytest
 
 from gss.cli import main
+from gss.cosim.launch import launch
+from gss.cosim.replay import replay
 from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec
-from gss.launch import launch
-from gss.replay import replay
 from gss.run_config import RunConfig
 
 GSS = Path(sys.executable).with_name("gss")

@@ -22,7 +22,6 @@ from gss.catalog import CONTROLLER_NAMES
 from gss.cli import main
 from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec
-from gss.evaluate import oracle_cells, wilson
 from gss.learning.model import GssModel, default_model_path
 from gss.recording.repair import verify
 from gss.recording.viewer import has_blueprint
@@ -30,7 +29,8 @@ from gss.report import build_report
 from gss.report.maps import success_map_figure, success_rate_map
 from gss.report.rundir import EpisodeRef, load_run
 from gss.report.select import map_source
-from gss.traces import (
+from gss.studies.evaluate import oracle_cells, wilson
+from gss.studies.traces import (
     TRACE_VERSION,
     Trace,
     episode_trace,
@@ -59,7 +59,7 @@ def _rel(ctrl, motion, impact, seed, kind, ext):
 
 
 def _summary(rows: list[dict], cells: list[tuple]) -> dict:
-    """summary.json in gss.evaluate's format, from episode rows."""
+    """summary.json in gss.studies.evaluate's format, from episode rows."""
     out = []
     for ctrl, motion, preset, impact, applies in cells:
         mine = [
@@ -602,9 +602,9 @@ def test_a_sparse_run_names_the_embedded_model_and_what_is_missing(tmp_path):
 
 
 def test_falls_chart_plots_the_fall_diagnosis_counts(tmp_path):
-    from gss.fall_diagnosis import PHASES, SATURATIONS
     from gss.report.charts import falls_chart
     from gss.report.views import write_view
+    from gss.studies.fall_diagnosis import PHASES, SATURATIONS
 
     cells = [
         {

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from gss.runner import Task, read_journal, run_tasks
+from gss.studies.runner import Task, read_journal, run_tasks
 
 sys.path.insert(0, str(Path(__file__).parent / "helpers"))
 import flaky_task  # noqa: E402
@@ -46,7 +46,7 @@ def test_a_killed_run_takes_its_workers_with_it(tmp_path):
     """SIGKILL runs no clean-up in the parent; its pool workers must still end, not go on."""
     script = (
         "import sys; sys.path.insert(0, sys.argv[1]); import flaky_task\n"
-        "from gss.runner import Task, run_tasks\n"
+        "from gss.studies.runner import Task, run_tasks\n"
         "list(run_tasks([Task(str(i), sys.argv[2]) for i in range(2)], flaky_task.sleep, 2))\n"
     )
     helpers = str(Path(__file__).parent / "helpers")
@@ -104,7 +104,7 @@ def test_local_pool_and_ray_give_the_same_episode_results(tmp_path, monkeypatch)
     """Same seeds, same per-episode results, on the pool and on a local 2-CPU Ray instance."""
     ray = pytest.importorskip("ray")
     from gss.episode.spec import EpisodeSpec
-    from gss.evaluate import _run_one
+    from gss.studies.evaluate import _run_one
 
     specs = [
         EpisodeSpec("table9-row3", 40 + i, 0.6, "platform", controller=c)

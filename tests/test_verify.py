@@ -12,8 +12,7 @@ import pytest
 from gss.cli import main
 from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec
-from gss.timeline import platform_start
-from gss.traces import (
+from gss.studies.traces import (
     Trace,
     episode_trace,
     load_trace,
@@ -22,7 +21,13 @@ from gss.traces import (
     survives,
     windows,
 )
-from gss.verify import SECTION_6_2_PRESETS, VerifyConfig, check_disjoint, experiment_counts
+from gss.studies.verify import (
+    SECTION_6_2_PRESETS,
+    VerifyConfig,
+    check_disjoint,
+    experiment_counts,
+)
+from gss.timeline import platform_start
 
 
 def _trace(t_end: float, failure_time: float | None, dt: float = 0.02) -> Trace:

@@ -7,9 +7,9 @@ from pathlib import Path
 
 from gss.catalog import MOTIONS
 from gss.episode.spec import EpisodeSpec
-from gss.evaluate import expand
-from gss.learning.mapping_check import check_mapping
 from gss.learning.model import GssModel
+from gss.studies.evaluate import expand
+from gss.studies.mapping_check import check_mapping
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -11,11 +11,11 @@ import numpy as np
 
 from gss.catalog import CONTROLLER_NAMES, MOTIONS, applies
 from gss.episode.spec import EpisodeSpec
-from gss.evaluate import expand
 from gss.learning.model import GssModel
-from gss.learning.ranking_check import RankingJob, check_episode, rescore
-from gss.learning.ranking_report import RankingReport, checkpoints_from_rows
-from gss.runner import Task, run_tasks
+from gss.studies.evaluate import expand
+from gss.studies.ranking_check import RankingJob, check_episode, rescore
+from gss.studies.ranking_report import RankingReport, checkpoints_from_rows
+from gss.studies.runner import Task, run_tasks
 from platform_sim.presets import get_preset
 
 

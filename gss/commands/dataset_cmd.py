@@ -40,7 +40,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from gss.dataset import ROWS_PER_FILE, build_dataset
+    from gss.data.dataset import ROWS_PER_FILE, build_dataset
 
     result = build_dataset(
         args.sources,

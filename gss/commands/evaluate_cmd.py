@@ -8,7 +8,7 @@ from pathlib import Path
 
 from gss.catalog import CONTROLLER_NAMES, MOTIONS
 from gss.commands.options import add_command_delay
-from gss.evaluate import all_cells, evaluate, expand, fall_table, table8
+from gss.studies.evaluate import all_cells, evaluate, expand, fall_table, table8
 from platform_sim.presets import PRESETS
 
 

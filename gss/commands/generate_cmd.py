@@ -8,8 +8,8 @@ from collections import Counter
 from pathlib import Path
 
 from gss.catalog import CONTROLLER_NAMES, MOTIONS
-from gss.evaluate import expand
-from gss.generate import generate, plan
+from gss.studies.evaluate import expand
+from gss.studies.generate import generate, plan
 from platform_sim.presets import get_preset
 
 

@@ -14,7 +14,7 @@ from gss.commands.options import add_command_delay
 from gss.run_config import BUSES, MODES, load_config
 
 if TYPE_CHECKING:
-    from gss.launch import LaunchResult
+    from gss.cosim.launch import LaunchResult
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -102,12 +102,7 @@ def viewer_url(args: argparse.Namespace) -> str | None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from gss.launch import (  # loads pybullet: only when used
-        install_interrupt_handlers,
-        launch,
-        preflight,
-        resolve_out,
-    )
+    from gss.cosim.launch import install_interrupt_handlers, launch, preflight, resolve_out
 
     cfg = load_config(args.config).with_values(
         episode__duration=args.duration,

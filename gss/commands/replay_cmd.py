@@ -64,8 +64,8 @@ def _endpoint(endpoint: str, cfg: RunConfig) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from gss.cosim.replay import replay
     from gss.recording import viewer
-    from gss.replay import replay
 
     if args.view:
         argv = viewer.view_command([args.recording])

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from gss.learning.sources import episode_seeds, load_transitions
+from gss.data.sources import episode_seeds, load_transitions
 from gss.learning.train import TrainConfig, table7, train
 
 

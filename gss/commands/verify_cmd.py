@@ -7,8 +7,14 @@ import json
 from pathlib import Path
 
 from gss.catalog import CONTROLLER_NAMES, MOTIONS
-from gss.evaluate import expand, table8
-from gss.verify import VerifyConfig, episode_count, experiment_counts, experiment_table, run_verify
+from gss.studies.evaluate import expand, table8
+from gss.studies.verify import (
+    VerifyConfig,
+    episode_count,
+    experiment_counts,
+    experiment_table,
+    run_verify,
+)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

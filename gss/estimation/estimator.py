@@ -38,7 +38,7 @@ from robot_io.robot_model import LEGS, RobotParams, load_params
 
 # What the estimator accepts (duck-typed, so messages, readings and plain arrays all serve):
 PlatformStateLike = Any  # an object with .pose (.vel, .acc), a (pose, vel, acc) array, a pose
-SensorsLike = Any  # a SensorReading, a mapping of its fields or the robot/sensors data vector
+SensorsLike = Any  # a SensorReading or a mapping of its fields
 
 # Differentiator channel layout: joints, torso pose, swing-foot pose, CoM height, flip.
 _J, _T, _F, _CZ, _FL = slice(0, 12), slice(12, 18), slice(18, 24), 24, slice(25, 27)
@@ -135,10 +135,8 @@ def _platform_arrays(
 
 
 def _sensor_arrays(reading: SensorsLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(joint_pos (12,), gyro (3,), ft (2, 6)) from a SensorReading, a mapping or a flat vector.
-
-    The flat vector is the `robot/sensors` schema layout (joints, gyro, accel, left, right F/T).
-    """
+    """(joint_pos (12,), gyro (3,), ft (2, 6)) from a SensorReading or a mapping of its fields
+    (``ft`` as (2, 6), or ``ft_left`` and ``ft_right``)."""
     if hasattr(reading, "joint_pos"):
         return (
             np.asarray(reading.joint_pos, float),
@@ -153,14 +151,7 @@ def _sensor_arrays(reading: SensorsLike) -> tuple[np.ndarray, np.ndarray, np.nda
                 [np.asarray(reading["ft_left"], float), np.asarray(reading["ft_right"], float)]
             )
         return np.asarray(reading["joint_pos"], float), np.asarray(reading["gyro"], float), ft
-    from gss.schema import SENSORS
-
-    data = np.asarray(reading, float)
-    if data.shape != (SENSORS.size,):
-        raise ValueError(f"sensor vector must have {SENSORS.size} values, got {data.shape}")
-    s = SENSORS.slices
-    ft = np.stack([data[s["ft_left"]], data[s["ft_right"]]])
-    return data[s["joint_pos"]], data[s["gyro"]], ft
+    raise TypeError(f"a sensor reading or a mapping of its fields, not {type(reading).__name__}")
 
 
 class Estimator:

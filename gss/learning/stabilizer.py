@@ -29,7 +29,7 @@ from robot_io.kinematics import RobotKinematics
 # Which B the control law uses. "analytic" (default): pinocchio's rows, as the model-based
 # controllers use. "learned": the RBF mapping of the model; in double stance its rows are only
 # identifiable up to the closed chain's constraint rows (θ̈ never leaves their null space in
-# the data), see the note in gss.learning.mapping_check.
+# the data), see the note in gss.studies.mapping_check.
 MAPPINGS = ("analytic", "learned")
 DEFAULT_LEVEL = 2  # formula for an action whose values have no support at x
 # How the 12 actions and their formulas are chosen.

@@ -20,12 +20,12 @@ import numpy as np
 
 from gss.control.actions import ACTION_NAMES, JOINT, N_ACTIONS, N_LEVELS
 from gss.control.targets import STANCES
+from gss.data.transitions import Transitions
 from gss.estimation.system_variables import GROUPS, VARIABLE_NAMES
 from gss.learning.bases import BasisBank
 from gss.learning.features import select_features
 from gss.learning.model import GssModel, StanceMapping
 from gss.learning.rbf_mapping import fit_action
-from gss.learning.transitions import Transitions
 from gss.learning.values import (
     discount,
     discounted_returns,

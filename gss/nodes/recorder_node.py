@@ -4,8 +4,9 @@ The bus callback only enqueues (key, payload): Zenoh delivers a session's sample
 so a slow subscriber would stall the whole session. A writer thread decodes, counts rejects and
 hands rows to an ``EpisodeWriter`` that is flushed every ``flush_interval`` seconds, so a killed
 run leaves a readable file up to its last second. The default writer is the rerun ``.rrd`` of
-``gss.recording`` (DESIGN §14); ``NpzEpisodeWriter`` remains for plain-numpy needs. With
-``GSS_VIEWER_URL`` set (``gss launch --view``) the same stream also goes to a live viewer.
+``gss.recording`` (DESIGN §14); ``gss.data.npz_episode`` writes the same messages as plain
+numpy. With ``GSS_VIEWER_URL`` set (``gss launch --view``) the same stream also goes to a live
+viewer.
 
 The recorder declares its liveliness token only once it has heard the plant, the platform and
 the stabilizer: its single ``**`` subscription is then known to all three, and as the plant does
@@ -14,7 +15,6 @@ not start before it sees that token, nothing of the episode is missed.
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import queue
@@ -30,7 +30,6 @@ from gss.catalog import CONTROL_DT
 from gss.episode.spec import episode_ticks
 from gss.nodes import EXIT_FAILED, EXIT_OK, EXIT_STOPPED, FINAL_KEY, PLANT_STATUS_KEY, Node, Peers
 from gss.recording.layout import episode_file, refuse_overwrite
-from gss.recording.streams import Stream
 from gss.run_config import RunConfig
 from gss.schema import (
     COMMAND,
@@ -61,7 +60,6 @@ SENDERS = {
 }
 HEAR_FROM = ("plant", "platform", "stabilizer")
 END_GRACE_S = 0.5  # s to wait after the final message for the peers' last messages
-SEP = "#"  # between key and array name in the npz; never part of a key
 
 
 # -- the file -------------------------------------------------------------------------------
@@ -76,88 +74,6 @@ class EpisodeWriter(Protocol):
 
     def close(self, summary: dict[str, Any]) -> None:
         """Flush and write the episode's summary."""
-
-
-class _Stream:
-    def __init__(self, columns: list[str]) -> None:
-        self.columns = np.array(columns)
-        self.ticks: list[int] = []
-        self.times: list[float] = []
-        self.rows: list[np.ndarray] = []
-        self.done = (np.zeros(0, np.uint64), np.zeros(0), np.zeros((0, len(columns))))
-
-    def consolidate(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        if self.rows:
-            new = (np.array(self.ticks, np.uint64), np.array(self.times), np.stack(self.rows))
-            self.done = tuple(  # type: ignore[assignment]
-                np.concatenate((old, add)) for old, add in zip(self.done, new, strict=True)
-            )
-            self.ticks, self.times, self.rows = [], [], []
-        return self.done
-
-
-class NpzEpisodeWriter:
-    """``<episode>.npz`` with ``<key>#ticks``, ``#sim_time``, ``#data`` and ``#columns`` per key,
-    rewritten atomically on each flush, plus ``<episode>.json`` with the summary."""
-
-    def __init__(self, path: str | Path) -> None:
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.summary_path = self.path.with_suffix(".json")
-        self._streams: dict[str, _Stream] = {}
-
-    def write(self, key: str, tick: int, sim_time: float, values: np.ndarray) -> None:
-        stream = self._streams.get(key)
-        if stream is None:
-            spec = spec_for_key(key)
-            names = spec.names() if spec else [str(i) for i in range(len(values))]
-            stream = self._streams[key] = _Stream(names)
-        stream.ticks.append(tick)
-        stream.times.append(sim_time)
-        stream.rows.append(values)
-
-    def flush(self, summary: dict[str, Any] | None = None) -> None:
-        arrays: dict[str, np.ndarray] = {}
-        for key, stream in self._streams.items():
-            ticks, times, data = stream.consolidate()
-            arrays[f"{key}{SEP}ticks"] = ticks
-            arrays[f"{key}{SEP}sim_time"] = times
-            arrays[f"{key}{SEP}data"] = data
-            arrays[f"{key}{SEP}columns"] = stream.columns
-        _atomic_write(self.path, lambda f: np.savez(f, **arrays))
-        if summary is not None:
-            text = json.dumps(summary, indent=2).encode()
-            _atomic_write(self.summary_path, lambda f: f.write(text))
-
-    def close(self, summary: dict[str, Any]) -> None:
-        self.flush(summary)
-
-
-def _atomic_write(path: Path, write: Any) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as f:
-        write(f)
-    os.replace(tmp, path)
-
-
-def load_recording(path: str | Path) -> dict[str, Stream]:
-    """``{key: Stream}`` of an episode file: ``.rrd`` (``RrdEpisodeWriter``, or a saved
-    run_episode) or ``.npz`` (``NpzEpisodeWriter``; no pickles)."""
-    if Path(path).suffix == ".rrd":
-        from gss.recording.rrd_reader import load_streams
-
-        return load_streams(path)
-    with np.load(path, allow_pickle=False) as f:
-        keys = sorted({name.rsplit(SEP, 1)[0] for name in f.files})
-        return {
-            k: Stream(
-                f[f"{k}{SEP}ticks"],
-                f[f"{k}{SEP}sim_time"],
-                f[f"{k}{SEP}data"],
-                [str(c) for c in f[f"{k}{SEP}columns"]],
-            )
-            for k in keys
-        }
 
 
 def episode_name(cfg: RunConfig) -> str:

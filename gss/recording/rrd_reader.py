@@ -224,27 +224,13 @@ def signals(raw: RawRecording) -> dict[str, np.ndarray]:
 
 
 def read_episode(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-    """(properties, signals) of one episode file: `.rrd` (recorder or run_episode) or the
-    run_episode `.npz` of older runs. ``properties["recording"]`` says whether the file was
-    closed cleanly (``footer``)."""
+    """(properties, signals) of one `.rrd` episode (the recorder's or a saved run_episode);
+    ``properties["recording"]`` says whether the file was closed cleanly (``footer``)."""
     path = Path(path)
-    if path.suffix == ".npz":
-        return _read_npz(path)
     raw = read_raw(path)
     props = dict(raw.properties)
     props["recording"] = {"path": str(path), "footer": raw.footer}
     return props, signals(raw)
-
-
-def _read_npz(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-    with np.load(path, allow_pickle=False) as f:
-        sig = {k: f[k] for k in f.files}
-    if TIME not in sig:
-        raise RecordingError(f"{path}: not an episode's signals (no '{TIME}' array)")
-    summary = path.with_suffix(".json")
-    props = json.loads(summary.read_text()) if summary.exists() else {}
-    props["recording"] = {"path": str(path), "footer": True}
-    return props, sig
 
 
 __all__ = ["RecordingError", "load_streams", "read_episode", "read_raw", "signals", "streams"]

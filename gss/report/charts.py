@@ -100,7 +100,7 @@ def table8_chart(rows: list[dict], out_dir: Path, name: str = "table8") -> Figur
 def falls_chart(cells: list[dict], out_dir: Path, name: str = "falls") -> FigureResult:
     """Per cell with falls: how many came in each contact phase (left) and what saturated in
     the 0.5 s before the support began to tip (right), from the evaluation's fall diagnosis."""
-    from gss.fall_diagnosis import PHASES, SATURATIONS
+    from gss.studies.fall_diagnosis import PHASES, SATURATIONS
 
     mine = [c for c in cells if c.get("fall_phases")]
     labels = [f"{c['controller']} {c['motion']} {c['impact']}" for c in mine]

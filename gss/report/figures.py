@@ -16,7 +16,7 @@ from matplotlib.colors import BoundaryNorm, ListedColormap
 from gss.control.actions import ACTION_NAMES
 from gss.report.common import FigureResult, new_figure, save
 from gss.report.rundir import EpisodeRef
-from gss.traces import Trace
+from gss.studies.traces import Trace
 from robot_io.robot_model import JOINT_NAMES, RobotParams, load_params
 
 Pair = tuple[EpisodeRef, Trace]

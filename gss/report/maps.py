@@ -16,7 +16,7 @@ import numpy as np
 
 from gss.report.common import FigureResult, new_figure, save
 from gss.report.rundir import EpisodeRef
-from gss.traces import Trace, map_samples, survives
+from gss.studies.traces import Trace, map_samples, survives
 
 Pair = tuple[EpisodeRef, Trace]
 LEVELS = (0.2, 0.4, 0.6, 0.8, 0.95)

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from gss.traces import Trace, load_trace
+from gss.studies.traces import Trace, load_trace
 
 PARTS = ("simulation", "experiment")
 WINDOW_COLUMNS = (

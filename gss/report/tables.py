@@ -10,7 +10,7 @@ from collections import defaultdict
 from typing import Any
 
 from gss.catalog import CONTROLLER_NAMES, MOTIONS
-from gss.evaluate import wilson
+from gss.studies.evaluate import wilson
 
 
 def _motions(names) -> list[str]:

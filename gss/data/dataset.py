@@ -11,7 +11,7 @@ edits and plots itself.
     DIR/meta/gss/info.json                           gss's schema and package versions, inputs
     DIR/data/chunk-000/file-000.parquet              one row per transition
 
-Rows come from `gss.learning.transitions.episode_rows`, the one rule for pairing ticks (never
+Rows come from `gss.data.transitions.episode_rows`, the one rule for pairing ticks (never
 across episodes), stored under LeRobot's names (`COLUMNS`). The build reads every recording
 before the output appears: it writes into a temporary folder renamed into place at the end, so a
 bad input fails naming the file and leaves nothing half-written, and the inputs are never changed
@@ -35,8 +35,9 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from gss.learning.sources import is_dataset
-from gss.learning.transitions import Transitions, episode_rows
+from gss.data.recordings import recording_files
+from gss.data.sources import is_dataset
+from gss.data.transitions import Transitions, episode_rows
 
 FPS = 200
 CODEBASE_VERSION = "v3.0"
@@ -53,7 +54,6 @@ DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 EPISODES_PATH = "meta/episodes/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
 GSS_EPISODES_PATH = "meta/gss/episodes.parquet"
 GSS_INFO_PATH = "meta/gss/info.json"
-RECORDING_SUFFIXES = (".rrd",)
 QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
 # Transition column -> dataset feature. LeRobot's names where one fits, so its policies and viewer
 # find them: what the policy sees (observation.state), what the stabilizer commands (action: the
@@ -165,25 +165,6 @@ def _schema(feats: dict[str, dict[str, Any]]) -> pa.Schema:
         width = ft["shape"][0]
         cols.append(pa.field(name, pa.list_(t, width) if width > 1 else t))
     return pa.schema(cols)
-
-
-def recording_files(paths: Iterable[str | Path]) -> list[Path]:
-    """The recordings named, and those under named folders (recursively), in sorted order."""
-    out: list[Path] = []
-    for p in map(Path, paths):
-        if p.is_dir():
-            out += sorted(
-                f
-                for f in p.rglob("*")
-                if f.suffix in RECORDING_SUFFIXES and not f.name.startswith(".")
-            )
-        elif p.is_file():
-            out.append(p)
-        else:
-            raise FileNotFoundError(f"{p}: no such recording or folder")
-    if not out:
-        raise DatasetError(f"no recordings (.rrd) under {', '.join(map(str, paths))}")
-    return out
 
 
 def _table(cols: dict[str, np.ndarray], schema: pa.Schema) -> pa.Table:
@@ -362,6 +343,8 @@ def build_dataset(
     out = Path(out)
     check_output(out, overwrite)
     files = recording_files(sources)
+    if not files:
+        raise DatasetError(f"no recordings (.rrd) under {', '.join(map(str, sources))}")
     tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
     feats: dict[str, dict[str, Any]] = {}
@@ -566,7 +549,7 @@ def _write_meta(
         "skipped": skipped,
         "columns": COLUMNS,
         "transition": "tick t -> t+1 of one episode; the last tick is kept only as a "
-        "terminal failure (gss.learning.transitions)",
+        "terminal failure (gss.data.transitions)",
     }
     (root / GSS_INFO_PATH).write_text(json.dumps(about, indent=2))
 

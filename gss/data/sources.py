@@ -1,7 +1,7 @@
 """Training inputs: episode recordings (files or directories of them) or parquet datasets.
 
 Every source becomes per-episode signal dicts with the one-process runner's names, and then one
-`Transitions` (gss.learning.transitions), so `gss train` does not care where data came from.
+`Transitions` (gss.data.transitions), so `gss train` does not care where data came from.
 """
 
 from __future__ import annotations
@@ -12,9 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gss.learning.transitions import TRANSITION_SIGNALS, Transitions, build_transitions
-
-RECORDING_SUFFIXES = (".rrd", ".npz")
+from gss.data.recordings import recording_files
+from gss.data.transitions import TRANSITION_SIGNALS, Transitions, build_transitions
 
 
 def is_dataset(path: str | Path) -> bool:
@@ -22,31 +21,11 @@ def is_dataset(path: str | Path) -> bool:
     return (Path(path) / "meta" / "info.json").is_file()
 
 
-def recording_files(paths: Iterable[str | Path]) -> list[Path]:
-    """Recordings named directly or found (recursively) under directories, sorted."""
-    out: list[Path] = []
-    for p in map(Path, paths):
-        if p.is_dir():
-            out += sorted(f for f in p.rglob("*") if f.suffix in RECORDING_SUFFIXES)
-        elif p.suffix in RECORDING_SUFFIXES and p.exists():
-            out.append(p)
-        else:
-            raise FileNotFoundError(f"{p}: not a recording (.rrd/.npz) or a directory")
-    return out
-
-
 def read_signals(path: Path) -> dict[str, np.ndarray]:
     """One episode's per-tick signals; a file that cannot be read raises ValueError naming it."""
-    if path.suffix == ".npz":
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                sig = {k: z[k] for k in z.files}
-        except Exception as e:  # zip/format errors of a truncated file
-            raise ValueError(f"{path}: unreadable recording ({e})") from e
-    else:
-        from gss.recording import read_episode
+    from gss.recording import read_episode
 
-        _, sig = read_episode(path)
+    _, sig = read_episode(path)
     missing = [k for k in TRANSITION_SIGNALS if k not in sig]
     if missing:
         raise ValueError(f"{path}: recording lacks {missing}")
@@ -65,7 +44,7 @@ def load_transitions(paths: Iterable[str | Path]) -> Transitions:
     others = [p for p in paths if not is_dataset(p)]
     parts: list[Transitions] = []
     if datasets:
-        from gss.dataset import load_dataset
+        from gss.data.dataset import load_dataset
 
         parts += [load_dataset(d) for d in datasets]
     if others:
@@ -104,7 +83,7 @@ def episode_seeds(paths: Iterable[str | Path]) -> list[int]:
     seeds: set[int] = set()
     paths = [Path(p) for p in paths]
     for d in (p for p in paths if is_dataset(p)):
-        from gss.dataset import load_episodes
+        from gss.data.dataset import load_episodes
 
         table = load_episodes(d)
         if "seed" in table.column_names:

@@ -23,9 +23,9 @@ from gss.control.reward import reward
 from gss.episode.run import EpisodeResult, run_episode
 from gss.episode.spec import EpisodeSpec, platform_trajectory
 from gss.learning.model import GssModel
-from gss.learning.ranking_report import Checkpoint
 from gss.learning.stabilizer import GlobalStabilizer
 from gss.learning.train import weighted_reward
+from gss.studies.ranking_report import Checkpoint
 from gss.timeline import CommandPipe
 from robot_io.pybullet_plant import PlantConfig, PybulletPlant
 

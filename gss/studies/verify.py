@@ -23,7 +23,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from gss.catalog import CONTROLLER_NAMES, MOTIONS, applies
-from gss.evaluate import all_cells, evaluate
+from gss.studies.evaluate import all_cells, evaluate
 from platform_sim.presets import get_preset
 
 VERIFY_VERSION = 1

@@ -18,7 +18,7 @@ from gss.catalog import CONTROLLER_NAMES, SWITCH, applies
 from gss.control.switching import check_dither
 from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec
-from gss.runner import Task, run_tasks
+from gss.studies.runner import Task, run_tasks
 
 
 @dataclass(frozen=True)

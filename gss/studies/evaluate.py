@@ -23,11 +23,11 @@ from gss.catalog import CONTROLLER_NAMES, LEARNED, MOTIONS, applies, parse_contr
 from gss.episode.controllers import check_controller_ready
 from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec
-from gss.fall_diagnosis import PHASES, SATURATIONS, diagnose
-from gss.fall_diagnosis import count as count_falls
-from gss.runner import Task, run_tasks
+from gss.studies.fall_diagnosis import PHASES, SATURATIONS, diagnose
+from gss.studies.fall_diagnosis import count as count_falls
+from gss.studies.runner import Task, run_tasks
+from gss.studies.traces import episode_trace, save_trace, windows
 from gss.timeline import COMMAND_DELAY
-from gss.traces import episode_trace, save_trace, windows
 from platform_sim.presets import PRESETS, get_preset
 from robot_io.robot_model import RobotParams, load_params
 
