@@ -1,5 +1,5 @@
 """Recording cost: episode wall time with and without the `.rrd` recorder, file size per
-episode, and dataset build speed (transitions/s) from many recordings (DESIGN §14).
+episode, and dataset build speed (transitions/s) from many recordings (docs/recordings.md).
 
 Run: python benchmarks/recording_bench.py [--duration 20] [--recordings 100] [--short 2.0]
 Prints figures; asserts nothing.

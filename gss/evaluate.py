@@ -293,8 +293,8 @@ def _write_windows(path: Path, rows: list[dict]) -> None:
 def oracle_cells(rows: list[dict]) -> list[dict]:
     """Per motion, preset and impact: seeds that *some* Table 5 controller survived.
 
-    The ceiling a switcher among those controllers could reach (DESIGN §20); only where at
-    least two of them ran on the same seeds.
+    The ceiling a switcher among those controllers could reach (docs/design.md#evaluation); only
+    where at least two of them ran on the same seeds.
     """
     groups: dict[tuple, dict[int, list[bool]]] = {}
     for r in rows:

@@ -2,7 +2,7 @@
 
 Per motion and impact setting, every Table 5 controller that applies runs `episodes` seeded
 episodes, and `switching` more episodes switch between controllers and levels at random
-(DESIGN §20: switched behaviour needs support). Each episode's recording lands at a path named by
+(switched behaviour needs support: docs/design.md#training-data). Each recording's path names
 what it is — `<out>/<preset>/<motion>/<impact>/<controller>/episode_<seed>.*` — so a second run
 skips what exists (resumable) and shards generated elsewhere merge by copying, with no
 renumbering. The JSON summary is written last and marks a finished episode.

@@ -200,7 +200,7 @@ def _drive(
             bus.publish(SENSORS.key, payloads[1])
             continue
         deadline = time.monotonic() + (timeout * 15 if i == 0 else timeout)
-        while True:  # tick 0 is repeated until the routes carry it (DESIGN §13)
+        while True:  # tick 0 is repeated until the routes carry it (docs/design.md#transport)
             bus.publish(PLATFORM.key, payloads[0])
             bus.publish(SENSORS.key, payloads[1])
             if not bus.threaded or got.wait(k, RESEND_S if i == 0 else timeout):

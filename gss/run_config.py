@@ -2,7 +2,7 @@
 
 The launcher writes the effective configuration (file plus command-line overrides) next to the
 recording and hands that file to every node process, so all four read the same values and the
-recording says exactly how it was made (DESIGN section 18). Errors name the offending key.
+recording says exactly how it was made (docs/design.md#conventions). Errors name the offending key.
 """
 
 from __future__ import annotations

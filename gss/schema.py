@@ -52,12 +52,12 @@ class SchemaError(ValueError):
 JOINTS = JOINT_NAMES  # the robot model owns the joint names and their order
 XYZ = ("x", "y", "z")
 WRENCH = ("fx", "fy", "fz", "tx", "ty", "tz")
-# Euler 3-2-1 with index 1 about x (roll), 2 about y (pitch), 3 about z (yaw); DESIGN section 3.
+# Euler 3-2-1: 1 about x (roll), 2 about y (pitch), 3 about z (yaw); docs/design.md#conventions
 POSE = ("x", "y", "z", "roll", "pitch", "yaw")
 QUAT = ("x", "y", "z", "w")
 FLIP = ("roll", "pitch")
-# The 35 actions of DESIGN section 8, in that order (12 joints, torso 6, swing foot 6, CoM 3,
-# inertial force 3, moment 3, ZMP 2).
+# The 35 actions (docs/design.md#action-set), in that order (12 joints, torso 6, swing foot 6,
+# CoM 3, inertial force 3, moment 3, ZMP 2).
 ACTIONS = ACTION_NAMES  # the action set owns the 35 names and their order
 
 

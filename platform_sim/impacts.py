@@ -1,4 +1,4 @@
-"""Impact perturbations on top of the random platform motion (DESIGN.md section 4).
+"""Impact perturbations on top of the random platform motion (docs/design.md#platform).
 
 Two kinds, timed randomly from the seed:
 

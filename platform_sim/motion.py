@@ -1,4 +1,4 @@
-"""Seeded random amplitude-limited platform motion (DESIGN.md section 4).
+"""Seeded random amplitude-limited platform motion (docs/design.md#platform).
 
 Each moving axis independently runs rest-to-rest moves to random targets uniform in [-A, A].
 A move is cycloidal, x = x0 + D (s - sin(2 pi s) / (2 pi)), s = t / T, so velocity and

@@ -1,4 +1,4 @@
-"""Amplitude, velocity and acceleration limits of the training platform (DESIGN.md section 4).
+"""Amplitude, velocity and acceleration limits of the training platform (docs/design.md#platform).
 
 Axes are ordered like the pose X_P = [x, y, z, θ1, θ2, θ3] (metres, radians). Limits are
 symmetric (±) and apply per axis to the pose coordinate and its time derivatives; for the angles

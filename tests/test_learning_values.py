@@ -138,8 +138,9 @@ def test_fit_pairs_end_to_end():
 
 def _countdown_values(weight: float, horizon: float = 0.5) -> tuple[np.ndarray, float]:
     """A stiff controller that tracks perfectly (Eq. 19 r = 1) and falls after k ticks, and a
-    balancing one that moves its joints (r = 0.87, DESIGN §20) and never falls: their values at
-    k ticks from the stiff one's fall, learned tabularly from the weighted reward."""
+    balancing one that moves its joints (r = 0.87, docs/design.md#reward-weighting) and never
+    falls: their values at k ticks from the stiff one's fall, learned tabularly from the
+    weighted reward."""
     from gss.learning.train import weighted_reward
 
     gamma = discount(horizon)

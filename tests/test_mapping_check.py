@@ -23,7 +23,7 @@ def test_embedded_mapping_points_along_the_analytic_rows():
     assert rep.raw.shape[0] == 200 and rep.raw.shape[1] == len(rep.actions)
     assert np.nanmax(np.abs(rep.raw)) <= 1.0 + 1e-9
     good = float(np.nanmedian(rep.projected))
-    assert good > 0.6  # measured 0.88 on sim-tilt (issue notes); a broken path scores ≈ 0
+    assert good > 0.6  # the embedded model measured 0.88 on sim-tilt; a broken path ≈ 0
     flipped = dataclasses.replace(
         model,
         mappings={

@@ -1,4 +1,4 @@
-"""The one list of the 113 system variables (Table 2, DESIGN §7)."""
+"""The one list of the 113 system variables (Table 2, docs/design.md#system-variables)."""
 
 from __future__ import annotations
 

@@ -184,10 +184,11 @@ def adjustments(
         g,
     )
     # Eq. 5: CoM held vertically above the support point, at height l_C, in world axes; the
-    # target's (inertial) velocity is that of the support point (DESIGN §19). The support point
+    # target's (inertial) velocity is that of the support point. The support point
     # is the motion's CoM ground point: the support centre when the motion stands still, the
     # stance sole as the motion shifts its weight (our reading for motions that move the CoM);
-    # the height counts from the feet's footprint centre (com_support_target).
+    # the height counts from the feet's footprint centre (com_support_target;
+    # docs/design.md#adjustments).
     up = -platform.gravity / np.linalg.norm(platform.gravity)
     ground = np.array([target.com_ref[0], target.com_ref[1], 0.0])
     ground_rate = np.array([target.com_vel_ref[0], target.com_vel_ref[1], 0.0])

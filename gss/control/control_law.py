@@ -11,7 +11,7 @@ import numpy as np
 
 from gss.control.actions import JOINT
 
-COND_MAX = 1e4  # AB worse than this is rejected (DESIGN §19 saw 1e4–1e10 near singularity)
+COND_MAX = 1e4  # AB worse is rejected (1e4–1e10 near singularity: docs/design.md#control-law)
 DAMPING = 1e-2  # damped least squares used when AB is rejected
 
 

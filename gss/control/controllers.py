@@ -239,7 +239,7 @@ class BalanceController(GatedMotionClock):
         """Continue the episode as another Table 5 controller (family and level), mid-motion.
 
         The commanded posture and rates carry over, so the switch is bumpless; data generation
-        uses it to give switched behaviour support (DESIGN §20).
+        uses it to give switched behaviour support (docs/design.md#training-data).
         """
         family, level = parse_controller(name)
         if family == "fixed":

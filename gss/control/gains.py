@@ -1,8 +1,8 @@
 """Gains of the adjustment formulas (Table 6) — the one place they live.
 
-Interpretation (DESIGN §8): Table 6 prints the torso, swing-foot and CoM pairs as (K21, K22) =
-(14.1, 100), (20, 100), (28.2, 100). Read as (position, velocity) gains those loops would be
-overdamped tenfold; they only make sense as (damping, stiffness): stiffness 100 s⁻² is
+Interpretation (docs/design.md#gains): Table 6 prints the torso, swing-foot and CoM pairs as
+(K21, K22) = (14.1, 100), (20, 100), (28.2, 100). Read as (position, velocity) gains those loops
+would be overdamped tenfold; they only make sense as (damping, stiffness): stiffness 100 s⁻² is
 ω = 10 rad/s and 14.1 / 20 / 28.2 are 2ζω for ζ = 0.707, 1.0, 1.41. So Kp = 100 s⁻² and
 Kd = 14.1 / 20 / 28.2 s⁻¹ at levels 1 / 2 / 3.
 """

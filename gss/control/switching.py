@@ -1,9 +1,9 @@
 """A data-generation controller that switches between Table 5 controllers and levels at random.
 
 Values learned from whole episodes of one controller are valid only where that controller went
-(DESIGN §20); switching inside episodes gives the learner transitions where one controller takes
-over from another's state. The switch times and choices come from the episode's controller
-generator, so an episode is reproducible from its seed.
+(docs/design.md#training-data); switching inside episodes gives the learner transitions where one
+controller takes over from another's state. The switch times and choices come from the episode's
+controller generator, so an episode is reproducible from its seed.
 
 Optional dither ("switch?dither=0.1"): small white noise on the targets q of the selected
 actions, so that θ̈ also varies in directions the controllers' own feedback never takes. Without

@@ -1,11 +1,12 @@
 """Flat-foot task model: task states and the joint mapping B in the platform frame (Eq. 12–13).
 
-DESIGN §19: task states and B come from a kinematic model whose reference stance sole sits flat
-on the platform at its planned place (platform pose from the platform, joint angles from the
-servo commands), never from the measured full-body world state — a tipping foot must not leak
-into the CoM/ZMP rows (positive feedback). Rotational rows are angular velocities/accelerations
-(small-angle stand-ins for the Euler-angle rates of Table 2); rotational errors are rotation
-vectors. Drift terms J̇θ̇ are neglected: the PD formulas absorb them at 5 ms.
+Task states and B come from a kinematic model whose reference stance sole sits flat on the
+platform at its planned place (platform pose from the platform, joint angles from the servo
+commands), never from the measured full-body world state — a tipping foot must not leak into the
+CoM/ZMP rows (positive feedback; docs/design.md#task-model). Rotational rows are angular
+velocities/accelerations (small-angle stand-ins for the Euler-angle rates of Table 2); rotational
+errors are rotation vectors. Drift terms J̇θ̇ (a row's value at θ̈ = 0 with the reference sole
+held still) are the rows' offsets; the single-stance swing-foot rows have none.
 
 Inertial quantities (CoM velocity, angular momentum, ZMP) include the platform's own motion, so
 the balance formulas act on what gravity and the platform do to the robot, not on motion relative
@@ -188,8 +189,9 @@ class TaskModel:
         acc_ind = platform.point_acceleration(com, com_vel_rel)
         lrate_ind = inertia_locked @ platform.alpha
 
-        # ZMP on the platform plane, linearised in θ̈ (DESIGN §9, §19): x carries −L̇_y/(m g),
-        # y carries +L̇_x/(m g); g is the effective normal gravity including the platform.
+        # ZMP on the platform plane, linearised in θ̈ (docs/design.md#task-model): x carries
+        # −L̇_y/(m g), y carries +L̇_x/(m g); g is the effective normal gravity including the
+        # platform.
         g_vec = platform.gravity - acc_ind  # what the robot "feels" at its CoM
         g_n = max(-g_vec[2], 1e-3)
         zc = com[2]

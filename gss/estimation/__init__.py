@@ -1,4 +1,4 @@
-"""State estimation and the 113 system variables (Table 2, DESIGN §7).
+"""State estimation and the 113 system variables (Table 2, docs/design.md#system-variables).
 
 `Estimator` turns sensor readings and the platform state into the vector x whose layout
 `system_variables` defines once for the stabilizer, the recordings and the datasets.

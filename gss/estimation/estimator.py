@@ -5,7 +5,7 @@ platform state the platform publishes. Never ground truth.
 
 Per tick:
 1. Flat-foot kinematics (pinocchio): torso, soles and CoM relative to the support frame Σ_S,
-   assuming the reference stance sole lies flat at its nominal place (DESIGN §19).
+   assuming the reference stance sole lies flat at its nominal place (docs/design.md#estimation).
 2. ZMP, contact force and moment from the F/T wrenches on those kinematic sole poses.
 3. Torso attitude: gyro integration corrected by the flat-foot attitude R_P · R_S,T, down-weighted
    as the flip evidence grows (ZMP at the support-zone edge, attitude residual growing). The flip

@@ -1,4 +1,4 @@
-"""The 113 system variables of the paper's Table 2 (DESIGN §7): one named, ordered list.
+"""The 113 system variables of Table 2, one named, ordered list (docs/design.md#system-variables).
 
 The stabilizer, the recordings and the datasets all index the state vector x through this module,
 so the order is defined exactly once. Groups follow Table 2's rows in order; within a group the
@@ -9,7 +9,7 @@ Frames. Σ_S, the support frame: origin at the support-zone centre (midpoint of 
 centres) on the contact plane, axes those of the platform while the support zone lies flat. When
 the support zone flips, Σ_S turns with it (the paper's θ_S is Σ_S relative to Σ_P), so the
 torso, CoM, ZMP and wrench rows stay those of the flat-foot model and the flip lives only in the
-flip rows (DESIGN §19: a tipping foot must not leak into the CoM/ZMP rows). The swing foot rows
+flip rows (no tipping foot in the CoM/ZMP rows: docs/design.md#task-model). The swing foot rows
 are that sole relative to the torso frame Σ_T; in double stance the "swing foot" is the
 non-reference foot (the reference foot is the first stance leg). The platform rows are X_P in
 the world frame exactly as the platform publishes them (Euler-angle rates, not ω).

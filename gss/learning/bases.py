@@ -1,4 +1,4 @@
-"""Gaussian basis abstraction of a state space (Eq. 10–11), grown from data (DESIGN §12).
+"""Gaussian bases of a state space (Eq. 10–11), grown from data (docs/design.md#gaussian-bases).
 
 A sample whose best raw affiliation f(s, ψ) = exp(−½ (μ−s)ᵀ Σ⁻¹ (μ−s)) is below `threshold`
 starts a new basis (diagonal covariance from `scale`); otherwise it refines the winner's mean and

@@ -1,4 +1,4 @@
-"""Feature selection per value/mapping function (DESIGN §12; stands in for the paper's RAFS).
+"""Feature selection per value/mapping function, for RAFS (docs/design.md#feature-selection).
 
 Forward mRMR selection: at each step add the variable maximising relevance I(x_i; y) minus its
 mean redundancy I(x_i; x_s) with the variables already chosen. Mutual information is estimated

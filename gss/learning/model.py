@@ -1,4 +1,4 @@
-"""The trained global self-stabilizer in memory and on disk (DESIGN §12).
+"""The trained global self-stabilizer in memory and on disk (docs/design.md#model-file).
 
 Everything run time needs, packed for one vectorised evaluation per tick: the 105 value
 functions V_jk (Eq. 18, 20) share one `BasisBank` with their per-basis Q and data mass, and the
@@ -56,7 +56,7 @@ class GssModel:
         """V_jk(x) (35, 3) and its support mask; pairs without a function are −inf/False.
 
         Support is the largest raw affiliation (Eq. 10) of x to the function's bases: a value
-        is only trusted where the data that trained it went (DESIGN §20).
+        is only trusted where the data that trained it went (docs/design.md#value-learning).
         """
         f = self.values.raw(x)
         tot = self.values.group_sum(f)

@@ -1,4 +1,4 @@
-"""The trained-model file: one `.npz` of numeric arrays with a JSON header inside it (DESIGN §12).
+"""The trained-model file: one `.npz` of arrays with a JSON header (docs/design.md#model-file).
 
 The header (UTF-8 JSON stored as the uint8 array `__header__`) holds the format name and
 version, free metadata (feature lists per function, variable names, basis counts, γ/horizon,

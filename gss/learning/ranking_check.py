@@ -1,4 +1,4 @@
-"""The learned values' ranking of controllers against rollouts from the same state (DESIGN §20).
+"""The values' ranking of controllers against rollouts from one state (docs/design.md#evaluation).
 
 The run-time stabilizer picks the Table 5 controller with the largest score (Eq. 16). Whether
 that is the right pick can be measured directly in simulation: at checkpoints along an episode

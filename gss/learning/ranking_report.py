@@ -1,4 +1,4 @@
-"""Checkpoints of branched episodes and what they say about the learned scores (DESIGN §20).
+"""Branched episodes' checkpoints and what they say of the scores (docs/design.md#action-selection).
 
 A checkpoint holds, for one saved state, each candidate controller's Eq. 16 score and its
 rollout's discounted return and fall (`gss.learning.ranking_check` makes them). Per checkpoint:

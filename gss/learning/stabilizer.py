@@ -1,4 +1,4 @@
-"""The run-time global self-stabilizer (Section 3.1, Fig. 3; DESIGN §12).
+"""The run-time global self-stabilizer (Section 3.1, Fig. 5; docs/design.md#learned-stabilizer).
 
 Every tick: x → V_jk(x) of the 105 (action, formula) functions → per action the formula with the
 largest supported value, V_Aj = max_k V_jk (Eq. 18) → B(x) from the learned joint mapping
@@ -41,10 +41,10 @@ DEFAULT_LEVEL = 2  # formula for an action whose values have no support at x
 #   "families": Eq. 16 restricted to the Table 5 selections, each action at its best formula.
 #   "controllers": Eq. 16 restricted to the 18 (selection, level) pairs of Table 5, one level
 #       for all 12 actions, with a hysteresis `margin` (value units) before switching.
-# The restricted forms stay where the data has support (DESIGN §20): an action's value is its
+# The restricted forms stay where the data has support: an action's value is its
 # Eq. 21 share of the return of the controllers that ran it, so a sum over a mix of actions
 # never run together double-counts (measured: "free" picks CoM, ZMP and moment rows together
-# and falls).
+# and falls; docs/design.md#action-selection).
 SELECTIONS = ("controllers", "families", "free")
 DEFAULT_MARGIN = 0.5
 # Shortest time a choice is kept in "controllers" mode: the values are returns of controllers
@@ -54,8 +54,8 @@ DEFAULT_DWELL = 0.25
 # Keep the current controller while its score is at least this fraction of the standing return
 # 1/(1 − γ), i.e. while its value predicts no fall within the horizon: there the gaps between
 # controllers are within the values' noise, and the plain rule's short excursions to other
-# families were what made it fall (measured, issue 6 notes: Table 9 row 4 with impacts, 50
-# seeds, 16/50 without the floor and 28/50 with 0.6; sim-tilt double 8/50 and 2/50 without,
+# families were what made it fall (measured: Table 9 row 4 with impacts, 50 seeds,
+# 16/50 without the floor and 28/50 with 0.6; sim-tilt double 8/50 and 2/50 without,
 # 9/50 and 4/50 with). 0 switches it off.
 DEFAULT_FLOOR = 0.6
 UNSUPPORTED = 1e3  # value of a pair with no data support at x (never preferred)
@@ -190,19 +190,19 @@ class GlobalStabilizer(BalanceController):
     ) -> tuple[Choice, int]:
         """The Table 5 controller with the largest score (`controller_scores`), with hysteresis.
 
-        With `require_support` (run-time option `support=1`; off by default, see the issue notes
-        for what it did) only a controller whose every value has data support at x (`sup`,
-        DESIGN §20) can be switched to, as an extrapolated value is no evidence for taking it. A
-        current controller that has left its data's support is then left for the best supported
-        one (after the dwell) without the margin; with nothing supported the current one is
-        kept, and before any choice the largest score decides.
+        With `require_support` (run-time option `support=1`; off by default: measured, it was
+        within noise in double stance and lost a single-stance episode the plain rule holds)
+        only a controller whose every value has data support at x (`sup`,
+        docs/design.md#value-learning) can be switched to, as an extrapolated value is no
+        evidence for taking it. A current controller that has left its data's support is then
+        left for the best supported one (after the dwell) without the margin; with nothing
+        supported the current one is kept, and before any choice the largest score decides.
 
         With a `floor` (option `floor=f`, a fraction of the return of standing at full reward,
         1/(1 − γ)), a current controller whose score is at or above f/(1 − γ) is kept whatever
         the others score: its value predicts no fall within the horizon, and the gaps between
-        controllers there are within the values' noise (DESIGN §20, "ranking is harder than
-        predicting failure"), and this is checked before the support rule. Below the floor
-        the rule above decides.
+        controllers there are within the values' noise (docs/design.md#action-selection),
+        and this is checked before the support rule. Below the floor the rule above decides.
         """
         scores = self.controller_scores(v, b, families)
         s = _FAMILY_MASK[[_FAMILY_INDEX[f] for f in families]]  # (k, 35)

@@ -1,4 +1,4 @@
-"""Training the global self-stabilizer from transitions (Section 3; DESIGN §12, §20).
+"""Training the global self-stabilizer from transitions (docs/design.md#learned-stabilizer).
 
 Single-joint actions get no value function: as in every Table 5 controller they are swapped in
 by the joint-limit rule (Eq. 15) near a limit, and the data has them only there.
@@ -41,9 +41,10 @@ THETA = np.arange(GROUPS["theta"].start, GROUPS["theta"].stop)
 
 @dataclass
 class TrainConfig:
-    horizon: float = 0.5  # s of look-ahead; γ = exp(−dt/horizon) (DESIGN §20)
-    # Weight of joint tracking in the per-tick reward against staying up (DESIGN §20: Eq. 19
-    # pays for not moving): r' = 1 − w (1 − r) while standing, −100 at a fall. 1 is Eq. 19.
+    horizon: float = 0.5  # s of look-ahead; γ = exp(−dt/horizon) (docs/design.md#value-learning)
+    # Weight of joint tracking in the per-tick reward against staying up (Eq. 19 pays for not
+    # moving: docs/design.md#reward-weighting): r' = 1 − w (1 − r) while standing, −100 at a
+    # fall. 1 is Eq. 19.
     tracking_weight: float = 1.0
     value_features: int = 4  # ≤ 12 variables per value function (Table 7 averages 5)
     map_features: int = 3  # joint angles per mapping network
@@ -53,7 +54,7 @@ class TrainConfig:
     min_support: float = 0.05  # raw affiliation below which a value is not trusted
     omega: float = 0.1  # ω_C of Eq. 16 (mutual-influence penalty, in value units)
     min_rows: int = 200  # fewer selected ticks than this: no function for that pair/action
-    max_bases: int = 300  # per value function: bounds the run-time tick (DESIGN §16)
+    max_bases: int = 300  # per value function, bounds the tick (docs/design.md#gaussian-bases)
     seed: int = 0
 
     def validate(self) -> None:

@@ -1,4 +1,4 @@
-"""Transitions ⟨x, I, Δθ̈, r, x'⟩ built from episodes' per-tick signals (Section 3, DESIGN §14).
+"""Transitions ⟨x, I, Δθ̈, r, x'⟩ from episodes' per-tick signals (docs/design.md#transitions).
 
 One builder serves training from recordings, the parquet datasets and the tests, so the rule for
 which ticks pair up is written once: tick t pairs with t+1 of the same episode (never across

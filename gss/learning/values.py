@@ -1,4 +1,4 @@
-"""Value learning per (action, formula) pair (Eq. 18, 20–21; DESIGN §12, §20).
+"""Value learning per (action, formula) pair (Eq. 18, 20–21; docs/design.md#value-learning).
 
 Eq. 20 as printed, Q_i ← Q_i + I α [r f(x,ψ_i) + γ Σ_h f(x',ψ_h) Q_h − Q_i], pulls *every* basis
 toward the target whatever its affiliation (a basis far from x is still moved by −αQ_i) and
@@ -11,7 +11,8 @@ fixed point D Q = Fᵀ r + γ Fᵀ N F' Q (D = diag Σ_t f̂_ti, N = non-termina
 transitions in batches of 10,000 into those sufficient statistics and then iterate
 Q ← Q + α (D⁻¹(Fᵀr + γ P Q) − Q) until the largest change is below 1e-5 (a γ-contraction).
 The bootstrap is this pair's own V_jk(x'): max-bootstrapping over formulas let a stiff
-controller borrow another's future (DESIGN §20). Failure transitions (r = −100) are terminal.
+controller borrow another's future (docs/design.md#value-learning). Failure transitions
+(r = −100) are terminal.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from gss.learning.bases import GaussianBases
 
 FAIL_REWARD = -100.0
 DT = 0.005
-DEFAULT_HORIZON = 0.5  # seconds; γ = exp(−dt/horizon) ≈ 0.990 at 5 ms (DESIGN §20)
+DEFAULT_HORIZON = 0.5  # s; γ = exp(−dt/horizon) ≈ 0.990 at 5 ms (docs/design.md#value-learning)
 BATCH = 10_000
 TOL = 1e-5
 
@@ -63,7 +64,9 @@ def indicator_from_levels(active: np.ndarray, level: np.ndarray, n_levels: int =
 
 
 def discounted_returns(r: np.ndarray, episode: np.ndarray, gamma: float) -> np.ndarray:
-    """G_t = Σ_k γ^k r_{t+k} within each episode (a feature-selection target, DESIGN §12).
+    """G_t = Σ_k γ^k r_{t+k} within each episode (a feature-selection target).
+
+    See docs/design.md#feature-selection.
 
     One IIR filter (C loop) per episode over the reversed rewards.
     """

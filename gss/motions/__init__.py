@@ -1,4 +1,4 @@
-"""Reference motions (DESIGN §11): leg IK, the LIPM pattern generator, swing feet, motions."""
+"""Reference motions: leg IK, LIPM pattern, swing feet (docs/design.md#reference-motions)."""
 
 from gss.motions.leg_ik import (
     IKError,

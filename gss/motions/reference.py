@@ -1,4 +1,4 @@
-"""Reference motions (DESIGN §11): double stance, single stance and stepping, per control tick.
+"""Reference motions (docs/design.md#reference-motions): double, single stance and stepping.
 
 A motion is planned as task-space trajectories — both soles, the torso attitude and the CoM —
 then turned into the whole-body reference by the exact IK of `leg_ik`: the torso position that

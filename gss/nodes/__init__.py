@@ -31,7 +31,7 @@ PLANT_STATUS_KEY = "sim/status"
 FINAL_KEY = "sim/status/final"
 
 CONTROL_DT = 0.005
-"""One tick, s (DESIGN section 18; the plant's PlantConfig.control_dt, checked by the plant
+"""One tick, s (docs/design.md#conventions; the plant's PlantConfig.control_dt, checked by the plant
 node): every node stamps tick k with sim_time k * CONTROL_DT, as the plant does."""
 
 TICK_BEHIND = 400  # ticks (2 s) a message may trail the expected tick (late or repeated)

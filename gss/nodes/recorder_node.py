@@ -4,7 +4,7 @@ The bus callback only enqueues (key, payload): Zenoh delivers a session's sample
 so a slow subscriber would stall the whole session. A writer thread decodes, counts rejects and
 hands rows to an ``EpisodeWriter`` that is flushed every ``flush_interval`` seconds, so a killed
 run leaves a readable file up to its last second. The default writer is the rerun ``.rrd`` of
-``gss.recording`` (DESIGN §14); ``NpzEpisodeWriter`` remains for plain-numpy needs. With
+``gss.recording`` (docs/recordings.md); ``NpzEpisodeWriter`` remains for plain-numpy needs. With
 ``GSS_VIEWER_URL`` set (``gss launch --view``) the same stream also goes to a live viewer.
 
 The recorder declares its liveliness token only once it has heard the plant, the platform and

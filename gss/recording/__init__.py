@@ -1,4 +1,6 @@
-"""Rerun recordings: one `.rrd` per episode, read back bit-exact, repaired, viewed (DESIGN §14).
+"""Rerun recordings: one `.rrd` per episode, read back bit-exact, repaired, viewed.
+
+See docs/recordings.md.
 
 `layout` names every entity and timeline once; `rrd_writer` logs schema messages in column
 blocks plus the 3D scene (`robot_view`) and the default viewer layout (`blueprint`);

@@ -1,4 +1,4 @@
-"""The default viewer layout every recording carries (DESIGN §14): 3D scene, ZMP against the
+"""The default viewer layout every recording carries (docs/recordings.md): 3D scene, ZMP against the
 support zone, platform and flip angles, joint angles against their limits, selected actions."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Where everything lives in a recording: timelines, entities, properties (DESIGN §13-14).
+"""Where everything lives in a recording: timelines, entities, properties (docs/recordings.md).
 
 A schema message key is an entity whose ``sim_time`` component holds each message's exact
 float64 header time; each field is a child entity ``<key>/<field>`` of ``Scalars`` (one series

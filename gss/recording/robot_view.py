@@ -65,7 +65,7 @@ def axis_quat(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
 
 
 def euler321_quat(angles: np.ndarray) -> np.ndarray:
-    """Quaternion of R = Rz(yaw) Ry(pitch) Rx(roll) (DESIGN §3), angles (..., 3)."""
+    """Quaternion of R = Rz(yaw) Ry(pitch) Rx(roll), angles (..., 3): docs/design.md#conventions."""
     a = np.asarray(angles, float)
     qx = axis_quat((1.0, 0.0, 0.0), a[..., 0])
     qy = axis_quat((0.0, 1.0, 0.0), a[..., 1])

@@ -1,6 +1,6 @@
 """Read `.rrd` recordings back: per-key streams, or run_episode-style per-tick signals.
 
-Only rerun's own chunk reader (`rr.chunk.RrdReader(path).stream()`, DESIGN §14) and pyarrow:
+Only rerun's own chunk reader (`rr.chunk.RrdReader(path).stream()`, docs/recordings.md) and pyarrow:
 each chunk's record batch gives the tick timeline and the float64 Scalars, which are reshaped
 without a per-row loop. Derived viewer entities (``world/``, ``view/``) are skipped. Values
 come back exactly as written; header times come from the key's float64 component, not from

@@ -2,7 +2,7 @@
 
 Each file has a `RecordingStream` of its own (never rerun's global one), so one process can
 write many recordings, e.g. a batch of `run_episode`s. Rows are buffered and logged with
-`send_columns` a block at a time (DESIGN §14: per-scalar `log` calls are ~100x slower); the
+`send_columns` a block at a time (per-scalar `log` is ~100x slower: docs/design.md#recordings); the
 sink writes each block as it comes, so a killed writer leaves every flushed block readable and
 `gss.recording.repair` adds the footer. The summary also goes to ``<episode>.json`` beside it.
 """

@@ -1,4 +1,4 @@
-"""How run_episode's per-tick signals map onto schema messages, both ways (DESIGN §13-14).
+"""How run_episode's per-tick signals map onto schema messages, both ways (docs/recordings.md).
 
 One table serves `EpisodeResult.save` (signals -> messages) and the reader (messages ->
 signals), so a recording written by the recorder node and one saved by the one-process runner

@@ -20,7 +20,7 @@ from urllib.parse import urlparse
 from gss.recording import layout as L
 
 DEFAULT_PORT = 9876
-HOST = "127.0.0.1"  # the viewer's gRPC server listens on loopback only (DESIGN §13)
+HOST = "127.0.0.1"  # the viewer's gRPC server: loopback only, as Zenoh (docs/design.md#transport)
 
 
 def rerun_command() -> list[str]:

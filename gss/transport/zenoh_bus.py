@@ -1,6 +1,6 @@
 """Zenoh transport between OS processes (eclipse-zenoh 1.x Python API).
 
-Choices, measured with zenoh 1.10.2 (DESIGN section 13): peer mode with no router; listen on
+Choices measured with zenoh 1.10.2 (docs/design.md#transport): peer mode with no router; listen on
 loopback only unless told otherwise (Zenoh's defaults listen on every interface); multicast
 scouting off (no surprise peers from the LAN); gossip on, because with it off peers that only
 know a hub exchange nothing; publishers BLOCK under congestion (DROP loses lock-step messages
