@@ -12,6 +12,7 @@ import signal
 
 import numpy as np
 
+from gss.catalog import CONTROL_DT
 from platform_sim.motion import generate_motion
 from platform_sim.presets import get_preset
 
@@ -77,7 +78,9 @@ def _run(args: argparse.Namespace) -> int:
     motion = None
     if not args.platform:
         preset = get_preset(args.preset or DEFAULT_PRESET)
-        motion = generate_motion(preset, episode_rngs(args.seed)["platform"], args.duration, 0.005)
+        motion = generate_motion(
+            preset, episode_rngs(args.seed)["platform"], args.duration, CONTROL_DT
+        )
     emu = Emulator(config, platform_motion=motion)
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:

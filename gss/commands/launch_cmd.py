@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 from tqdm import tqdm
 
-from gss.catalog import IMPACTS
+from gss.catalog import CONTROL_DT, IMPACTS
 from gss.commands.options import add_command_delay
 from gss.run_config import BUSES, MODES, load_config
 
@@ -166,7 +166,7 @@ def print_report(r: LaunchResult) -> None:
         verdict = "stood"
     else:
         verdict = "unknown"
-    sim = s.get("ticks", r.ticks) * 0.005
+    sim = s.get("ticks", r.ticks) * CONTROL_DT
     rate = f"{r.ticks_per_s:.0f} ticks/s" if r.run_s > 0 else "n/a ticks/s"
     rejected = s.get("rejected", {})
     exists = r.recording.is_file()

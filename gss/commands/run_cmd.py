@@ -51,7 +51,7 @@ def _run(args: argparse.Namespace) -> int:
     check_controller_ready(spec.controller)  # a bad model file or option: before the bar
     out = args.out or Path("recordings") / time.strftime("run-%Y%m%d-%H%M%S")
     refuse_overwrite(episode_file(out, spec.seed), args.overwrite)  # before the episode, not after
-    with tqdm(total=round(spec.duration / 0.005), unit="tick", desc="episode", leave=False) as bar:
+    with tqdm(total=spec.ticks, unit="tick", desc="episode", leave=False) as bar:
         result = run_episode(spec, on_tick=lambda k, n: bar.update(1))
     path = result.save(out, overwrite=args.overwrite)
     s = result.summary()

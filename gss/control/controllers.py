@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from gss.catalog import FAMILIES, FIXED, FOOT_FAMILIES, parse_controller
+from gss.catalog import CONTROL_DT, FAMILIES, FIXED, FOOT_FAMILIES, parse_controller
 from gss.control.actions import (
     COM,
     FORCE,
@@ -146,7 +146,7 @@ class BalanceController(GatedMotionClock):
         name: str,
         kin: RobotKinematics | None = None,
         motion: MotionTargets | None = None,
-        dt: float = 0.005,
+        dt: float = CONTROL_DT,
     ) -> None:
         self.name = name
         self.family, self.level = parse_controller(name)

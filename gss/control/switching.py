@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gss.catalog import CONTROLLER_NAMES, SWITCH, applies
+from gss.catalog import CONTROL_DT, CONTROLLER_NAMES, SWITCH, applies
 from gss.control.actions import COM, FORCE, JOINT, MOMENT, N_ACTIONS, SWING, TORSO, ZMP
 from gss.control.controllers import BalanceController
 from gss.control.targets import MotionTargets
@@ -75,7 +75,7 @@ class SwitchingController(BalanceController):
         motion_name: str,
         kin: RobotKinematics | None = None,
         motion: MotionTargets | None = None,
-        dt: float = 0.005,
+        dt: float = CONTROL_DT,
         mean_hold: float = MEAN_HOLD_S,
         min_hold: float = MIN_HOLD_S,
         dither: float = 0.0,

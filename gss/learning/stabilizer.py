@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gss.catalog import FAMILIES
+from gss.catalog import CONTROL_DT, FAMILIES
 from gss.control.actions import N_ACTIONS, N_LEVELS, SWING
 from gss.control.control_law import mutual_influence
 from gss.control.controllers import BalanceController, selection, usable_families
@@ -80,7 +80,7 @@ class GlobalStabilizer(BalanceController):
         model: GssModel | str | None = None,
         kin: RobotKinematics | None = None,
         motion: MotionTargets | None = None,
-        dt: float = 0.005,
+        dt: float = CONTROL_DT,
         mapping: str = "analytic",
         omega: float | None = None,
         selection: str | None = None,

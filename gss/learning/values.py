@@ -24,10 +24,11 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.signal import lfilter
 
+from gss.catalog import CONTROL_DT
 from gss.learning.bases import GaussianBases
 
 FAIL_REWARD = -100.0
-DT = 0.005
+DT = CONTROL_DT
 DEFAULT_HORIZON = 0.5  # s; γ = exp(−dt/horizon) ≈ 0.990 at 5 ms (docs/design.md#value-learning)
 BATCH = 10_000
 TOL = 1e-5

@@ -19,7 +19,8 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy.linalg import solve_discrete_are
 
-CONTROL_DT = 0.005  # s, the control period
+from gss.catalog import CONTROL_DT
+
 PREVIEW_TIME = 1.6  # s (Kajita 2003): the gains beyond it carry < 0.1 % of the total weight
 
 

@@ -19,6 +19,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from gss.catalog import CONTROL_DT
 from gss.episode.spec import episode_ticks
 from gss.run_config import RunConfig
 from gss.schema import STATUS
@@ -31,10 +32,8 @@ LAUNCHER = "launcher"
 PLANT_STATUS_KEY = "sim/status"
 FINAL_KEY = "sim/status/final"
 
-CONTROL_DT = 0.005
-"""One tick, s (docs/design.md#conventions; the plant's PlantConfig.control_dt, checked by the plant
-node): every node stamps tick k with sim_time k * CONTROL_DT, as the plant does."""
-
+# Every node stamps tick k with sim_time k * CONTROL_DT (gss.catalog), as the plant does; the
+# plant node checks its plant ticks at that period.
 TICK_BEHIND = 400  # ticks (2 s) a message may trail the expected tick (late or repeated)
 LOCKSTEP_AHEAD = 2  # ticks a lock-step message may lead it: the reply to tick k is k or k + 1
 

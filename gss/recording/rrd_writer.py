@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import rerun as rr
 
+from gss.catalog import CONTROL_DT
 from gss.recording import layout as L
 from gss.recording.blueprint import default_blueprint
 from gss.recording.robot_view import Scene
@@ -353,7 +354,7 @@ def write_signals(
     signals: Mapping[str, np.ndarray],
     summary: Mapping[str, Any],
     block_s: float | None = None,
-    dt: float = 0.005,
+    dt: float = CONTROL_DT,
 ) -> Path:
     """A run_episode result as `.rrd` with the recorder's layout, plus its JSON summary.
 

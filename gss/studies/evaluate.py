@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import binomtest
 
-from gss.catalog import CONTROLLER_NAMES, LEARNED, MOTIONS, applies, parse_controller
+from gss.catalog import CONTROL_DT, CONTROLLER_NAMES, LEARNED, MOTIONS, applies, parse_controller
 from gss.episode.controllers import check_controller_ready
 from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec
@@ -91,7 +91,7 @@ def _run_one(job: EpisodeJob | EpisodeSpec) -> dict:
     spec = job.spec
     res = run_episode(spec, estimate=parse_controller(spec.controller)[0] == LEARNED)
     p = _robot_params()
-    dt = res.signals["t"][1] - res.signals["t"][0] if res.ticks else 0.005
+    dt = res.signals["t"][1] - res.signals["t"][0] if res.ticks else CONTROL_DT
     diagnosis = diagnose(
         res.signals,
         res.diagnostics,
