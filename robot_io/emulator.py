@@ -158,7 +158,7 @@ class Emulator:
         lo, hi = self.plant.params.lower, self.plant.params.upper
         self._pos_limits = (lo, hi)
         self._vmax = self.plant.params.max_velocity
-        self._lsb = float(self.plant.params.raw["sensors"]["encoder_resolution"])
+        self._lsb = self.plant.params.sensors.encoder_resolution
         self._ports: list[PtyPort] = []
         self._wake_r, self._wake_w = os.pipe()
         try:

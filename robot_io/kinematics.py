@@ -40,6 +40,16 @@ class RobotKinematics:
     def data(self) -> pin.Data:
         return self.model.createData()
 
+    def with_own_data(self) -> RobotKinematics:
+        """The same robot and pinocchio Model, with a Data of its own.
+
+        Every pinocchio pass writes into its Data: a consumer whose passes must not interleave
+        with another's (the plant's ground truth, the estimator) works on its own instance.
+        """
+        twin = RobotKinematics(self.params)
+        twin.model = self.model  # the cached_property's slot: the Model is read-only, shared
+        return twin
+
     @cached_property
     def joint_q_idx(self) -> np.ndarray:
         return np.array([self.model.joints[self.model.getJointId(n)].idx_q for n in JOINT_NAMES])

@@ -22,16 +22,17 @@ from urllib.parse import parse_qsl
 
 import numpy as np
 
-from robot_io.pybullet_plant import PlantConfig, PybulletPlant, SensorReading
+from robot_io.plant_types import GroundTruth, SensorReading
+from robot_io.pybullet_plant import PlantConfig, PybulletPlant
 from robot_io.robot_model import RobotParams
 
 
 @runtime_checkable
 class Plant(Protocol):
-    """What every plant offers (PybulletPlant and SerialPlant)."""
+    """What every plant offers (PybulletPlant and SerialPlant); its types: robot_io.plant_types."""
 
     nominal_posture: np.ndarray
-    truth: object | None  # GroundTruth in simulation, None on hardware
+    truth: GroundTruth | None  # None on hardware
 
     @property
     def failed(self) -> bool: ...

@@ -4,13 +4,17 @@ One control tick is 5 ms of physics in 1 ms steps. The platform is a mass-0 body
 velocity are set every physics step (with the pose alone, contacts do not see it move). Joints are
 position servos with torque limits. The plant publishes sensor readings (what real hardware would
 give, with switchable noise) and, on its own channel, ground truth for evaluation only.
+
+Each tick ends with the ground truth (pybullet and the plant's own pinocchio Data), then the
+sensor model's reading of it (robot_io.sensor_model), then the failure verdict
+(robot_io.failure); the types they hand out live in robot_io.plant_types.
 """
 
 from __future__ import annotations
 
 import copy
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import partial
 
 import numpy as np
@@ -29,9 +33,10 @@ from robot_io.contact import (
     flip_angles,
     zmp_from_wrenches,
 )
+from robot_io.failure import FailureMonitor
 from robot_io.kinematics import RobotKinematics, standing_posture
+from robot_io.plant_types import GroundTruth, SensorReading
 from robot_io.robot_model import (
-    BASE_LINK,
     JOINT_NAMES,
     LEGS,
     SOLE_JOINTS,
@@ -39,18 +44,9 @@ from robot_io.robot_model import (
     load_params,
     urdf_path,
 )
+from robot_io.sensor_model import SensorModel
 
 log = logging.getLogger(__name__)
-
-FAILURE_NONE, FAILURE_FLIP, FAILURE_LINK_CONTACT, FAILURE_NO_CONTACT = 0, 1, 2, 3
-FAILURE_REASONS = {
-    FAILURE_NONE: "",
-    FAILURE_FLIP: "flip angle over 45 deg",
-    FAILURE_LINK_CONTACT: "non-sole link touched the platform",
-    FAILURE_NO_CONTACT: "robot left the platform",
-}
-FLIP_LIMIT = np.radians(45.0)
-AIRBORNE_LIMIT_S = 0.1
 
 
 @dataclass
@@ -72,52 +68,6 @@ class PlantConfig:
         if n < 1 or abs(n * self.physics_dt - self.control_dt) > 1e-12:
             raise ValueError("control_dt must be a whole multiple of physics_dt")
         return n
-
-
-@dataclass
-class SensorReading:
-    """What the robot's own sensors report at one tick (no ground truth in here)."""
-
-    tick: int
-    sim_time: float
-    joint_pos: np.ndarray  # (12,) encoders, rad
-    gyro: np.ndarray  # (3,) torso frame, rad/s
-    accel: np.ndarray  # (3,) torso frame specific force, m/s²
-    ft: np.ndarray  # (2, 6) per leg L, R: force, torque on the foot at the sole frame (sole axes)
-
-
-@dataclass
-class GroundTruth:
-    """Simulator state for evaluation and tests; never an input to the stabilizer."""
-
-    tick: int
-    sim_time: float
-    base_pos: np.ndarray  # torso link origin, world
-    base_quat: np.ndarray  # (x, y, z, w)
-    base_lin_vel: np.ndarray  # torso origin velocity, world
-    base_ang_vel: np.ndarray  # world
-    joint_pos: np.ndarray
-    joint_vel: np.ndarray
-    joint_torque: np.ndarray
-    com: np.ndarray
-    com_vel: np.ndarray
-    zmp: np.ndarray  # world, from contact points averaged over the tick
-    normal_force: float
-    flip: np.ndarray  # θ_S1, θ_S2
-    support_margin: float  # ZMP distance inside the support zone (< 0: outside)
-    failed: bool
-    failure_code: int
-    failure_time: float = float("nan")
-    sole_pos: np.ndarray = field(default_factory=lambda: np.zeros((2, 3)))
-    sole_rot: np.ndarray = field(default_factory=lambda: np.tile(np.eye(3), (2, 1, 1)))
-    # ZMP on the platform plane relative to the support-zone centre O_S, and the zone's extent
-    # [x_min, x_max, y_min, y_max] about O_S (what Fig. 11/15/19 plot the ZMP against).
-    zmp_support: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
-    support_extent: np.ndarray = field(default_factory=lambda: np.full(4, np.nan))
-
-    @property
-    def failure_reason(self) -> str:
-        return FAILURE_REASONS[self.failure_code]
 
 
 def _quintic_weights(n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -148,32 +98,7 @@ class PlantSnapshot:
     """A saved plant state (`PybulletPlant.save`): pybullet's state id and the Python side."""
 
     state_id: int | None
-    attrs: dict
-
-
-# What changes while the plant runs, besides the simulator (everything else is built once). New
-# per-tick state belongs here, or a restored plant diverges (tests/test_ranking_check.py).
-_DYNAMIC_STATE = (
-    "stance",
-    "_rng",
-    "_gyro_bias",
-    "_accel_bias",
-    "_command_pos",
-    "_command_vel",
-    "_platform_prev",
-    "_platform_pose",
-    "_platform_quat",
-    "tick",
-    "sim_time",
-    "_failure_code",
-    "_failure_time",
-    "_airborne_ticks",
-    "_push",
-    "_prev_imu_vel",
-    "_nominal_corners",
-    "_support",
-    "truth",
-)
+    attrs: dict  # deep copies of the plant's run state (everything but its world)
 
 
 class PybulletPlant:
@@ -184,15 +109,21 @@ class PybulletPlant:
         config: PlantConfig | None = None,
         params: RobotParams | None = None,
     ) -> None:
-        self.config = config or PlantConfig()
+        self.config = cfg = config or PlantConfig()
         self.params = params or load_params()
         self.kin = RobotKinematics(self.params)
+        self._truth_kin = self.kin.with_own_data()  # no one else's passes touch the truth's Data
         self.nominal_posture = standing_posture(self.kin)
-        n = self.config.substeps
+        n = cfg.substeps
         self._w_pose, self._w_dpose = _quintic_weights(n)
         with quiet_c_output():  # its "argv[0]=" on connect
             self._client = BulletClient(connection_mode=pb.DIRECT)
         self._build_world()
+        # The world is built: every attribute set from here on, here or while running, is run
+        # state, which a snapshot saves whole (`save`), so nothing needs listing by hand.
+        self._world = frozenset(vars(self)) | {"_world"}
+        self.sensor_model = SensorModel(self.params.sensors, self.params.gravity, cfg.sensor_noise)
+        self.failure_monitor = FailureMonitor(cfg.control_dt)
         self.tick = 0
         self.truth: GroundTruth | None = None
 
@@ -282,13 +213,6 @@ class PybulletPlant:
         self.stance = tuple(stance or cfg.stance)
         if not set(self.stance) <= set(LEGS) or not self.stance:
             raise ValueError(f"stance must be a non-empty subset of {LEGS}, got {self.stance}")
-        self._rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-        sens = self.params.raw["sensors"]
-        self._gyro_bias = self._rng.normal(0, sens["gyro_bias_sigma"], 3)
-        self._accel_bias = self._rng.normal(0, sens["accel_bias_sigma"], 3)
-        if not cfg.sensor_noise:
-            self._gyro_bias[:] = 0
-            self._accel_bias[:] = 0
         pose = np.zeros(6) if platform_pose is None else np.asarray(platform_pose, float)
         joints = self.nominal_posture if posture is None else np.asarray(posture, float)
         self._set_platform(pose, np.zeros(6))
@@ -301,11 +225,9 @@ class PybulletPlant:
             c.stepSimulation()
         self.tick = 0
         self.sim_time = 0.0
-        self._failure_code = FAILURE_NONE
-        self._failure_time = float("nan")
-        self._airborne_ticks = 0
+        self.failure_monitor.reset()
         self._push = np.zeros(3)
-        self._prev_imu_vel = self._imu_velocity()
+        self.sensor_model.reset(seed, self._imu_velocity())
         self._nominal_corners = self._stance_corners_platform()
         self._support = SupportZone(self._nominal_corners[:, :2])
         ft_sum, zmp_acc = self._physics_step_readings()
@@ -437,8 +359,8 @@ class PybulletPlant:
             fn = cp[9]
             acc[:3] += fn * np.asarray(cp[6])
             acc[3] += fn
-        if bad and self._failure_code == FAILURE_NONE:
-            self._failure_code = FAILURE_LINK_CONTACT
+        if bad:
+            self.failure_monitor.link_contact()
         return ft, acc
 
     # ------------------------------------------------------------------------------ readings
@@ -479,8 +401,32 @@ class PybulletPlant:
         dt_vel: float,
         judge: bool = True,
     ) -> SensorReading:
-        c, cfg, sens = self._client, self.config, self.params.raw["sensors"]
-        ft = ft_sum / nsteps
+        """End of a tick: ground truth, the sensor model's reading, the failure verdict.
+
+        `ft_sum` and `zmp_acc` are the tick's sums over its `nsteps` physics steps; `dt_vel` is
+        the time since the IMU velocity was last read.
+        """
+        truth, rot = self._ground_truth(zmp_acc, nsteps)
+        reading = self.sensor_model.read(
+            self.tick,
+            self.sim_time,
+            truth.joint_pos,
+            rot,
+            truth.base_ang_vel,
+            self._imu_velocity(),
+            ft_sum / nsteps,
+            dt_vel,
+        )
+        if judge:
+            self.failure_monitor.judge(truth.flip, zmp_acc[3] > 0, self.sim_time)
+        self.failure_monitor.stamp(truth)
+        self.truth = truth
+        return reading
+
+    def _ground_truth(self, zmp_acc: np.ndarray, nsteps: int) -> tuple[GroundTruth, np.ndarray]:
+        """The simulator's state now (no failure verdict yet) and the torso rotation, world ←
+        torso."""
+        c, kin = self._client, self._truth_kin
         jstates = c.getJointStates(self.robot_id, self.joint_ids)
         jpos = np.array([s[0] for s in jstates])
         jvel = np.array([s[1] for s in jstates])
@@ -493,30 +439,10 @@ class PybulletPlant:
         base_pos = np.asarray(com_pos) - rot @ self._base_com_local
         base_vel = np.asarray(lin) - cross3(ang, rot @ self._base_com_local)
 
-        # Sensors: encoders (quantised), IMU (noise + per-episode bias), sole F/T (noise).
-        noisy = cfg.sensor_noise
-        rng = self._rng
-        res = sens["encoder_resolution"]
-        enc = jpos + (rng.normal(0, sens["encoder_noise"], 12) if noisy else 0.0)
-        enc = np.round(enc / res) * res
-        imu_vel = self._imu_velocity()
-        accel_world = (imu_vel - self._prev_imu_vel) / dt_vel
-        self._prev_imu_vel = imu_vel
-        g = np.array([0, 0, -self.params.gravity])
-        gyro = rot.T @ ang + self._gyro_bias
-        accel = rot.T @ (accel_world - g) + self._accel_bias
-        ft_meas = ft.copy()
-        if noisy:
-            gyro += rng.normal(0, sens["gyro_noise"], 3)
-            accel += rng.normal(0, sens["accel_noise"], 3)
-            ft_meas[:, :3] += rng.normal(0, sens["ft_force_noise"], (2, 3))
-            ft_meas[:, 3:] += rng.normal(0, sens["ft_torque_noise"], (2, 3))
-
-        # Ground truth.
-        q = self.kin.configuration(base_pos, quat, jpos)
-        v = self.kin.velocity(quat, base_vel, ang, jvel)
-        com = pin.centerOfMass(self.kin.model, self.kin.data, q, v)
-        com_vel = self.kin.data.vcom[0].copy()
+        q = kin.configuration(base_pos, quat, jpos)
+        v = kin.velocity(quat, base_vel, ang, jvel)
+        com = pin.centerOfMass(kin.model, kin.data, q, v)
+        com_vel = kin.data.vcom[0].copy()
         zmp = zmp_acc[:3] / zmp_acc[3] if zmp_acc[3] > 0 else np.full(3, np.nan)
         sole_pos, sole_rot = self._sole_poses_world()
         corners_now = self._stance_corners_platform(sole_pos, sole_rot)
@@ -531,9 +457,7 @@ class PybulletPlant:
             zmp_support = np.full(2, np.nan)
         rel = zone.vertices - zone.centre
         extent = np.array([rel[:, 0].min(), rel[:, 0].max(), rel[:, 1].min(), rel[:, 1].max()])
-        if judge:
-            self._judge(flip, zmp_acc[3] > 0)
-        self.truth = GroundTruth(
+        truth = GroundTruth(
             tick=self.tick,
             sim_time=self.sim_time,
             base_pos=base_pos,
@@ -549,31 +473,18 @@ class PybulletPlant:
             normal_force=float(zmp_acc[3] / nsteps),
             flip=flip,
             support_margin=margin,
-            failed=self._failure_code != FAILURE_NONE,
-            failure_code=self._failure_code,
-            failure_time=self._failure_time,
             sole_pos=sole_pos,
             sole_rot=sole_rot,
             zmp_support=zmp_support,
             support_extent=extent,
         )
-        return SensorReading(self.tick, self.sim_time, enc, gyro, accel, ft_meas)
-
-    def _judge(self, flip: np.ndarray, in_contact: bool) -> None:
-        """Failure: flip over 45°, a non-sole link on the platform, or airborne for 0.1 s."""
-        self._airborne_ticks = 0 if in_contact else self._airborne_ticks + 1
-        if self._failure_code == FAILURE_NONE:
-            if np.max(np.abs(flip)) > FLIP_LIMIT:
-                self._failure_code = FAILURE_FLIP
-            elif self._airborne_ticks * self.config.control_dt >= AIRBORNE_LIMIT_S:
-                self._failure_code = FAILURE_NO_CONTACT
-        if self._failure_code != FAILURE_NONE and np.isnan(self._failure_time):
-            self._failure_time = self.sim_time
+        return truth, rot
 
     def refresh_truth(self) -> GroundTruth:
         """Recompute ground truth from the current simulator state without stepping.
 
-        For tools and tests that pose the robot by hand (e.g. tipped onto a sole edge).
+        For tools and tests that pose the robot by hand (e.g. tipped onto a sole edge). The
+        failure verdict is not judged again; the sensor model still reads (and draws its noise).
         """
         self._finish_tick(np.zeros((2, 6)), np.zeros(4), 1, self.config.physics_dt, judge=False)
         assert self.truth is not None
@@ -581,7 +492,7 @@ class PybulletPlant:
 
     @property
     def failed(self) -> bool:
-        return self._failure_code != FAILURE_NONE
+        return self.failure_monitor.failed
 
     def measured_zmp(self, reading: SensorReading) -> tuple[np.ndarray, float]:
         """ZMP from the foot F/T readings, using the true sole poses (for tests and truth)."""
@@ -604,16 +515,15 @@ class PybulletPlant:
         the snapshot and stepping with the same commands gives the same trajectory (tested).
         The snapshot holds simulator memory until `discard`.
         """
-        attrs = {name: copy.deepcopy(getattr(self, name)) for name in _DYNAMIC_STATE}
-        return PlantSnapshot(self._client.saveState(), attrs)
+        run = {name: value for name, value in vars(self).items() if name not in self._world}
+        return PlantSnapshot(self._client.saveState(), copy.deepcopy(run))
 
     def restore(self, snapshot: PlantSnapshot) -> None:
         """Put the plant back in a saved state; the snapshot stays valid for more restores."""
         if snapshot.state_id is None:
             raise ValueError("this plant snapshot has been discarded")
         self._client.restoreState(stateId=snapshot.state_id)
-        for name, value in snapshot.attrs.items():
-            setattr(self, name, copy.deepcopy(value))
+        vars(self).update(copy.deepcopy(snapshot.attrs))
         self._apply_command()  # motor targets are not part of pybullet's saved state
 
     def discard(self, snapshot: PlantSnapshot) -> None:
@@ -628,12 +538,4 @@ class PybulletPlant:
         return self._client
 
 
-__all__ = [
-    "BASE_LINK",
-    "FAILURE_REASONS",
-    "GroundTruth",
-    "PlantConfig",
-    "PlantSnapshot",
-    "PybulletPlant",
-    "SensorReading",
-]
+__all__ = ["PlantConfig", "PlantSnapshot", "PybulletPlant"]

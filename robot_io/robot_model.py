@@ -7,10 +7,12 @@ robots. Joint and link names are the contract between them: map by name, never b
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 import tempfile
 import tomllib
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
 from functools import cache
 from importlib import resources
 from pathlib import Path
@@ -27,6 +29,48 @@ BASE_LINK = "torso"
 SOLE_LINKS = {"L": "L_sole", "R": "R_sole"}
 SOLE_JOINTS = {"L": "L_sole_joint", "R": "R_sole_joint"}
 SIDE_SIGN = {"L": 1.0, "R": -1.0}
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """The robot's sensors: the `[sensors]` table of the parameter file, checked once.
+
+    No defaults here: the parameter file is the one place the values live (the plant's sensor
+    model and the estimator both read them from this).
+    """
+
+    encoder_resolution: float  # rad per count (> 0)
+    encoder_noise: float  # rad rms, on top of quantisation
+    gyro_noise: float  # rad/s rms per sample
+    gyro_bias_sigma: float  # rad/s: spread of the per-episode constant bias
+    accel_noise: float  # m/s² rms
+    accel_bias_sigma: float  # m/s²
+    ft_force_noise: float  # N rms
+    ft_torque_noise: float  # N·m rms
+
+    @classmethod
+    def from_table(cls, table: Mapping) -> SensorSpec:
+        """Parse the `[sensors]` table; unknown or missing keys and bad values raise ValueError."""
+        where = "robot parameter file [sensors]"
+        if not isinstance(table, Mapping):
+            raise ValueError(f"{where}: must be a table, got {table!r}")
+        names = [f.name for f in fields(cls)]
+        unknown = sorted(set(table) - set(names))
+        if unknown:
+            listed = ", ".join(map(repr, unknown))
+            raise ValueError(f"{where}: unknown key {listed}; valid: {', '.join(names)}")
+        values = {}
+        for name in names:
+            if name not in table:
+                raise ValueError(f"{where}: missing the key {name!r}")
+            v = table[name]
+            number = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+            positive = name == "encoder_resolution"
+            if not number or v < 0 or (positive and v == 0):
+                need = "positive" if positive else "non-negative"
+                raise ValueError(f"{where}: {name} must be a {need} number, got {v!r}")
+            values[name] = float(v)
+        return cls(**values)
 
 
 @dataclass(frozen=True)
@@ -49,6 +93,7 @@ class RobotParams:
     leg_length: float  # hip centre to sole, straight leg
     hip_width: float
     posture_knee: float
+    sensors: SensorSpec
 
     @property
     def total_mass(self) -> float:
@@ -123,6 +168,7 @@ def _params_from_dict(raw: dict) -> RobotParams:
             leg_length=leg["thigh_length"] + leg["calf_length"] + leg["ankle_height"],
             hip_width=leg["hip_width"],
             posture_knee=float(raw["posture"]["knee"]),
+            sensors=SensorSpec.from_table(raw["sensors"]),
         )
     except KeyError as exc:
         raise ValueError(f"robot parameter file is missing the key {exc}") from exc

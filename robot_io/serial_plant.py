@@ -22,7 +22,7 @@ import serial
 from platform_sim.presets import AXIS_NAMES, PlatformPreset, get_preset
 from robot_io import serial_protocol as sp
 from robot_io.kinematics import RobotKinematics, standing_posture
-from robot_io.pybullet_plant import FAILURE_REASONS, SensorReading
+from robot_io.plant_types import FAILURE_NONE, FAILURE_REASONS, SensorReading
 from robot_io.robot_model import JOINT_NAMES, RobotParams, load_params
 from robot_io.serial_protocol import Device, Frame, MsgType, Status
 
@@ -402,7 +402,7 @@ class SerialPlant:
         self.tick = 0
         self.sim_time = 0.0
         self.status = Status(0)
-        self.failure_code = 0
+        self.failure_code = FAILURE_NONE
         self.failure_time = float("nan")
         self.device_clamps = 0
         self._push_warned = False
@@ -558,7 +558,7 @@ class SerialPlant:
         if frame.type == MsgType.STATUS or status & (Status.REFUSED | Status.FAULT):
             self.status = status
             raise DeviceError(refusal_message(status, "reset", self.watchdog_ms), status)
-        self.failure_code = 0
+        self.failure_code = FAILURE_NONE
         self.failure_time = float("nan")
         self._ready = True
         return self._reading(frame.fields())

@@ -141,7 +141,7 @@ PAYLOADS: dict[MsgType, np.dtype] = {
             ("gyro", _F4, 3),  # rad/s, torso frame
             ("accel", _F4, 3),  # m/s², specific force, torso frame
             ("ft", _F4, (2, 6)),  # N, N·m: left, right sole wrench (force, torque)
-            ("failure", "u1"),  # fall reason code (emulator: robot_io.pybullet_plant FAILURE_*)
+            ("failure", "u1"),  # fall reason code (emulator: robot_io.plant_types FAILURE_*)
             ("reserved", "u1", 3),
         ]
     ),

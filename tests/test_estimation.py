@@ -43,8 +43,8 @@ from gss.schema import SENSORS
 from platform_sim.impacts import ImpactConfig
 from platform_sim.motion import euler_rates_to_angular_velocity, generate_motion
 from robot_io.contact import euler321_matrix
-from robot_io.kinematics import RobotKinematics
-from robot_io.pybullet_plant import PlantConfig, PybulletPlant, SensorReading
+from robot_io.plant_types import SensorReading
+from robot_io.pybullet_plant import PlantConfig, PybulletPlant
 
 DT = 0.005
 Z6 = np.zeros(6)
@@ -57,7 +57,7 @@ def _rms(err: np.ndarray, axis: int = 0) -> np.ndarray:
 
 def _run(plant, est, pose, vel, acc, push=None, stop_flip_deg=None, seed=0) -> dict:
     """Step the plant holding the nominal posture; record x, estimator state and truth."""
-    kin = RobotKinematics(plant.params)  # own pinocchio data for the truth momentum
+    kin = plant.kin.with_own_data()  # own pinocchio data for the truth momentum
     rec = {
         k: []
         for k in (
@@ -198,7 +198,7 @@ def perturbed():
     with PybulletPlant(PlantConfig(sensor_noise=True)) as plant:
         est = Estimator(plant.params)
         rec = _run(plant, est, traj.pose, traj.vel, traj.acc, traj.push, seed=rngs["sensors"])
-        rec["bias_err"] = est.gyro_bias - plant._gyro_bias  # the plant's private truth
+        rec["bias_err"] = est.gyro_bias - plant.sensor_model.gyro_bias  # the plant's private truth
         rec["faults"] = dict(est.fault_counts)
     assert len(rec["x"]) == len(traj), "the stiff robot should survive table9-row1 (seed 0)"
     return rec
@@ -323,6 +323,25 @@ def test_flip_is_tracked_while_the_stiff_robot_tips(axis):
     assert np.abs(err).max() < 2.0  # measured ≤ 0.15°
     assert att.max() < 0.5  # the gyro carries the attitude while the flat-foot model is wrong
     assert r["weight"][-1] == 0.0  # the kinematic attitude is switched off during the flip
+
+
+def test_the_plant_truth_and_the_estimator_each_own_a_pinocchio_data():
+    """One Model, one Data per consumer: the plant's truth passes and the estimator's passes
+    never write into each other's Data, whatever order they run in."""
+    with PybulletPlant(PlantConfig(sensor_noise=False)) as plant:
+        est = Estimator(plant.kin, plant.config.control_dt)
+        reading = plant.reset(4)
+        alone = Estimator(plant.params, plant.config.control_dt)
+        x = est.reset(None, reading=reading)
+        truth_kin = plant._truth_kin
+        assert est.kin.model is plant.kin.model is truth_kin.model
+        datas = (plant.kin.data, truth_kin.data, est.kin.data, est._data)
+        assert len({id(d) for d in datas}) == 3 and est._data is est.kin.data
+        assert np.array_equal(x, alone.reset(None, reading=reading))
+        est.update(plant.step(plant.nominal_posture, None, Z6, Z6, Z6), Z6, Z6, Z6)
+        # The estimator's pass (CoM in the torso frame) came last and left the truth's alone.
+        np.testing.assert_array_equal(truth_kin.data.com[0], plant.truth.com)
+        assert not np.allclose(est.kin.data.com[0], plant.truth.com)
 
 
 def test_non_finite_sensor_and_platform_values_keep_the_last_good_estimate():

@@ -11,12 +11,8 @@ from scipy.spatial.transform import Rotation
 from platform_sim.impacts import IMPACT_WEIGHT_FRACTION, ImpactConfig
 from platform_sim.motion import generate_motion
 from robot_io.contact import euler321_matrix
-from robot_io.pybullet_plant import (
-    FAILURE_FLIP,
-    FAILURE_LINK_CONTACT,
-    PlantConfig,
-    PybulletPlant,
-)
+from robot_io.plant_types import FAILURE_FLIP, FAILURE_LINK_CONTACT
+from robot_io.pybullet_plant import PlantConfig, PybulletPlant
 
 Z6 = np.zeros(6)
 

@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
+import tomllib
+from importlib import resources
+
 import numpy as np
 import pinocchio as pin
 import pybullet as pb
@@ -12,6 +17,7 @@ from robot_io.kinematics import RobotKinematics, standing_posture
 from robot_io.robot_model import (
     JOINT_NAMES,
     SOLE_LINKS,
+    SensorSpec,
     generate_urdf,
     load_params,
     urdf_path,
@@ -147,4 +153,44 @@ def test_bad_parameter_file_gives_clear_error(tmp_path):
         load_params(bad)
     bad.write_text("name = = 'x'")
     with pytest.raises(ValueError, match="robot parameter file"):
+        load_params(bad)
+
+
+def test_sensor_spec_is_the_parameter_files_sensors_table():
+    p = load_params()
+    assert p.sensors == SensorSpec(**p.raw["sensors"])
+    assert p.sensors.encoder_resolution == pytest.approx(2 * np.pi / (4000 * 4 * 160), rel=1e-4)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        p.sensors.gyro_noise = 0.0  # type: ignore[misc]
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"gyro_nosie": 0.002}, r"unknown key 'gyro_nosie'; valid: encoder_resolution, "),
+        ({"encoder_noise": None}, r"missing the key 'encoder_noise'"),
+        ({"accel_noise": -0.1}, r"accel_noise must be a non-negative number, got -0\.1"),
+        ({"ft_force_noise": "0.5"}, r"ft_force_noise must be a non-negative number"),
+        ({"gyro_noise": float("nan")}, r"gyro_noise must be a non-negative number"),
+        ({"gyro_noise": True}, r"gyro_noise must be a non-negative number"),
+        ({"encoder_resolution": 0.0}, r"encoder_resolution must be a positive number"),
+    ],
+)
+def test_bad_sensor_table_gives_a_one_line_error(tmp_path, change, message):
+    text = (resources.files("robot_io") / "gorobot2.toml").read_text()
+    raw = tomllib.loads(text)
+    table = {k: v for k, v in {**raw["sensors"], **change}.items() if v is not None}
+    with pytest.raises(ValueError, match=message) as err:
+        SensorSpec.from_table(table)
+    assert "\n" not in str(err.value) and "[sensors]" in str(err.value)
+    # The same through the file: the first [sensors] line rewritten.
+    value = next(iter(change.values()))
+    if isinstance(value, float) and not np.isfinite(value):
+        return  # TOML spells nan its own way; the table case above covers it
+    body = "\n".join(f"{k} = {json.dumps(v)}" for k, v in table.items())
+    start = text.index("[sensors]")
+    end = text.index("\n[", start + 1)
+    bad = tmp_path / "robot.toml"
+    bad.write_text(text[:start] + "[sensors]\n" + body + "\n" + text[end:])
+    with pytest.raises(ValueError, match=message):
         load_params(bad)

@@ -73,8 +73,8 @@ class AttitudeFilter:
     def __init__(
         self,
         dt: float,
-        gyro_noise: float = 0.002,
-        bias_sigma: float = 0.005,
+        gyro_noise: float,
+        bias_sigma: float,
         bias_walk: float = 1e-4,
         kinematic_noise: float = 2e-3,
         attitude_sigma: float = np.radians(1.0),

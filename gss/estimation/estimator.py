@@ -89,7 +89,7 @@ class EstimatorConfig:
     theta_joint: float = 0.5
     theta_pose: float = 0.5
     theta_flip: float = 0.5
-    # Attitude filter. Gyro noise and bias spread default to the robot's sensor spec.
+    # Attitude filter. Gyro noise and bias spread: None takes the robot's (RobotParams.sensors).
     gyro_noise: float | None = None
     gyro_bias_sigma: float | None = None
     gyro_bias_walk: float = 1e-4
@@ -188,13 +188,13 @@ class Estimator:
         config: EstimatorConfig | None = None,
     ) -> None:
         if isinstance(model, RobotKinematics):
-            self.kin = model
+            self.kin = model.with_own_data()  # the giver's pinocchio passes never touch ours
         else:
             self.kin = RobotKinematics(model or load_params())
         self.params = self.kin.params
         self.dt = float(dt)
         self.config = cfg = config or EstimatorConfig()
-        sens = self.params.raw.get("sensors", {})
+        sens = self.params.sensors
         self.mass = self.kin.total_mass
         self.gravity = self.params.gravity
         self._model, self._data = self.kin.model, self.kin.data
@@ -204,12 +204,8 @@ class Estimator:
         self._corners = self.params.sole_corners_local()
         self.attitude = AttitudeFilter(
             self.dt,
-            gyro_noise=cfg.gyro_noise
-            if cfg.gyro_noise is not None
-            else sens.get("gyro_noise", 0.002),
-            bias_sigma=cfg.gyro_bias_sigma
-            if cfg.gyro_bias_sigma is not None
-            else sens.get("gyro_bias_sigma", 0.005),
+            gyro_noise=sens.gyro_noise if cfg.gyro_noise is None else cfg.gyro_noise,
+            bias_sigma=sens.gyro_bias_sigma if cfg.gyro_bias_sigma is None else cfg.gyro_bias_sigma,
             bias_walk=cfg.gyro_bias_walk,
             kinematic_noise=cfg.kinematic_attitude_noise,
             process_floor=cfg.attitude_process_floor,

@@ -77,7 +77,7 @@ class ModelBasedController:
         self._stances = CommandPipe(self.command_delay, first)
 
     def command(self, sensors: Message, platform: Message) -> tuple[np.ndarray, np.ndarray]:
-        from robot_io.pybullet_plant import SensorReading
+        from robot_io.plant_types import SensorReading
 
         pose, vel, acc = platform["pose"], platform["vel"], platform["acc"]
         if not self._started:

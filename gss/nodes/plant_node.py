@@ -39,8 +39,9 @@ from gss.nodes import (
 from gss.run_config import RunConfig, episode_ticks
 from gss.schema import COMMAND, LATE, NODE_PEERS, PLATFORM, SENSORS, TRUTH, Message, encode
 from gss.transport.bus import Bus
+from robot_io.plant_types import GroundTruth, SensorReading
 from robot_io.plants import Plant, make_plant
-from robot_io.pybullet_plant import GroundTruth, PlantConfig, PybulletPlant, SensorReading
+from robot_io.pybullet_plant import PlantConfig, PybulletPlant
 from robot_io.serial_plant import SerialPlantError
 
 log = logging.getLogger(__name__)

@@ -53,7 +53,7 @@ from gss.schema import (
     spec_for_key,
 )
 from gss.transport.bus import Bus, Handle
-from robot_io.pybullet_plant import FAILURE_REASONS
+from robot_io.plant_types import FAILURE_REASONS
 
 log = logging.getLogger(__name__)
 
