@@ -22,7 +22,8 @@ from gss.episode.spec import EpisodeSpec, episode_motion
 from gss.estimation import Estimator
 from gss.timeline import CommandPipe
 from robot_io.kinematics import RobotKinematics
-from robot_io.plants import Plant, SensorReading
+from robot_io.plant_types import SensorReading
+from robot_io.plants import Plant
 
 # (joint positions, velocity feed-forward or None, stance): what reaches the servos
 Command = tuple[np.ndarray, np.ndarray | None, tuple[str, ...]]

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 
 from gss.schema import SENSORS, TRUTH, Message
+from robot_io.plant_types import GroundTruth, SensorReading
 from robot_io.plants import Plant
-from robot_io.pybullet_plant import GroundTruth, SensorReading
 
 
 def fill_sensors(buf: np.ndarray, r: SensorReading) -> np.ndarray:
