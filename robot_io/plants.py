@@ -24,7 +24,7 @@ import numpy as np
 
 from robot_io.plant_types import GroundTruth, SensorReading
 from robot_io.pybullet_plant import PlantConfig, PybulletPlant
-from robot_io.robot_model import RobotParams
+from robot_io.robot_model import CONTROL_DT, RobotParams
 
 
 @runtime_checkable
@@ -129,7 +129,7 @@ def make_plant(
         return PybulletPlant(config, params)
     if spec.startswith("serial:"):
         port, kwargs = parse_serial_spec(spec)
-        if config is not None and abs(config.control_dt - 0.005) > 1e-12:
+        if config is not None and abs(config.control_dt - CONTROL_DT) > 1e-12:
             raise ValueError("the serial protocol runs a 5 ms control tick")
         from robot_io.serial_plant import SerialPlant  # pyserial only when a port is asked for
 

@@ -37,6 +37,7 @@ from robot_io.failure import FailureMonitor
 from robot_io.kinematics import RobotKinematics, standing_posture
 from robot_io.plant_types import GroundTruth, SensorReading
 from robot_io.robot_model import (
+    CONTROL_DT,
     JOINT_NAMES,
     LEGS,
     SOLE_JOINTS,
@@ -54,7 +55,7 @@ class PlantConfig:
     """Physics and sensor settings of the simulated plant (all with defaults)."""
 
     physics_dt: float = 0.001
-    control_dt: float = 0.005
+    control_dt: float = CONTROL_DT
     solver_iterations: int = 50
     sensor_noise: bool = True
     friction: float = 1.0

@@ -23,7 +23,7 @@ from platform_sim.presets import AXIS_NAMES, PlatformPreset, get_preset
 from robot_io import serial_protocol as sp
 from robot_io.kinematics import RobotKinematics, standing_posture
 from robot_io.plant_types import FAILURE_NONE, FAILURE_REASONS, SensorReading
-from robot_io.robot_model import JOINT_NAMES, RobotParams, load_params
+from robot_io.robot_model import CONTROL_DT, JOINT_NAMES, RobotParams, load_params
 from robot_io.serial_protocol import Device, Frame, MsgType, Status
 
 log = logging.getLogger(__name__)
@@ -284,7 +284,7 @@ class SerialPlantConfig:
     baudrate: int = sp.DEFAULT_BAUDRATE
     reply_timeout: float = 0.25  # s, per lock-step tick
     reset_timeout: float = 10.0  # s, the device settles the robot before answering
-    control_dt: float = sp.CONTROL_PERIOD_US * 1e-6
+    control_dt: float = CONTROL_DT
 
 
 @dataclass

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from gss.catalog import CONTROL_DT
 from gss.estimation.attitude import AttitudeFilter, euler321_from_matrix, matrix_from_euler321
 from gss.estimation.com_filter import LipmFilter
 from gss.estimation.differentiator import Differentiator, wrap_angle
@@ -175,7 +176,7 @@ class Estimator:
     def __init__(
         self,
         model: RobotParams | RobotKinematics | None = None,
-        dt: float = 0.005,
+        dt: float = CONTROL_DT,
         config: EstimatorConfig | None = None,
     ) -> None:
         if isinstance(model, RobotKinematics):
