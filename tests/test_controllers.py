@@ -195,15 +195,15 @@ def test_table5_selections_and_names():
     assert applies("FB2", "single") and applies("FE3", "stepping")
 
 
-def _slow_unless(keep: bool, *values):
-    """A parameter set that runs in the default suite only when `keep` (the rest: `-m slow`),
-    so that every family is still covered there while the suite stays under 10 minutes."""
-    return pytest.param(*values, marks=() if keep else pytest.mark.slow)
+def _tier(tier: str, *values):
+    """A parameter set for the default suite (""), `-m long` or `-m slow`: every family is still
+    covered by some command while the default one stays under 10 minutes."""
+    return pytest.param(*values, marks=getattr(pytest.mark, tier) if tier else ())
 
 
 @pytest.mark.parametrize(
     "name",
-    [_slow_unless(n == "TC1", n) for n in CONTROLLER_NAMES if applies(n, "double")],
+    [_tier("long" if n == "TC1" else "slow", n) for n in CONTROLLER_NAMES if applies(n, "double")],
 )
 def test_controller_keeps_double_stance_20_s_on_static_platform(name):
     with PybulletPlant(PlantConfig(sensor_noise=True)) as plant:
@@ -233,7 +233,15 @@ def _static_episode(name: str, motion: str, seconds: float = 20.0):
 @pytest.mark.parametrize(
     ("family", "motion"),
     [
-        _slow_unless((f, m) in {("TC", "single"), ("TE", "stepping"), ("FB", "single")}, f, m)
+        _tier(
+            ""
+            if (f, m) == ("TC", "single")
+            else "long"
+            if (f, m) in {("TE", "stepping"), ("FB", "single")}
+            else "slow",
+            f,
+            m,
+        )
         for f in ("TC", "FC", "TE", "FE", "TB", "FB")
         for m in ("single", "stepping")
     ],
@@ -278,7 +286,11 @@ def test_the_swing_foot_is_free_in_single_support_until_the_landing_guard(family
 
 
 @pytest.mark.parametrize(
-    "name", [_slow_unless(n in ("TB2", "TE2"), n) for n in ("track2", "TB2", "FC2", "TE2", "TC2")]
+    "name",
+    [
+        _tier("" if n in ("TB2", "TE2") else "slow", n)
+        for n in ("track2", "TB2", "FC2", "TE2", "TC2")
+    ],
 )
 def test_stepping_lands_each_foot_within_1_cm_of_the_plan(name):
     from gss.control.targets import MotionTargets

@@ -236,6 +236,7 @@ def _bad_payloads(spec: schema.MessageSpec) -> list[bytes]:
     ]
 
 
+@pytest.mark.long
 def test_malformed_messages_on_every_topic_are_rejected_and_counted(launcher, tmp_path):
     (hub_port,) = free_ports(1)
     config = tmp_path / "run.toml"
@@ -266,6 +267,7 @@ def test_malformed_messages_on_every_topic_are_rejected_and_counted(launcher, tm
     assert np.array_equal(rec[COMMAND.key].ticks, np.arange(801))
 
 
+@pytest.mark.long
 def test_well_formed_messages_far_from_the_expected_tick_are_rejected_and_counted(
     launcher, tmp_path
 ):
@@ -297,6 +299,7 @@ def test_well_formed_messages_far_from_the_expected_tick_are_rejected_and_counte
         assert np.array_equal(rec[key].ticks, np.arange(last + 1)), key
 
 
+@pytest.mark.long
 def test_realtime_run_counts_and_records_every_late_command(launcher):
     """Paced by the wall clock; each late tick is one robot/late message in the recording, and
     the summary's count and longest run agree with them."""
@@ -321,6 +324,7 @@ def test_realtime_run_counts_and_records_every_late_command(launcher):
     print(f"real-time 3 s: {late} late commands of 600, longest run {summary['longest_late']}")
 
 
+@pytest.mark.long
 def test_a_stalled_stabilizer_trips_the_realtime_watchdog(launcher):
     """Commands late for longer than run.watchdog stop the run, and the summary says why."""
     run = launcher("--mode", "realtime", "--duration", "30", "--watchdog", "0.05")
@@ -340,6 +344,7 @@ def test_a_stalled_stabilizer_trips_the_realtime_watchdog(launcher):
     assert events.field("streak")[-1, 0] == 11
 
 
+@pytest.mark.long
 def test_killed_launcher_leaves_no_node_behind(launcher):
     run = launcher("--duration", "60")
     pids = {name: run.node_pid(name) for name in NODE_NAMES}
@@ -352,6 +357,7 @@ def test_killed_launcher_leaves_no_node_behind(launcher):
     assert run.recording()[SENSORS.key].ticks.size > 20
 
 
+@pytest.mark.long
 def test_interrupted_launcher_stops_its_nodes_and_keeps_the_recording(launcher):
     run = launcher("--duration", "60")
     pids = [run.node_pid(name) for name in NODE_NAMES]
@@ -365,6 +371,7 @@ def test_interrupted_launcher_stops_its_nodes_and_keeps_the_recording(launcher):
     assert run.summary()["aborted"] and run.recording()[SENSORS.key].ticks.size > 20
 
 
+@pytest.mark.long
 def test_a_frozen_node_aborts_the_lock_step_and_is_killed(launcher):
     """SIGSTOP keeps the sockets open: only the lease (1 s) or the step time-out can tell."""
     run = launcher("--duration", "60")

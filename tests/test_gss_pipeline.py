@@ -176,6 +176,7 @@ def test_train_cli_and_gss_controller_name(data_dir, tmp_path, capsys):
         c.command(np.zeros(6), np.zeros(6), np.zeros(6))
 
 
+@pytest.mark.long
 @pytest.mark.skipif(not default_model_path().exists(), reason="no embedded model yet")
 def test_embedded_model_stands_20s_in_process():
     res = run_episode(EpisodeSpec(preset="table9-row1", seed=3, duration=20.0, controller="gss"))

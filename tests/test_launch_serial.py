@@ -82,6 +82,7 @@ def emulator():
         assert proc.poll() is not None
 
 
+@pytest.mark.long
 def test_serial_episode_ends_with_the_pybullet_verdict(tmp_path, emulator):
     """Seed 1 on Table 9 row 3 tips the stiff robot: the same verdict over both plants."""
     spec = emulator(seed=1)

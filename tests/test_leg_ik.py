@@ -12,7 +12,6 @@ from gss.motions.leg_ik import (
     LegGeometry,
     configurations,
     default_geometry,
-    default_kinematics,
     leg_ik,
     solve_leg,
     torso_pose_for_com,
@@ -24,11 +23,6 @@ from platform_sim.motion import (
     euler_rates_to_angular_velocity,
 )
 from robot_io.kinematics import standing_posture
-
-
-@pytest.fixture(scope="module")
-def kin():
-    return default_kinematics()
 
 
 @pytest.fixture(scope="module")

@@ -17,15 +17,10 @@ from gss.motions import (
     preview_control,
     preview_gains,
 )
-from gss.motions.leg_ik import configurations, default_kinematics
+from gss.motions.leg_ik import configurations
 from robot_io.contact import SupportZone
 
 DT = 0.005
-
-
-@pytest.fixture(scope="module")
-def kin():
-    return default_kinematics()
 
 
 @pytest.fixture(scope="module")

@@ -34,6 +34,7 @@ def _cycloid(t: np.ndarray, t0: float, T: float, amp: float):
     return pos, vel, acc
 
 
+@pytest.mark.long
 def test_fixed_posture_stands_20_s_on_static_platform():
     with PybulletPlant(PlantConfig(sensor_noise=True)) as plant:
         plant.reset(seed=3)

@@ -199,6 +199,7 @@ def test_rescoring_refuses_checkpoints_the_trunk_does_not_reach():
         rescore([_checkpoint([1.0, 2.0], [3.0, 4.0], [False, False])], spec, None)
 
 
+@pytest.mark.long
 def test_check_ranking_command_writes_its_report(tmp_path, capsys):
     out = tmp_path / "rank"
     argv = ["check-ranking", "--preset", "table9-row1", "--episodes", "1", "--duration", "1.2"]

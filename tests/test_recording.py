@@ -146,7 +146,7 @@ def test_recorder_file_gives_run_episode_signals_and_properties(episode_8s):
         reward(sig["theta_d"][k], sig["joint_pos"][k], span, sig["failed"][k])
         for k in range(0, 1601, 397)
     ]
-    assert np.array_equal(sig["reward"][::397], ref)  # Eq. 19, gss.episode.reward
+    assert np.array_equal(sig["reward"][::397], ref)  # Eq. 19, gss.control.reward
 
 
 def test_run_episode_save_reads_back_bit_exact(tmp_path):
@@ -322,6 +322,7 @@ def test_link_poses_match_pinocchio():
     np.testing.assert_allclose(m, euler321_matrix(angles), atol=1e-12)
 
 
+@pytest.mark.long
 def test_live_view_streams_the_same_layout(tmp_path):
     """--connect: a headless rerun receiver gets the same entities and values as the file."""
     from gss.transport.zenoh_bus import free_ports

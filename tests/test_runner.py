@@ -100,6 +100,7 @@ def test_duplicate_keys_are_refused():
         list(run_tasks([Task("a", 1), Task("a", 2)], flaky_task.run))
 
 
+@pytest.mark.long
 def test_local_pool_and_ray_give_the_same_episode_results(tmp_path, monkeypatch):
     """Same seeds, same per-episode results, on the pool and on a local 2-CPU Ray instance."""
     ray = pytest.importorskip("ray")

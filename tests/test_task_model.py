@@ -8,14 +8,9 @@ import pytest
 
 from gss.control.actions import COM, FORCE, MOMENT, SWING, TORSO, ZMP
 from gss.control.task_model import PlatformKinematics, TaskModel
-from robot_io.kinematics import RobotKinematics, standing_posture
+from robot_io.kinematics import standing_posture
 
 H = 1e-6
-
-
-@pytest.fixture(scope="module")
-def kin():
-    return RobotKinematics.default()
 
 
 def _placed(kin, model_, joints, ref_sole, ref="L"):

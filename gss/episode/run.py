@@ -35,8 +35,8 @@ class EpisodeResult:
     ticks: int
     wall_time: float
     signals: dict[str, np.ndarray] = field(repr=False)
-    # Ground truth and solver flags for the fall diagnosis (gss.fall_diagnosis), not recorded:
-    # joint_torque (n, 12), sole_platform (n, 2, 3) sole positions in the platform frame,
+    # Ground truth and solver flags for the fall diagnosis (gss.studies.fall_diagnosis), not
+    # recorded: joint_torque (n, 12), sole_platform (n, 2, 3) sole positions in the platform frame,
     # rejected (n,) the control law's damped fallback.
     diagnostics: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
     # Seconds the contact gate held the motion at lift-offs (gss.control.gating): how long the

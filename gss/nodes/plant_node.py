@@ -11,7 +11,7 @@ deadline is late: the plant holds the previous one (a servo keeps its last set-p
 
 Tick 0 is always a handshake: sensors(0) is repeated until both replies arrive, because a Zenoh
 route is only usable some time after the peer's token is visible. The push of platform(k) acts
-during tick k -> k+1, as in ``gss.episode.run_episode``.
+during tick k -> k+1, as in ``gss.episode.run.run_episode``.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The platform node: answers the plant's sensors(k) with the platform state of tick k+1.
 
-The whole seeded trajectory is generated at start-up (gss.episode.platform_trajectory at the
+The whole seeded trajectory is generated at start-up (gss.episode.spec.platform_trajectory at the
 control dt), so answering is a table look-up and the motion is the same on every bus and in a
 one-process episode. Before the first sensors message it repeats platform(0) (the plant resets
 the robot on that pose), so a route that is still forming at start-up loses nothing.

@@ -189,7 +189,7 @@ def load_streams(path: str | Path) -> dict[str, Stream]:
 
 
 def signals(raw: RawRecording) -> dict[str, np.ndarray]:
-    """Per-tick arrays named as `gss.episode.run_episode`'s, one row per sensors tick.
+    """Per-tick arrays named as `gss.episode.run.run_episode`'s, one row per sensors tick.
 
     A signal whose messages lack a tick (a run_episode's last command) reads 0 there, as in
     run_episode's own arrays; reward is Eq. 19 when the file has none but has θ^d.

@@ -74,7 +74,7 @@ class EpisodeJob:
     """One episode and what its worker keeps of it besides the result row."""
 
     spec: EpisodeSpec
-    trace: str | None = None  # write its compact trace here (gss.traces)
+    trace: str | None = None  # write its compact trace here (gss.studies.traces)
     recording: str | None = None  # write its full .rrd into this directory
     window: float | None = None  # add its stability windows (s) to the row
 

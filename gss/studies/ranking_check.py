@@ -6,7 +6,7 @@ the plant is saved, each applicable controller takes over the commanded state an
 rollout window, and its discounted return (Eq. 19, the same γ and failure reward the values
 were trained with) is compared with its score. The trunk episode then continues exactly as if
 nothing had happened (the plant is restored; tested bit for bit). What the checkpoints say is
-measured in `gss.learning.ranking_report`.
+measured in `gss.studies.ranking_report`.
 """
 
 from __future__ import annotations

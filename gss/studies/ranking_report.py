@@ -1,7 +1,7 @@
 """Branched episodes' checkpoints and what they say of the scores (docs/design.md#action-selection).
 
 A checkpoint holds, for one saved state, each candidate controller's Eq. 16 score and its
-rollout's discounted return and fall (`gss.learning.ranking_check` makes them). Per checkpoint:
+rollout's discounted return and fall (`gss.studies.ranking_check` makes them). Per checkpoint:
 the scores' rank correlation with the returns, whether the top-scored controller is the best and
 the return it gives up (regret); in "critical" states (some candidates fall within the window,
 some stand) whether the top-scored one stands, against one drawn at random and against the

@@ -11,8 +11,8 @@ controller (paired comparisons):
   unstable when Eq. 19 fails inside it. Table 9 counts and the Fig. 18 phase-space points come
   from the windows.
 
-Every episode keeps a compact trace (gss.traces) and the first seeds of the learned stabilizer's
-cells a full recording, so `gss report` can draw the paper's figures from the run.
+Every episode keeps a compact trace (gss.studies.traces) and the first seeds of the learned
+stabilizer's cells a full recording, so `gss report` can draw the paper's figures from the run.
 """
 
 from __future__ import annotations
