@@ -24,11 +24,11 @@ def _per_call(fn, n: int) -> float:
 
 def _drive(plant: PybulletPlant, sub: int) -> None:
     """What plant.step does for the platform in one tick (interpolate, convert, drive x5)."""
-    from platform_sim.motion import euler_rates_to_angular_velocity, euler_to_quaternion
+    from robot_io.frames import euler321_quaternion, euler_rates_to_angular_velocity
 
     z = np.zeros(6)
     poses, vels = plant._platform_substeps((z, z, z), (z, z, z))
-    quats = euler_to_quaternion(poses[:, 3:])
+    quats = euler321_quaternion(poses[:, 3:])
     omegas = euler_rates_to_angular_velocity(poses[:, 3:], vels[:, 3:])
     for i in range(sub):
         plant._drive_platform(poses[i], quats[i], vels[i, :3], omegas[i])

@@ -170,6 +170,7 @@ def _plant_ticks(plant, n: int) -> list[float]:
 
 
 def bench_ticks(n: int) -> None:
+    from platform_sim.presets import DEVICE_PRESET, get_preset
     from robot_io.emulator import Emulator, EmulatorConfig
     from robot_io.pybullet_plant import PlantConfig, PybulletPlant
     from robot_io.serial_plant import SerialPlant
@@ -194,7 +195,8 @@ def bench_ticks(n: int) -> None:
             proc.wait()
         proc.stdout.close()
     print(f"   SerialPlant.step, gss emulate child   {_stats(remote)}")
-    with Emulator(EmulatorConfig(watchdog_ms=1000)) as emu, SerialPlant(emu.robot_port) as plant:
+    emulator = Emulator(EmulatorConfig(watchdog_ms=1000), platform_limits=get_preset(DEVICE_PRESET))
+    with emulator as emu, SerialPlant(emu.robot_port) as plant:
         threaded = _plant_ticks(plant, n)
     print(f"   SerialPlant.step, Emulator in thread  {_stats(threaded)}")
     med = statistics.median

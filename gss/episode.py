@@ -22,7 +22,7 @@ from gss.timeline import COMMAND_DELAY, CommandPipe, check_command_delay, platfo
 from platform_sim.impacts import ImpactConfig
 from platform_sim.motion import PlatformTrajectory, delayed, generate_motion
 from platform_sim.presets import get_preset
-from robot_io.contact import euler321_matrix
+from robot_io.frames import euler321_matrix
 from robot_io.pybullet_plant import PlantConfig, PybulletPlant
 
 

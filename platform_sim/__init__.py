@@ -6,15 +6,11 @@ from platform_sim.motion import (
     PlatformMotion,
     PlatformState,
     PlatformTrajectory,
-    euler_rates_to_angular_acceleration,
-    euler_rates_to_angular_velocity,
-    euler_to_quaternion,
     generate_motion,
 )
-from platform_sim.presets import AXIS_NAMES, PRESETS, PlatformPreset, get_preset
+from platform_sim.presets import PRESETS, PlatformPreset, get_preset
 
 __all__ = [
-    "AXIS_NAMES",
     "MIN_MOVE_TIME",
     "PRESETS",
     "ImpactConfig",
@@ -24,9 +20,6 @@ __all__ = [
     "PlatformState",
     "PlatformTrajectory",
     "draw_schedule",
-    "euler_rates_to_angular_acceleration",
-    "euler_rates_to_angular_velocity",
-    "euler_to_quaternion",
     "generate_motion",
     "get_preset",
     "unit_pulse",

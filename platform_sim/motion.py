@@ -8,8 +8,8 @@ limits, and moves are separated by random dwells. The limits therefore hold at e
 construction (the profile is monotone between two targets inside the amplitude), and velocity and
 acceleration are the exact derivatives of the pose, which the contacts in the plant depend on.
 
-Limits apply to the pose coordinates, i.e. to Euler-angle rates for the angles. For the physics
-plant use `euler_rates_to_angular_velocity` to get the world angular velocity.
+Limits apply to the pose coordinates, i.e. to Euler-angle rates for the angles; robot_io.frames
+turns those into the world angular velocity and acceleration.
 """
 
 from __future__ import annotations
@@ -17,7 +17,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from platform_sim.impacts import ImpactConfig, ImpactSchedule, apply_impacts, draw_schedule
 from platform_sim.presets import PlatformPreset, get_preset
@@ -38,21 +37,6 @@ class PlatformState:
     acc: np.ndarray
     impact: bool
     push: np.ndarray
-
-    @property
-    def angular_velocity(self) -> np.ndarray:
-        """World-frame angular velocity ω, rad/s (what pybullet's resetBaseVelocity wants)."""
-        return euler_rates_to_angular_velocity(self.pose[3:], self.vel[3:])
-
-    @property
-    def angular_acceleration(self) -> np.ndarray:
-        """World-frame angular acceleration dω/dt, rad/s²."""
-        return euler_rates_to_angular_acceleration(self.pose[3:], self.vel[3:], self.acc[3:])
-
-    @property
-    def quaternion_xyzw(self) -> np.ndarray:
-        """Orientation as a (x, y, z, w) quaternion, pybullet's and scipy's order."""
-        return euler_to_quaternion(self.pose[3:])
 
 
 @dataclass
@@ -84,59 +68,6 @@ class PlatformTrajectory:
             bool(self.impact[k]),
             self.push[k].copy(),
         )
-
-    def angular_velocity(self) -> np.ndarray:
-        """World-frame angular velocity for all samples, (N, 3)."""
-        return euler_rates_to_angular_velocity(self.pose[:, 3:], self.vel[:, 3:])
-
-    def angular_acceleration(self) -> np.ndarray:
-        """World-frame angular acceleration for all samples, (N, 3)."""
-        return euler_rates_to_angular_acceleration(
-            self.pose[:, 3:], self.vel[:, 3:], self.acc[:, 3:]
-        )
-
-
-def euler_rates_to_angular_velocity(angles: np.ndarray, rates: np.ndarray) -> np.ndarray:
-    """World-frame ω from 3-2-1 Euler angles [θ1, θ2, θ3] (R = Rz(θ3) Ry(θ2) Rx(θ1)) and rates.
-
-    ω = θ3' e_z + θ2' Rz e_y + θ1' Rz Ry e_x. Works on (..., 3) arrays.
-    """
-    angles, rates = np.asarray(angles, dtype=float), np.asarray(rates, dtype=float)
-    th, ps = angles[..., 1], angles[..., 2]
-    d1, d2, d3 = rates[..., 0], rates[..., 1], rates[..., 2]
-    cth, sth, cps, sps = np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
-    w = np.array((d1 * cps * cth - d2 * sps, d1 * sps * cth + d2 * cps, d3 - d1 * sth))
-    return w if w.ndim == 1 else np.moveaxis(w, 0, -1)  # one array call: cheap per tick
-
-
-def euler_rates_to_angular_acceleration(
-    angles: np.ndarray, rates: np.ndarray, accelerations: np.ndarray
-) -> np.ndarray:
-    """World-frame dω/dt from 3-2-1 Euler angles, their rates and accelerations, (..., 3).
-
-    The exact time derivative of `euler_rates_to_angular_velocity`: E(q) q'' + dE/dt q'.
-    """
-    angles, rates = np.asarray(angles, dtype=float), np.asarray(rates, dtype=float)
-    accelerations = np.asarray(accelerations, dtype=float)
-    th, ps = angles[..., 1], angles[..., 2]
-    d1, d2, d3 = rates[..., 0], rates[..., 1], rates[..., 2]
-    cth, sth, cps, sps = np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
-    e_qdd = euler_rates_to_angular_velocity(angles, accelerations)
-    edot_qd = np.array(
-        (
-            -d1 * (sps * d3 * cth + cps * sth * d2) - d2 * cps * d3,
-            d1 * (cps * d3 * cth - sps * sth * d2) - d2 * sps * d3,
-            -d1 * cth * d2,
-        )
-    )
-    edot_qd = edot_qd if edot_qd.ndim == 1 else np.moveaxis(edot_qd, 0, -1)
-    return e_qdd + edot_qd
-
-
-def euler_to_quaternion(angles: np.ndarray) -> np.ndarray:
-    """(x, y, z, w) quaternion(s) of 3-2-1 Euler angles [θ1, θ2, θ3], shape (..., 4)."""
-    angles = np.asarray(angles, dtype=float)
-    return Rotation.from_euler("ZYX", angles[..., ::-1]).as_quat()
 
 
 def _axis_moves(

@@ -13,7 +13,6 @@ from typing import Any
 
 import numpy as np
 
-AXIS_NAMES: tuple[str, ...] = ("x", "y", "z", "roll", "pitch", "yaw")
 ROLL, PITCH = 3, 4
 
 
@@ -145,6 +144,10 @@ PRESETS: dict[str, PlatformPreset] = {
         _table9(4, 20, 25, 60),
     )
 }
+
+
+# The 2-DOF experiment platform's own limits: the serial host and the emulator clamp to them.
+DEVICE_PRESET = "platform-2dof"
 
 
 def get_preset(name: str) -> PlatformPreset:

@@ -8,6 +8,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import ConvexHull
 
+from robot_io.frames import roll_pitch_from_matrix
+
 
 def zmp_from_wrenches(
     origins: np.ndarray,
@@ -82,32 +84,4 @@ def flip_angles(corners_now: np.ndarray, corners_nominal: np.ndarray) -> np.ndar
     the current ones gives the rotation R = Rz Ry Rx, whose 3-2-1 roll and pitch are the flip
     angles. Works for one or several stance feet alike.
     """
-    r = kabsch_rotation(corners_now, corners_nominal)
-    pitch = np.arcsin(np.clip(-r[2, 0], -1.0, 1.0))
-    roll = np.arctan2(r[2, 1], r[2, 2])
-    return np.array([roll, pitch])
-
-
-def euler321_matrix(angles: np.ndarray) -> np.ndarray:
-    """Rotation matrix R = Rz(θ3) Ry(θ2) Rx(θ1) of 3-2-1 Euler angles [θ1, θ2, θ3], (..., 3, 3).
-
-    Written out rather than through scipy: it sits on per-tick paths, where scipy's per-call
-    overhead is ~20× the arithmetic.
-    """
-    a = np.asarray(angles, dtype=float)
-    c1, c2, c3 = np.cos(a[..., 0]), np.cos(a[..., 1]), np.cos(a[..., 2])
-    s1, s2, s3 = np.sin(a[..., 0]), np.sin(a[..., 1]), np.sin(a[..., 2])
-    rows = [
-        [c3 * c2, c3 * s2 * s1 - s3 * c1, c3 * s2 * c1 + s3 * s1],
-        [s3 * c2, s3 * s2 * s1 + c3 * c1, s3 * s2 * c1 - c3 * s1],
-        [-s2, c2 * s1, c2 * c1],
-    ]
-    m = np.array(rows)  # (3, 3, ...): one array call, cheaper than nested np.stack
-    return m if m.ndim == 2 else np.moveaxis(m, (0, 1), (-2, -1))
-
-
-def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product of two 3-vectors without np.cross's per-call overhead (per-tick paths)."""
-    return np.array(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
+    return roll_pitch_from_matrix(kabsch_rotation(corners_now, corners_nominal))

@@ -21,15 +21,14 @@ import time
 import tty
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
-from platform_sim.motion import PlatformTrajectory
-from platform_sim.presets import get_preset
 from robot_io import serial_protocol as sp
 from robot_io.pybullet_plant import PlantConfig, PybulletPlant
 from robot_io.robot_model import N_JOINTS, RobotParams
-from robot_io.serial_protocol import Device, Feature, Frame, MsgType, Status
+from robot_io.serial_protocol import Device, Feature, Frame, MsgType, PlatformLimits, Status
 
 log = logging.getLogger(__name__)
 
@@ -48,6 +47,19 @@ class EmulatorConfig:
     def __post_init__(self) -> None:
         if not 0 <= self.watchdog_ms <= 60000:
             raise ValueError(f"watchdog must be 0..60000 ms, got {self.watchdog_ms}")
+
+
+class PlatformSamples(Protocol):
+    """A device-side platform trajectory sampled at the control tick (platform_sim's
+    PlatformTrajectory is one): pose, rates and accelerations (N, 6), torso push (N, 3)."""
+
+    dt: float
+    pose: np.ndarray
+    vel: np.ndarray
+    acc: np.ndarray
+    push: np.ndarray
+
+    def __len__(self) -> int: ...
 
 
 class HostGone(Exception):
@@ -138,13 +150,16 @@ class Emulator:
 
     Use `serve()` in the foreground (returns why it stopped) or `start()`/`close()` for a
     background thread; `with Emulator(...) as emu:` starts it and cleans everything up.
+    `platform_limits` clamp the RESET platform pose and the host's PLATFORM_TARGET frames.
     """
 
     def __init__(
         self,
         config: EmulatorConfig | None = None,
-        platform_motion: PlatformTrajectory | None = None,
+        platform_motion: PlatformSamples | None = None,
         params: RobotParams | None = None,
+        *,
+        platform_limits: PlatformLimits,
     ) -> None:
         self.config = cfg = config or EmulatorConfig()
         if platform_motion is not None and cfg.serve_platform:
@@ -154,7 +169,7 @@ class Emulator:
         if platform_motion is not None and abs(platform_motion.dt - dt) > 1e-12:
             raise ValueError(f"device-side platform motion must be sampled at {dt} s")
         self.motion = platform_motion
-        self._limits = get_preset("platform-2dof")
+        self._limits = platform_limits
         lo, hi = self.plant.params.lower, self.plant.params.upper
         self._pos_limits = (lo, hi)
         self._vmax = self.plant.params.max_velocity
@@ -593,4 +608,4 @@ class Emulator:
     }
 
 
-__all__ = ["Emulator", "EmulatorConfig", "HostGone", "PtyPort"]
+__all__ = ["Emulator", "EmulatorConfig", "HostGone", "PlatformSamples", "PtyPort"]

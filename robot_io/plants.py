@@ -24,6 +24,7 @@ import numpy as np
 
 from robot_io.pybullet_plant import PlantConfig, PybulletPlant, SensorReading
 from robot_io.robot_model import RobotParams
+from robot_io.serial_protocol import PlatformLimits
 
 
 @runtime_checkable
@@ -118,8 +119,11 @@ def make_plant(
     spec: str = "pybullet",
     config: PlantConfig | None = None,
     params: RobotParams | None = None,
+    platform_limits: PlatformLimits | None = None,
 ) -> Plant:
     """The plant a spec names; `config` configures the simulation (a device configures itself).
+
+    `platform_limits` clamp the targets sent to a serial spec's `platform=` port (needed then).
 
     Raises ValueError for a bad spec; a serial port that cannot be opened or a device that does
     not answer raises robot_io.serial_plant.SerialLinkError.
@@ -132,7 +136,7 @@ def make_plant(
             raise ValueError("the serial protocol runs a 5 ms control tick")
         from robot_io.serial_plant import SerialPlant  # pyserial only when a port is asked for
 
-        return SerialPlant(port, params=params, **kwargs)
+        return SerialPlant(port, params=params, platform_limits=platform_limits, **kwargs)
     raise ValueError(f"unknown plant {spec!r}; use 'pybullet' or 'serial:PORT'")
 
 

@@ -16,18 +16,17 @@ from functools import partial
 import numpy as np
 import pinocchio as pin
 
-from platform_sim.motion import euler_rates_to_angular_velocity, euler_to_quaternion
 from robot_io.quiet import quiet_c_output
 
 with quiet_c_output():  # the build stamp pybullet prints on import
     import pybullet as pb
     from pybullet_utils.bullet_client import BulletClient
-from robot_io.contact import (
-    SupportZone,
+from robot_io.contact import SupportZone, flip_angles, zmp_from_wrenches
+from robot_io.frames import (
     cross3,
     euler321_matrix,
-    flip_angles,
-    zmp_from_wrenches,
+    euler321_quaternion,
+    euler_rates_to_angular_velocity,
 )
 from robot_io.kinematics import RobotKinematics, standing_posture
 from robot_io.robot_model import (
@@ -319,7 +318,7 @@ class PybulletPlant:
         mid = 0.5 * (soles["L"].translation + soles["R"].translation)
         rot_p = euler321_matrix(platform_pose[3:])
         origin = platform_pose[:3] + rot_p @ (-mid)
-        quat = euler_to_quaternion(platform_pose[3:])
+        quat = euler321_quaternion(platform_pose[3:])
         c.resetBasePositionAndOrientation(
             self.robot_id, (origin + rot_p @ self._base_com_local).tolist(), quat.tolist()
         )
@@ -369,7 +368,7 @@ class PybulletPlant:
             np.asarray(platform_acc, float),
         )
         poses, vels = self._platform_substeps(self._platform_prev, nxt)
-        quats = euler_to_quaternion(poses[:, 3:])
+        quats = euler321_quaternion(poses[:, 3:])
         omegas = euler_rates_to_angular_velocity(poses[:, 3:], vels[:, 3:])
         ft_sum = np.zeros((2, 6))
         zmp_acc = np.zeros(4)
@@ -391,7 +390,7 @@ class PybulletPlant:
         return self._w_pose @ stack, (self._w_dpose @ stack) / T
 
     def _set_platform(self, pose: np.ndarray, vel: np.ndarray) -> None:
-        quat = euler_to_quaternion(pose[3:])
+        quat = euler321_quaternion(pose[3:])
         omega = euler_rates_to_angular_velocity(pose[3:], vel[3:])
         self._drive_platform(pose, quat, vel[:3], omega)
 

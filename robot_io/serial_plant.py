@@ -19,12 +19,12 @@ from dataclasses import dataclass
 import numpy as np
 import serial
 
-from platform_sim.presets import AXIS_NAMES, PlatformPreset, get_preset
 from robot_io import serial_protocol as sp
+from robot_io.frames import AXIS_NAMES
 from robot_io.kinematics import RobotKinematics, standing_posture
 from robot_io.pybullet_plant import FAILURE_REASONS, SensorReading
 from robot_io.robot_model import JOINT_NAMES, RobotParams, load_params
-from robot_io.serial_protocol import Device, Frame, MsgType, Status
+from robot_io.serial_protocol import Device, Frame, MsgType, PlatformLimits, Status
 
 log = logging.getLogger(__name__)
 
@@ -300,19 +300,19 @@ class PlatformReading:
 class SerialPlatform:
     """Host client of the 2-DOF experimental platform: angle targets in, angles out.
 
-    Targets are clamped to the platform's limits (preset `platform-2dof`: ±20°, ±40°/s, ±60°/s²)
-    before they are sent; axes the platform does not have (x, y, z, yaw) are clamped to 0.
+    Targets are clamped to `limits` before they are sent (the callers pass platform_sim's preset
+    `platform-2dof`: ±20°, ±40°/s, ±60°/s²); axes the platform does not have (x, y, z, yaw) have
+    zero limits and are clamped to 0.
     """
 
     def __init__(
         self,
         port: str,
+        limits: PlatformLimits,
         baudrate: int = sp.DEFAULT_BAUDRATE,
         reply_timeout: float = 0.25,
-        preset: PlatformPreset | str = "platform-2dof",
     ) -> None:
-        self.preset = get_preset(preset) if isinstance(preset, str) else preset
-        p = self.preset
+        self.limits = p = limits
         self._clamps = (
             Clamp("platform pose", AXIS_NAMES, -p.amplitude, p.amplitude, _units("")),
             Clamp("platform rate", AXIS_NAMES, -p.max_vel, p.max_vel, _units("/s")),
@@ -378,7 +378,8 @@ class SerialPlant:
 
     `truth` is always None (hardware has no ground truth); `failed` comes from the device's FALLEN
     and FAULT flags. With `platform_port` the platform states given to `step()` are sent to the
-    2-DOF platform first; without it they are ignored (the platform runs its own program).
+    2-DOF platform first, clamped to `platform_limits`; without it they are ignored (the platform
+    runs its own program).
     """
 
     def __init__(
@@ -386,11 +387,14 @@ class SerialPlant:
         port: str,
         *,
         platform_port: str | None = None,
+        platform_limits: PlatformLimits | None = None,
         baudrate: int = sp.DEFAULT_BAUDRATE,
         reply_timeout: float = 0.25,
         reset_timeout: float = 10.0,
         params: RobotParams | None = None,
     ) -> None:
+        if platform_port is not None and platform_limits is None:
+            raise ValueError("a platform port needs the platform's limits (platform_limits)")
         self.config = SerialPlantConfig(port, platform_port, baudrate, reply_timeout, reset_timeout)
         self.params = params or load_params()
         self.kin = RobotKinematics(self.params)
@@ -422,7 +426,9 @@ class SerialPlant:
             self.watchdog_ms = float(info["watchdog_ms"])
             self.link.on_event = self._on_event
             if platform_port is not None:
-                self.platform = SerialPlatform(platform_port, baudrate, reply_timeout)
+                self.platform = SerialPlatform(
+                    platform_port, platform_limits, baudrate, reply_timeout
+                )
         except BaseException:
             self.close()
             raise

@@ -20,6 +20,7 @@ import struct
 import zlib
 from dataclasses import dataclass
 from enum import IntEnum, IntFlag
+from typing import Protocol
 
 import numpy as np
 
@@ -447,3 +448,20 @@ def stance_mask(stance: tuple[str, ...] | None) -> int:
 def stance_from_mask(mask: int) -> tuple[str, ...] | None:
     legs = tuple(leg for leg, bit in (("L", 1), ("R", 2)) if mask & bit)
     return legs or None
+
+
+class PlatformLimits(Protocol):
+    """± limits per platform pose axis [x, y, z, roll, pitch, yaw] (m, rad, per s, per s²).
+
+    Host and device clamp platform values to them. The caller passes them in (a platform_sim
+    preset is one), so robot_io does not depend on the platform package.
+    """
+
+    @property
+    def amplitude(self) -> np.ndarray: ...
+
+    @property
+    def max_vel(self) -> np.ndarray: ...
+
+    @property
+    def max_acc(self) -> np.ndarray: ...

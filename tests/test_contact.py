@@ -8,12 +8,12 @@ from scipy.spatial.transform import Rotation
 
 from robot_io.contact import (
     SupportZone,
-    euler321_matrix,
     flip_angles,
     kabsch_rotation,
     zmp_from_points,
     zmp_from_wrenches,
 )
+from robot_io.frames import euler321_matrix
 
 
 def test_zmp_of_a_pure_vertical_force_is_its_point():

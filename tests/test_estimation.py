@@ -41,8 +41,8 @@ from gss.estimation.attitude import AttitudeFilter, small_inverse
 from gss.estimation.com_filter import lipm_transition
 from gss.schema import SENSORS
 from platform_sim.impacts import ImpactConfig
-from platform_sim.motion import euler_rates_to_angular_velocity, generate_motion
-from robot_io.contact import euler321_matrix
+from platform_sim.motion import generate_motion
+from robot_io.frames import euler321_matrix, euler_rates_to_angular_velocity
 from robot_io.kinematics import RobotKinematics
 from robot_io.pybullet_plant import PlantConfig, PybulletPlant, SensorReading
 

@@ -19,10 +19,7 @@ from gss.motions.leg_ik import (
     whole_body_ik,
     whole_body_rates,
 )
-from platform_sim.motion import (
-    euler_rates_to_angular_acceleration,
-    euler_rates_to_angular_velocity,
-)
+from robot_io.frames import euler_rates_to_angular_acceleration, euler_rates_to_angular_velocity
 from robot_io.kinematics import standing_posture
 
 

@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from platform_sim.impacts import IMPACT_WEIGHT_FRACTION, ImpactConfig
 from platform_sim.motion import generate_motion
-from robot_io.contact import euler321_matrix
+from robot_io.frames import euler321_matrix
 from robot_io.pybullet_plant import (
     FAILURE_FLIP,
     FAILURE_LINK_CONTACT,

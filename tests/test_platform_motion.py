@@ -14,13 +14,11 @@ from platform_sim import (
     PlatformPreset,
     PlatformTrajectory,
     draw_schedule,
-    euler_rates_to_angular_acceleration,
-    euler_rates_to_angular_velocity,
-    euler_to_quaternion,
     generate_motion,
     get_preset,
     unit_pulse,
 )
+from robot_io.frames import euler_rates_to_angular_acceleration, euler_rates_to_angular_velocity
 
 DT = 1e-3
 LONG = 1000.0  # s -> 10^6 + 1 samples per preset
@@ -172,8 +170,6 @@ def test_streaming_state_matches_trajectory():
         assert s.t == traj.t[k] and s.impact == bool(traj.impact[k])
         assert np.array_equal(s.pose, traj.pose[k]) and np.array_equal(s.acc, traj.acc[k])
         assert np.array_equal(s.push, traj.push[k])
-        q = Rotation.from_quat(s.quaternion_xyzw)
-        np.testing.assert_allclose(q.as_euler("ZYX")[::-1], s.pose[3:], atol=1e-12)
     with pytest.raises(IndexError):
         motion.state(5001)
     again = PlatformMotion(
@@ -182,49 +178,20 @@ def test_streaming_state_matches_trajectory():
     assert np.array_equal(again.trajectory.push, traj.push)
 
 
-# --- Euler rates -> world angular velocity / acceleration ------------------------------------
-
-
-def _euler_path(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Large smooth 3-2-1 angle paths (away from gimbal lock) with exact rates."""
-    amp = np.array([0.9, 0.7, 2.0])
-    w = np.array([1.3, 0.7, 0.5])
-    ph = np.array([0.2, 1.1, -0.4])
-    arg = w * t[:, None] + ph
-    return amp * np.sin(arg), amp * w * np.cos(arg), -amp * w**2 * np.sin(arg)
-
-
-def _rot(angles: np.ndarray) -> Rotation:
-    return Rotation.from_euler("ZYX", angles[:, ::-1])  # R = Rz(θ3) Ry(θ2) Rx(θ1)
-
-
-def test_angular_velocity_matches_scipy_finite_differences():
-    h = 1e-5
-    t = np.linspace(0, 10, 201)
-    q, qd, qdd = _euler_path(t)
-    omega = euler_rates_to_angular_velocity(q, qd)
-    # world-frame ω: R(t+h) R(t-h)^T = exp([2h ω]) + O(h^3)
-    fd = (_rot(_euler_path(t + h)[0]) * _rot(_euler_path(t - h)[0]).inv()).as_rotvec() / (2 * h)
-    np.testing.assert_allclose(omega, fd, atol=1e-8)
-    # body-frame check too: ω_body = R^T ω_world
-    assert np.allclose(_rot(q).inv().apply(omega), _rot(q).inv().apply(fd), atol=1e-8)
-    alpha = euler_rates_to_angular_acceleration(q, qd, qdd)
-    qp, qdp, _ = _euler_path(t + h)
-    qm, qdm, _ = _euler_path(t - h)
-    fd_alpha = euler_rates_to_angular_velocity(qp, qdp) - euler_rates_to_angular_velocity(qm, qdm)
-    np.testing.assert_allclose(alpha, fd_alpha / (2 * h), atol=1e-7)
-    np.testing.assert_allclose(euler_to_quaternion(q), _rot(q).as_quat())
+# --- the trajectory's attitude rates ----------------------------------------------------------
 
 
 def test_trajectory_angular_velocity_matches_rotations():
     traj = generate_motion(CUSTOM6, np.random.default_rng(5), 20.0)
-    rot = _rot(traj.pose[:, 3:])
+    ang, rate, accel = traj.pose[:, 3:], traj.vel[:, 3:], traj.acc[:, 3:]
+    rot = Rotation.from_euler("ZYX", ang[:, ::-1])  # R = Rz(θ3) Ry(θ2) Rx(θ1)
     fd = (rot[2:] * rot[:-2].inv()).as_rotvec() / (2 * traj.dt)
     jerk, _ = cycloid_bounds(CUSTOM6)
     tol = 10 * traj.dt**2 * np.abs(jerk[3:]).sum()  # O(dt^2) Taylor error, all axes summed
-    np.testing.assert_allclose(traj.angular_velocity()[1:-1], fd, atol=tol)
-    alpha = traj.angular_acceleration()
-    fd_alpha = central(traj.angular_velocity(), traj.dt)
+    omega = euler_rates_to_angular_velocity(ang, rate)
+    np.testing.assert_allclose(omega[1:-1], fd, atol=tol)
+    alpha = euler_rates_to_angular_acceleration(ang, rate, accel)
+    fd_alpha = central(omega, traj.dt)
     assert np.abs(alpha[1:-1] - fd_alpha).max() <= traj.dt * np.abs(jerk[3:]).sum() * 2
 
 

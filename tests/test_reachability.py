@@ -6,7 +6,7 @@ import pytest
 from gss.control.gains import gains
 from gss.motions.leg_ik import default_kinematics
 from gss.motions.reachability import balanced_posture_reach, tilt_grid
-from robot_io.contact import euler321_matrix
+from robot_io.frames import euler321_matrix
 from robot_io.robot_model import JOINT_NAMES
 
 SIM_TILT = np.deg2rad(25.0)

@@ -21,13 +21,13 @@ from gss.nodes.recorder_node import load_recording
 from gss.recording import layout as L
 from gss.recording import viewer
 from gss.recording.repair import repair, verify
-from gss.recording.robot_view import RobotView, euler321_quat, qrot
+from gss.recording.robot_view import RobotView
 from gss.recording.rrd_reader import RecordingError, read_episode, read_raw
 from gss.recording.rrd_writer import RrdEpisodeWriter, RrdWriter
 from gss.recording.signals import reward_eq19
 from gss.run_config import RunConfig
 from gss.schema import COMMAND, PLATFORM, SENSORS, STABILIZER, TRUTH, spec_for_key
-from robot_io.contact import euler321_matrix
+from robot_io.frames import qrot
 from robot_io.robot_model import load_params
 
 GSS = Path(sys.executable).with_name("gss")
@@ -316,9 +316,6 @@ def test_link_poses_match_pinocchio():
             np.testing.assert_allclose(p[i], ref.translation, atol=1e-12)
             rot = np.column_stack([qrot(q[i], e) for e in np.eye(3)])
             np.testing.assert_allclose(rot, ref.rotation, atol=1e-12)
-    angles = rng.normal(size=(n, 3))
-    m = np.stack([np.column_stack([qrot(q, e) for e in np.eye(3)]) for q in euler321_quat(angles)])
-    np.testing.assert_allclose(m, euler321_matrix(angles), atol=1e-12)
 
 
 def test_live_view_streams_the_same_layout(tmp_path):

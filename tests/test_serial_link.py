@@ -24,6 +24,7 @@ import pytest
 from gss.cli import main
 from gss.episode import episode_rngs
 from platform_sim.motion import generate_motion
+from platform_sim.presets import DEVICE_PRESET, get_preset
 from robot_io import serial_protocol as sp
 from robot_io.emulator import Emulator, EmulatorConfig, PtyPort
 from robot_io.plants import make_plant, parse_serial_spec
@@ -36,6 +37,7 @@ KNEE = JOINT_NAMES.index("L_knee")
 # Where timing is not the subject, generous limits: this 2-core box runs other jobs, and a
 # thread can be descheduled for tens of ms. The watchdog stays armed in every test.
 CALM = EmulatorConfig(watchdog_ms=1000)
+LIMITS = get_preset(DEVICE_PRESET)
 REPLY_TIMEOUT = 2.0
 
 
@@ -133,7 +135,7 @@ def test_episode_over_serial_matches_pybullet(seed):
     traj = generate_motion("platform-2dof", episode_rngs(seed)["platform"], duration, 0.005)
     plain, plain_truth = _pybullet_run(seed, traj, rounded=False)
     ref, _ = _pybullet_run(seed, traj, rounded=True)
-    with Emulator(CALM, platform_motion=traj) as emu:
+    with Emulator(CALM, platform_motion=traj, platform_limits=LIMITS) as emu:
         with SerialPlant(emu.robot_port, reply_timeout=REPLY_TIMEOUT) as plant:
             assert plant.truth is None
             serial = _serial_episode(plant, seed, traj)
@@ -157,10 +159,14 @@ def test_host_driven_platform_episode_is_exact_too():
     seed, duration = 0, 2.0
     traj = generate_motion("platform-2dof", episode_rngs(seed)["platform"], duration, 0.005)
     ref, _ = _pybullet_run(seed, traj, rounded=True, platform_f32=True)
-    with Emulator(EmulatorConfig(watchdog_ms=1000, serve_platform=True)) as emu:
+    config = EmulatorConfig(watchdog_ms=1000, serve_platform=True)
+    with Emulator(config, platform_limits=LIMITS) as emu:
         assert emu.platform_port is not None
         with SerialPlant(
-            emu.robot_port, platform_port=emu.platform_port, reply_timeout=REPLY_TIMEOUT
+            emu.robot_port,
+            platform_port=emu.platform_port,
+            platform_limits=LIMITS,
+            reply_timeout=REPLY_TIMEOUT,
         ) as plant:
             serial = [plant.reset(episode_rngs(seed)["sensors"], platform_pose=traj.pose[0])]
             for k in range(len(traj) - 1):
@@ -180,7 +186,8 @@ def test_host_driven_platform_episode_is_exact_too():
 @pytest.fixture
 def emulator(request):
     watchdog_ms = getattr(request, "param", CALM.watchdog_ms)
-    with Emulator(EmulatorConfig(watchdog_ms=watchdog_ms, sensor_noise=False)) as emu:
+    config = EmulatorConfig(watchdog_ms=watchdog_ms, sensor_noise=False)
+    with Emulator(config, platform_limits=LIMITS) as emu:
         yield emu
 
 
@@ -340,6 +347,11 @@ def test_second_host_is_refused_and_missing_port_is_clear(plant, emulator):
         SerialPlant(emulator.robot_port)
     with pytest.raises(SerialLinkError, match="cannot open serial port /dev/nonexistent-tty"):
         SerialPlant("/dev/nonexistent-tty")
+
+
+def test_a_platform_port_needs_the_limits_passed_in():
+    with pytest.raises(ValueError, match="platform's limits"):
+        SerialPlant("/dev/nonexistent-tty", platform_port="/dev/nonexistent-tty2")
 
 
 class FakeDevice:

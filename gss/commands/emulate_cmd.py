@@ -13,7 +13,7 @@ import signal
 import numpy as np
 
 from platform_sim.motion import generate_motion
-from platform_sim.presets import get_preset
+from platform_sim.presets import DEVICE_PRESET, get_preset
 
 DEFAULT_PRESET = "static"
 
@@ -78,7 +78,7 @@ def _run(args: argparse.Namespace) -> int:
     if not args.platform:
         preset = get_preset(args.preset or DEFAULT_PRESET)
         motion = generate_motion(preset, episode_rngs(args.seed)["platform"], args.duration, 0.005)
-    emu = Emulator(config, platform_motion=motion)
+    emu = Emulator(config, platform_motion=motion, platform_limits=get_preset(DEVICE_PRESET))
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
         spec = f"serial:{emu.robot_port}"

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from platform_sim import PRESETS, ImpactConfig, PlatformTrajectory, generate_motion, get_preset
-from platform_sim.presets import AXIS_NAMES
+from robot_io.frames import AXIS_NAMES
 
 EXIT_USAGE = 2
 

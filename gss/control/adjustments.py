@@ -16,7 +16,7 @@ import numpy as np
 from gss.control.actions import COM, FORCE, JOINT, MOMENT, N_ACTIONS, SWING, TORSO, ZMP
 from gss.control.gains import LevelGains
 from gss.control.task_model import PlatformKinematics, TaskState, rotation_error
-from robot_io.contact import cross3
+from robot_io.frames import cross3
 
 
 @dataclass

@@ -38,7 +38,7 @@ import numpy as np
 from gss.control.targets import MotionTargets
 from gss.estimation.system_variables import indices
 from gss.motions import STANCE
-from robot_io.contact import euler321_matrix
+from robot_io.frames import euler321_matrix
 from robot_io.robot_model import RobotParams
 
 _COM = indices(["com.x", "com.y", "com.z"])

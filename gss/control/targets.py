@@ -15,8 +15,12 @@ import numpy as np
 from gss.control.adjustments import Target
 from gss.control.task_model import TaskState
 from gss.motions import STANCE, ReferenceMotion, make_motion
-from platform_sim.motion import euler_rates_to_angular_acceleration, euler_rates_to_angular_velocity
-from robot_io.contact import cross3, euler321_matrix
+from robot_io.frames import (
+    cross3,
+    euler321_matrix,
+    euler_rates_to_angular_acceleration,
+    euler_rates_to_angular_velocity,
+)
 
 LEGS = ("L", "R")
 # Stance configurations as one number per tick (recorded, and keys of the learned mappings: B

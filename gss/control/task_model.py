@@ -20,8 +20,12 @@ import numpy as np
 import pinocchio as pin
 
 from gss.control.actions import COM, FORCE, JOINT, MOMENT, N_ACTIONS, SWING, TORSO, ZMP
-from platform_sim.motion import euler_rates_to_angular_acceleration, euler_rates_to_angular_velocity
-from robot_io.contact import cross3, euler321_matrix
+from robot_io.frames import (
+    cross3,
+    euler321_matrix,
+    euler_rates_to_angular_acceleration,
+    euler_rates_to_angular_velocity,
+)
 from robot_io.kinematics import RobotKinematics
 from robot_io.robot_model import BASE_LINK, LEGS, SOLE_LINKS
 

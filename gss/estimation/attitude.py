@@ -6,9 +6,6 @@ encoders imply when the stance sole lies flat on the platform corrects it. The c
 down-weighted tick by tick: while the support zone flips, the flat-foot attitude is wrong by the
 flip, and the gyro-propagated attitude then carries the truth alone. The rotation between the two
 is the flip estimate (see `Estimator`).
-
-Also the small rotation helpers the estimator's hot path uses (pinocchio's C++ versions, about
-20× faster per call than scipy's Rotation).
 """
 
 from __future__ import annotations
@@ -16,16 +13,6 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 from filterpy.kalman import KalmanFilter
-
-
-def matrix_from_euler321(angles: np.ndarray) -> np.ndarray:
-    """R = Rz(θ3) Ry(θ2) Rx(θ1) of 3-2-1 Euler angles [θ1, θ2, θ3]."""
-    return pin.rpy.rpyToMatrix(np.asarray(angles, float))
-
-
-def euler321_from_matrix(rotation: np.ndarray) -> np.ndarray:
-    """3-2-1 Euler angles [θ1 roll, θ2 pitch, θ3 yaw] of a rotation matrix."""
-    return pin.rpy.matrixToRpy(rotation)
 
 
 def small_inverse(s: np.ndarray) -> np.ndarray:

@@ -28,11 +28,18 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from gss.estimation.attitude import AttitudeFilter, euler321_from_matrix, matrix_from_euler321
+from gss.estimation.attitude import AttitudeFilter
 from gss.estimation.com_filter import LipmFilter
 from gss.estimation.differentiator import Differentiator, wrap_angle
 from gss.estimation.system_variables import GROUPS, N_VARIABLES
 from robot_io.contact import SupportZone
+from robot_io.frames import (
+    euler321_from_matrix_scalar,
+    euler321_matrix_scalar,
+    euler_rates_to_omega_alpha_scalar,
+    skew,
+    yaw_matrix,
+)
 from robot_io.kinematics import RobotKinematics, standing_posture
 from robot_io.robot_model import LEGS, RobotParams, load_params
 
@@ -51,34 +58,6 @@ _INPUT_PARTS = {
     "ft": slice(15, 27),
     "platform": slice(27, 45),
 }
-
-
-def _platform_omega_alpha(
-    angles: np.ndarray, rates: np.ndarray, accs: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """World ω and dω/dt from 3-2-1 Euler angles, rates and accelerations.
-
-    The same formulas as platform_sim.motion's vectorised versions, in scalar math: on one
-    sample those cost ~20 µs each, this ~3 µs.
-    """
-    th, ps = float(angles[1]), float(angles[2])
-    d1, d2, d3 = float(rates[0]), float(rates[1]), float(rates[2])
-    a1, a2, a3 = float(accs[0]), float(accs[1]), float(accs[2])
-    ct, st, cp, sp = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
-    omega = np.array([d1 * cp * ct - d2 * sp, d1 * sp * ct + d2 * cp, d3 - d1 * st])
-    alpha = np.array(
-        [
-            a1 * cp * ct - a2 * sp - d1 * (sp * d3 * ct + cp * st * d2) - d2 * cp * d3,
-            a1 * sp * ct + a2 * cp + d1 * (cp * d3 * ct - sp * st * d2) - d2 * sp * d3,
-            a3 - a1 * st - d1 * ct * d2,
-        ]
-    )
-    return omega, alpha
-
-
-def _rot_z(yaw: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 @dataclass
@@ -346,8 +325,8 @@ class Estimator:
         """Torso pose (Σ_S), swing-foot pose (Σ_T) and CoM (Σ_S) for the current support frame."""
         t_st = self._torso_in_support(soles)
         swing = soles[self._swing]
-        torso = np.concatenate([t_st.translation, euler321_from_matrix(t_st.rotation)])
-        foot = np.concatenate([swing.translation, euler321_from_matrix(swing.rotation)])
+        torso = np.concatenate([t_st.translation, euler321_from_matrix_scalar(t_st.rotation)])
+        foot = np.concatenate([swing.translation, euler321_from_matrix_scalar(swing.rotation)])
         return torso, foot, t_st.act(com_t)
 
     def _change_stance(self, stance: tuple[str, ...], soles, com_t) -> None:
@@ -355,9 +334,9 @@ class Estimator:
         old_torso, old_foot, old_com = self._poses(soles, com_t)
         # Keep Σ_S's axes those of the platform: the new reference sole keeps the yaw it has now.
         new_ref = soles[LEGS.index(stance[0])]
-        yaw = euler321_from_matrix((self._torso_in_support(soles) * new_ref).rotation)[2]
+        yaw = euler321_from_matrix_scalar((self._torso_in_support(soles) * new_ref).rotation)[2]
         self.stance = tuple(stance)
-        self._build_support(soles, _rot_z(yaw))
+        self._build_support(soles, yaw_matrix(yaw))
         new_torso, new_foot, new_com = self._poses(soles, com_t)
         shift = np.zeros(_N_DIFF)
         shift[_T] = new_torso - old_torso
@@ -390,7 +369,7 @@ class Estimator:
             if stance is not None:
                 self._check_stance(tuple(stance))
                 self.stance = tuple(stance)
-            self._build_support(soles, _rot_z(self._ref_yaw))
+            self._build_support(soles, yaw_matrix(self._ref_yaw))
         elif stance is not None and tuple(stance) != self.stance:
             self._check_stance(tuple(stance))
             self._change_stance(tuple(stance), soles, com_t)
@@ -414,8 +393,8 @@ class Estimator:
             margin = -1.0
 
         # Platform; attitude and flip.
-        r_p = matrix_from_euler321(pose[3:])
-        omega_p, alpha_p = _platform_omega_alpha(pose[3:], vel[3:], acc[3:])
+        r_p = euler321_matrix_scalar(pose[3:])
+        omega_p, alpha_p = euler_rates_to_omega_alpha_scalar(pose[3:], vel[3:], acc[3:])
         r_kin = r_p @ r_st  # the torso attitude if the support zone lies flat
         att = self.attitude
         if first:
@@ -430,25 +409,23 @@ class Estimator:
             weight = w_zmp / (1.0 + (excess / cfg.residual_scale) ** 2)
             att.correct(r_kin, weight, resid)
         r_flip = r_p.T @ att.rotation @ r_st.T
-        flip = euler321_from_matrix(r_flip)[:2]
+        flip = euler321_from_matrix_scalar(r_flip)[:2]
 
         # Inertial force and moment (Σ_S axes), and the acceleration of the frame at the CoM.
         r_ws = r_p @ r_flip
         g_s = -self.gravity * r_ws[2]  # world gravity in Σ_S axes
         force = force_c + self.mass * g_s
-        moment = tau_o - pin.skew(com_kin) @ force_c
+        moment = tau_o - skew(com_kin) @ force_c
         r_t = r_ws.T
-        w_hat = pin.skew(r_t @ omega_p)
+        w_hat = skew(r_t @ omega_p)
         frame_acc = (
             r_t @ acc[:3]
-            + pin.skew(r_t @ alpha_p) @ com_kin
+            + skew(r_t @ alpha_p) @ com_kin
             + w_hat @ (w_hat @ com_kin + 2.0 * self.com_vel)
         )
         if self._arm_p.any():
             arm = r_p @ self._arm_p
-            frame_acc += r_t @ (
-                pin.skew(alpha_p) @ arm + pin.skew(omega_p) @ pin.skew(omega_p) @ arm
-            )
+            frame_acc += r_t @ (skew(alpha_p) @ arm + skew(omega_p) @ skew(omega_p) @ arm)
 
         # CoM: LIPM filters horizontally, kinematics vertically.
         z_c = max(float(com_kin[2]), 0.05)
@@ -466,9 +443,9 @@ class Estimator:
             [
                 joints,
                 t_st.translation,
-                euler321_from_matrix(r_st),
+                euler321_from_matrix_scalar(r_st),
                 swing.translation,
-                euler321_from_matrix(swing.rotation),
+                euler321_from_matrix_scalar(swing.rotation),
                 com_kin[2:3],
                 flip,
             ]
@@ -539,7 +516,7 @@ class Estimator:
     @property
     def torso_attitude(self) -> np.ndarray:
         """Estimated torso attitude as 3-2-1 Euler angles in the world frame."""
-        return euler321_from_matrix(self.attitude.rotation)
+        return euler321_from_matrix_scalar(self.attitude.rotation)
 
     @property
     def torso_rate(self) -> np.ndarray:
@@ -563,4 +540,4 @@ class Estimator:
     def support_origin(self) -> np.ndarray:
         """Σ_S origin in the world (the nominal support-zone centre on the platform)."""
         pose = self._good[27:33]
-        return pose[:3] + matrix_from_euler321(pose[3:]) @ self._arm_p
+        return pose[:3] + euler321_matrix_scalar(pose[3:]) @ self._arm_p

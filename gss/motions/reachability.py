@@ -17,7 +17,7 @@ import numpy as np
 
 from gss.motions.leg_ik import IKError, default_kinematics, torso_pose_for_com
 from gss.motions.reference import nominal_stance
-from robot_io.contact import euler321_matrix
+from robot_io.frames import euler321_matrix
 from robot_io.kinematics import RobotKinematics
 
 STANCES = ("double", "single", "touchdown")

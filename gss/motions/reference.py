@@ -21,13 +21,16 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from gss.motions.leg_ik import default_kinematics, torso_pose_for_com, whole_body_rates
 from gss.motions.lipm import CONTROL_DT, preview_control, preview_gains
 from gss.motions.swing import DEFAULT_STEP_HEIGHT, SwingTrajectory, quintic
 from gss.timeline import SINGLE_HOLD_S, SINGLE_LIFT_S, SINGLE_SHIFT_S
-from platform_sim.motion import (
+from robot_io.frames import (
+    angular_acceleration_to_euler_accelerations,
+    angular_velocity_to_euler_rates,
+    euler321_from_matrix,
+    euler321_matrix_scipy,
     euler_rates_to_angular_acceleration,
     euler_rates_to_angular_velocity,
 )
@@ -40,32 +43,6 @@ STANCE = {DOUBLE: ("L", "R"), LEFT: ("L",), RIGHT: ("R",)}
 _LEG_CODE = {"L": 0, "R": 1}
 _OTHER = {"L": "R", "R": "L"}
 _SOLE_FIELDS = ("sole_pose", "sole_vel", "sole_acc")
-
-
-# ------------------------------------------------------------------------------ frame helpers
-
-
-def _rot(euler: np.ndarray) -> np.ndarray:
-    return Rotation.from_euler("ZYX", np.asarray(euler)[..., ::-1]).as_matrix()
-
-
-def _euler(rot: np.ndarray) -> np.ndarray:
-    return Rotation.from_matrix(rot).as_euler("ZYX")[..., ::-1]
-
-
-def _euler_matrix(angles: np.ndarray) -> np.ndarray:
-    """E with ω = E · (Euler rates), ω in the parent frame (columns: rates of θ1, θ2, θ3)."""
-    eye = np.broadcast_to(np.eye(3), (*angles.shape[:-1], 3, 3))
-    return np.stack([euler_rates_to_angular_velocity(angles, eye[..., i]) for i in range(3)], -1)
-
-
-def _euler_rates(angles: np.ndarray, omega: np.ndarray) -> np.ndarray:
-    return np.linalg.solve(_euler_matrix(angles), omega[..., None])[..., 0]
-
-
-def _euler_accels(angles: np.ndarray, rates: np.ndarray, omega_dot: np.ndarray) -> np.ndarray:
-    bias = euler_rates_to_angular_acceleration(angles, rates, np.zeros_like(rates))
-    return np.linalg.solve(_euler_matrix(angles), (omega_dot - bias)[..., None])[..., 0]
 
 
 def _relative_pose(torso: tuple, foot: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -88,9 +65,9 @@ def _relative_pose(torso: tuple, foot: tuple) -> tuple[np.ndarray, np.ndarray, n
     ddr = to_torso(a_f - a_t) - np.cross(w_b, dv) - np.cross(wd_b, r) - np.cross(w_b, dr)
     w_rel = to_torso(w_f - w_t)
     wd_rel = to_torso(wd_f - wd_t) - np.cross(w_b, w_rel)
-    ang = _euler(np.einsum("nji,njk->nik", r_t, r_f))
-    rates = _euler_rates(ang, w_rel)
-    accels = _euler_accels(ang, rates, wd_rel)
+    ang = euler321_from_matrix(np.einsum("nji,njk->nik", r_t, r_f))
+    rates = angular_velocity_to_euler_rates(ang, w_rel)
+    accels = angular_acceleration_to_euler_accelerations(ang, rates, wd_rel)
     return (
         np.concatenate([r, ang], 1),
         np.concatenate([dr, rates], 1),
@@ -204,7 +181,7 @@ def _solve(plan: _Plan, kin: RobotKinematics, dt: float) -> MotionArrays:
     """The whole-body reference of a plan: torso from the CoM target, θ^d and all rates."""
     n = len(plan.phase)
     te, ter, tea = plan.torso_euler
-    r_t = _rot(te)
+    r_t = euler321_matrix_scipy(te)
     w_t = euler_rates_to_angular_velocity(te, ter)
     wd_t = euler_rates_to_angular_acceleration(te, ter, tea)
     sole = {}
@@ -212,7 +189,7 @@ def _solve(plan: _Plan, kin: RobotKinematics, dt: float) -> MotionArrays:
         ang, dang, ddang = pose[:, 3:], rate[:, 3:], acc[:, 3:]
         w = euler_rates_to_angular_velocity(ang, dang)
         wd = euler_rates_to_angular_acceleration(ang, dang, ddang)
-        sole[s] = (pose[:, :3], _rot(ang), rate[:, :3], w, acc[:, :3], wd)
+        sole[s] = (pose[:, :3], euler321_matrix_scipy(ang), rate[:, :3], w, acc[:, :3], wd)
     com, com_v, com_a = plan.com
     p_t, joints = torso_pose_for_com(com, r_t, sole["L"][:2], sole["R"][:2], kin=kin)
     rates = whole_body_rates(

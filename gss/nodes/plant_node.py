@@ -39,6 +39,7 @@ from gss.nodes import (
 from gss.run_config import RunConfig, episode_ticks
 from gss.schema import COMMAND, LATE, NODE_PEERS, PLATFORM, SENSORS, TRUTH, Message, encode
 from gss.transport.bus import Bus
+from platform_sim.presets import DEVICE_PRESET, get_preset
 from robot_io.plants import Plant, make_plant
 from robot_io.pybullet_plant import GroundTruth, PlantConfig, PybulletPlant, SensorReading
 from robot_io.serial_plant import SerialPlantError
@@ -68,7 +69,11 @@ class PlantNode(Node):
         self.status_key = PLANT_STATUS_KEY
         ep = cfg.episode
         self._own_plant = plant is None
-        self.plant = plant or make_plant(cfg.run.plant, PlantConfig(sensor_noise=ep.sensor_noise))
+        self.plant = plant or make_plant(
+            cfg.run.plant,
+            PlantConfig(sensor_noise=ep.sensor_noise),
+            platform_limits=get_preset(DEVICE_PRESET),
+        )
         self.dt = self.plant.config.control_dt
         if self.dt != CONTROL_DT:
             raise ValueError(f"plant control_dt {self.dt} s differs from the nodes' {CONTROL_DT} s")

@@ -18,7 +18,14 @@ import pinocchio as pin
 from scipy.spatial import ConvexHull, QhullError
 
 from gss.recording import layout as L
-from robot_io.contact import euler321_matrix
+from robot_io.frames import (
+    axis_quat,
+    euler321_matrix,
+    euler321_quaternion_composed,
+    qconj,
+    qmul,
+    qrot,
+)
 from robot_io.kinematics import RobotKinematics
 from robot_io.robot_model import JOINT_NAMES, SOLE_LINKS
 
@@ -30,47 +37,6 @@ _AXES = {
 }
 CONTACT_SHARE = 0.05  # a sole carrying more than this share of the weight is in support
 PLATFORM_SIZE = (1.6, 1.6, 0.05)  # m, as the plant builds it (PlantConfig.platform_size)
-
-
-# -- quaternions (x, y, z, w), vectorised over leading axes -----------------------------------
-def qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    ax, ay, az, aw = np.moveaxis(np.asarray(a, float), -1, 0)
-    bx, by, bz, bw = np.moveaxis(np.asarray(b, float), -1, 0)
-    return np.stack(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ],
-        axis=-1,
-    )
-
-
-def qconj(q: np.ndarray) -> np.ndarray:
-    return np.asarray(q, float) * np.array([-1.0, -1.0, -1.0, 1.0])
-
-
-def qrot(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate vectors v by unit quaternions q (broadcasting)."""
-    q = np.asarray(q, float)
-    u, w = q[..., :3], q[..., 3:]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
-
-
-def axis_quat(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    half = 0.5 * np.asarray(angle, float)[..., None]
-    return np.concatenate([np.sin(half) * np.asarray(axis, float), np.cos(half)], axis=-1)
-
-
-def euler321_quat(angles: np.ndarray) -> np.ndarray:
-    """Quaternion of R = Rz(yaw) Ry(pitch) Rx(roll) (DESIGN §3), angles (..., 3)."""
-    a = np.asarray(angles, float)
-    qx = axis_quat((1.0, 0.0, 0.0), a[..., 0])
-    qy = axis_quat((0.0, 1.0, 0.0), a[..., 1])
-    qz = axis_quat((0.0, 0.0, 1.0), a[..., 2])
-    return qmul(qz, qmul(qy, qx))
 
 
 def _quat_of(rotation: np.ndarray) -> np.ndarray:
@@ -146,8 +112,8 @@ class RobotView:
             np.zeros((n, 3)), np.tile(IDENTITY, (n, 1)), joints, tuple(SOLE_LINKS.values())
         )
         mid0 = 0.5 * sum(rel[s][0][0] for s in SOLE_LINKS.values())
-        q_plat = euler321_quat(platform_pose[:, 3:6])
-        q_tilt = qmul(q_plat, euler321_quat(np.column_stack([flip, np.zeros(n)])))
+        q_plat = euler321_quaternion_composed(platform_pose[:, 3:6])
+        q_tilt = qmul(q_plat, euler321_quaternion_composed(np.column_stack([flip, np.zeros(n)])))
         cands = []
         for sole in SOLE_LINKS.values():
             p_rel, q_rel = rel[sole]
@@ -261,7 +227,9 @@ class Scene:
             L.PLATFORM,
             ticks,
             times,
-            rr.Transform3D.columns(translation=pose[:, :3], quaternion=euler321_quat(pose[:, 3:6])),
+            rr.Transform3D.columns(
+                translation=pose[:, :3], quaternion=euler321_quaternion_composed(pose[:, 3:6])
+            ),
         )
         self.send(L.PLATFORM_ANGLES, ticks, times, rr.Scalars.columns(scalars=pose[:, 3:6]))
 
