@@ -24,6 +24,7 @@ import numpy as np
 
 from gss.control.actions import ACTION_NAMES
 from gss.estimation.system_variables import VARIABLE_NAMES
+from robot_io.frames import AXIS_NAMES as POSE
 from robot_io.robot_model import JOINT_NAMES
 
 SCHEMA_VERSION = 5
@@ -53,7 +54,6 @@ JOINTS = JOINT_NAMES  # the robot model owns the joint names and their order
 XYZ = ("x", "y", "z")
 WRENCH = ("fx", "fy", "fz", "tx", "ty", "tz")
 # Euler 3-2-1: 1 about x (roll), 2 about y (pitch), 3 about z (yaw); docs/design.md#conventions
-POSE = ("x", "y", "z", "roll", "pitch", "yaw")
 QUAT = ("x", "y", "z", "w")
 FLIP = ("roll", "pitch")
 # The 35 actions (docs/design.md#action-set), in that order (12 joints, torso 6, swing foot 6,

@@ -14,7 +14,7 @@ import numpy as np
 
 from gss.catalog import CONTROL_DT
 from platform_sim.motion import generate_motion
-from platform_sim.presets import get_preset
+from platform_sim.presets import DEVICE_PRESET, get_preset
 
 DEFAULT_PRESET = "static"
 
@@ -81,7 +81,7 @@ def _run(args: argparse.Namespace) -> int:
         motion = generate_motion(
             preset, episode_rngs(args.seed)["platform"], args.duration, CONTROL_DT
         )
-    emu = Emulator(config, platform_motion=motion)
+    emu = Emulator(config, platform_motion=motion, platform_limits=get_preset(DEVICE_PRESET))
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
         spec = f"serial:{emu.robot_port}"

@@ -22,7 +22,7 @@ from gss.episode.spec import EpisodeSpec, episode_rngs, platform_trajectory
 from gss.episode.steps import Command, PlantStep, StabilizerStep
 from gss.estimation import N_VARIABLES
 from gss.timeline import CommandPipe
-from robot_io.contact import euler321_matrix
+from robot_io.frames import euler321_matrix
 from robot_io.pybullet_plant import PlantConfig, PybulletPlant
 
 
