@@ -53,7 +53,8 @@ class SchemaError(ValueError):
 JOINTS = JOINT_NAMES  # the robot model owns the joint names and their order
 XYZ = ("x", "y", "z")
 WRENCH = ("fx", "fy", "fz", "tx", "ty", "tz")
-# Euler 3-2-1: 1 about x (roll), 2 about y (pitch), 3 about z (yaw); docs/design.md#conventions
+# POSE (robot_io.frames.AXIS_NAMES): x, y, z and Euler 3-2-1 — 1 about x (roll), 2 about y
+# (pitch), 3 about z (yaw); docs/frames.md
 QUAT = ("x", "y", "z", "w")
 FLIP = ("roll", "pitch")
 # The 35 actions (docs/design.md#action-set), in that order (12 joints, torso 6, swing foot 6,
