@@ -11,7 +11,7 @@ import time
 import numpy as np
 
 from gss.catalog import FAMILIES
-from gss.episode.controllers import make_controller
+from gss.episode.factory import make_controller
 from platform_sim.motion import generate_motion
 
 

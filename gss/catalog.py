@@ -3,7 +3,7 @@
 A leaf module (it imports nothing heavier than the robot's parameter module), so the CLI, the
 configuration, the nodes and the studies can name and check controllers without loading the
 control law, pinocchio or pybullet. Building a controller from its name is
-`gss.episode.controllers.make_controller`.
+`gss.episode.factory.make_controller`.
 """
 
 from __future__ import annotations

@@ -22,14 +22,28 @@ Quaternions are (x, y, z, w), the order of pybullet, scipy, pinocchio's coeffs()
 from __future__ import annotations
 
 import math
+from types import ModuleType
 
 import numpy as np
-import pinocchio as pin
 from scipy.spatial.transform import Rotation
 
 AXIS_NAMES: tuple[str, ...] = ("x", "y", "z", "roll", "pitch", "yaw")  # pose coordinates
 
 # -- rotation matrices ------------------------------------------------------------------------
+
+
+_pin: ModuleType | None = None
+
+
+def _pinocchio() -> ModuleType:
+    """pinocchio, imported at the first scalar call: the vectorised helpers, all that the platform
+    and the recorder need, do not load it."""
+    global _pin
+    if _pin is None:
+        import pinocchio
+
+        _pin = pinocchio
+    return _pin
 
 
 def euler321_matrix(angles: np.ndarray) -> np.ndarray:
@@ -53,7 +67,7 @@ def euler321_matrix_scipy(angles: np.ndarray) -> np.ndarray:
 
 def euler321_matrix_scalar(angles: np.ndarray) -> np.ndarray:
     """`euler321_matrix` of one (3,) sample by pinocchio (the estimator's tick)."""
-    return pin.rpy.rpyToMatrix(np.asarray(angles, float))
+    return _pinocchio().rpy.rpyToMatrix(np.asarray(angles, float))
 
 
 def yaw_matrix(yaw: float) -> np.ndarray:
@@ -72,7 +86,7 @@ def euler321_from_matrix(rotation: np.ndarray) -> np.ndarray:
 
 def euler321_from_matrix_scalar(rotation: np.ndarray) -> np.ndarray:
     """`euler321_from_matrix` of one (3, 3) matrix by pinocchio (the estimator's tick)."""
-    return pin.rpy.matrixToRpy(rotation)
+    return _pinocchio().rpy.matrixToRpy(rotation)
 
 
 def roll_pitch_from_matrix(rotation: np.ndarray) -> np.ndarray:
@@ -227,4 +241,6 @@ def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     )
 
 
-skew = pin.skew  # [v]× with skew(a) @ b == a × b; pinocchio's C++ (0.2 µs, numpy 1 µs)
+def skew(v: np.ndarray) -> np.ndarray:
+    """[v]× with skew(a) @ b == a × b: pinocchio's C++ (0.2 µs against numpy's 1 µs)."""
+    return _pinocchio().skew(v)

@@ -17,15 +17,17 @@ then sent to it as angle targets (otherwise they are ignored; the platform runs 
 from __future__ import annotations
 
 import os
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 from urllib.parse import parse_qsl
 
 import numpy as np
 
 from robot_io.plant_types import GroundTruth, SensorReading
-from robot_io.pybullet_plant import PlantConfig, PybulletPlant
 from robot_io.robot_model import CONTROL_DT, RobotParams
-from robot_io.serial_protocol import PlatformLimits
+
+if TYPE_CHECKING:  # the simulation and the serial link are loaded only by the plant they make
+    from robot_io.pybullet_plant import PlantConfig
+    from robot_io.serial_protocol import PlatformLimits
 
 
 @runtime_checkable
@@ -130,6 +132,8 @@ def make_plant(
     not answer raises robot_io.serial_plant.SerialLinkError.
     """
     if spec == "pybullet":
+        from robot_io.pybullet_plant import PybulletPlant
+
         return PybulletPlant(config, params)
     if spec.startswith("serial:"):
         port, kwargs = parse_serial_spec(spec)

@@ -13,7 +13,7 @@ from gss.control.control_law import DAMPING, mutual_influence, replace_for_limit
 from gss.control.controllers import BalanceController, selection
 from gss.control.gains import gains
 from gss.control.task_model import PlatformKinematics, TaskModel, TaskState
-from gss.episode.controllers import make_controller
+from gss.episode.factory import make_controller
 from robot_io.kinematics import RobotKinematics
 from robot_io.pybullet_plant import PlantConfig, PybulletPlant
 

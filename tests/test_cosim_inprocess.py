@@ -301,7 +301,7 @@ def test_npz_writer_is_readable_after_every_flush(tmp_path):
 def test_stabilizer_step_on_messages_is_the_runner_step():
     """The stabilizer node's step turns sensor and platform messages into the command the
     one-process runner computes from the same reading, with the tick's transition data."""
-    from gss.episode.controllers import make_controller
+    from gss.episode.factory import make_controller
     from gss.nodes.readings import fill_sensors, sensor_reading
     from gss.nodes.stabilizer_node import fill_record
 

@@ -10,7 +10,7 @@ from gss.control.actions import JOINT, N_ACTIONS
 from gss.control.control_law import COND_MAX
 from gss.control.switching import DITHER_SCALE, SwitchingController, parse_switch
 from gss.control.targets import motion_targets
-from gss.episode.controllers import make_controller
+from gss.episode.factory import make_controller
 from gss.studies.generate import plan
 
 Z6 = np.zeros(6)

@@ -15,7 +15,7 @@ from gss.control.targets import motion_targets
 from gss.data.recordings import recording_files
 from gss.data.sources import load_transitions
 from gss.data.transitions import build_transitions, episode_rows
-from gss.episode.controllers import make_controller
+from gss.episode.factory import make_controller
 from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec
 from gss.learning.model import GssModel, default_model_path

@@ -112,12 +112,14 @@ def test_the_low_layers_do_not_reach_up():
         ("gss.run_config", ("pinocchio", "pybullet", "zenoh", "rerun")),
         ("gss.nodes.platform_node", ("pinocchio", "pybullet")),
         ("gss.nodes.recorder_node", ("pinocchio", "pybullet")),
+        ("gss.nodes.stabilizer_node", ("pybullet",)),
         ("gss.cli", ("pinocchio", "pybullet", "zenoh", "rerun")),
     ],
 )
 def test_light_modules_load_no_heavy_library(module, heavy):
     """The configuration, the CLI's start-up and the nodes that neither simulate nor control
-    load neither the physics nor the kinematics (nor the transport, for the first three)."""
+    load neither the physics nor the kinematics (nor the transport, for the first three); the
+    stabilizer node loads the kinematics but not the physics."""
     code = f"import sys, {module}; print(' '.join(m for m in {heavy!r} if m in sys.modules))"
     out = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True

@@ -10,7 +10,7 @@ import pytest
 
 from gss.cli import main
 from gss.control.targets import MotionTargets
-from gss.episode.controllers import make_controller
+from gss.episode.factory import make_controller
 from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec, episode_rngs
 from gss.learning.model import GssModel

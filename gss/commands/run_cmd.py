@@ -9,7 +9,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from gss.commands.options import add_command_delay
-from gss.episode.controllers import check_controller_ready
+from gss.episode.factory import check_controller_ready
 from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec
 from gss.recording.layout import episode_file, refuse_overwrite

@@ -114,7 +114,7 @@ def preflight(cfg: RunConfig) -> None:
     """Check all that can be checked before a node starts (config, earlier recording, model
     file, serial ports), so a bad argument fails at once with its own cause rather than as a
     node that died seconds later."""
-    from gss.episode.controllers import check_controller_ready
+    from gss.episode.factory import check_controller_ready
     from robot_io.plants import check_serial_ports
 
     cfg.validate()

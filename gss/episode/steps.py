@@ -17,7 +17,7 @@ from gss.catalog import CONTROL_DT
 from gss.control.adjustments import Target
 from gss.control.controllers import TickRecord
 from gss.control.targets import MotionTargets
-from gss.episode.controllers import make_controller
+from gss.episode.factory import make_controller
 from gss.episode.spec import EpisodeSpec, episode_motion
 from gss.estimation import Estimator
 from gss.timeline import CommandPipe

@@ -13,7 +13,6 @@ from gss.motions.lipm import CoMTrajectory, PreviewGains, preview_control, previ
 from gss.motions.reference import (
     DOUBLE,
     LEFT,
-    MOTIONS,
     RIGHT,
     STANCE,
     DoubleStance,
@@ -32,7 +31,6 @@ from gss.motions.swing import SwingTrajectory
 __all__ = [
     "DOUBLE",
     "LEFT",
-    "MOTIONS",
     "RIGHT",
     "STANCE",
     "CoMTrajectory",

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from gss.catalog import CONTROL_DT
+from gss.catalog import CONTROL_DT, MOTIONS
 from gss.motions.leg_ik import default_kinematics, torso_pose_for_com, whole_body_rates
 from gss.motions.lipm import preview_control, preview_gains
 from gss.motions.swing import DEFAULT_STEP_HEIGHT, SwingTrajectory, quintic
@@ -549,9 +549,6 @@ def _zmp_reference(
     knots.append(knots[-1])
     kt, kv = np.array(knots_t), np.array(knots)
     return np.stack([np.interp(t, kt, kv[:, i]) for i in range(2)], 1)
-
-
-MOTIONS = ("double", "single", "stepping")
 
 
 def make_motion(

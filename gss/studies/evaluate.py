@@ -20,7 +20,7 @@ import numpy as np
 from scipy.stats import binomtest
 
 from gss.catalog import CONTROL_DT, CONTROLLER_NAMES, LEARNED, MOTIONS, applies, parse_controller
-from gss.episode.controllers import check_controller_ready
+from gss.episode.factory import check_controller_ready
 from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec
 from gss.studies.fall_diagnosis import PHASES, SATURATIONS, diagnose
