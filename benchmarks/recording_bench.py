@@ -16,6 +16,7 @@ from pathlib import Path
 import gss.nodes.recorder_node as rn
 from gss.cosim.launch import launch
 from gss.data.dataset import build_dataset
+from gss.data.npz_episode import NpzEpisodeWriter
 from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec
 from gss.recording.rrd_reader import read_episode
@@ -84,7 +85,7 @@ def main() -> None:
             out,
             "npz",
             args.duration,
-            lambda path, cfg: rn.NpzEpisodeWriter(path.with_suffix(".npz")),
+            lambda path, cfg: NpzEpisodeWriter(path.with_suffix(".npz")),
             args.repeat,
         )
         rrd, rrd_path = cosim(out, "rrd", args.duration, None, args.repeat)

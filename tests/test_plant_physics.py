@@ -250,7 +250,7 @@ def _contact_force_world(plant: PybulletPlant, reading) -> np.ndarray:
     return np.einsum("kij,kj->i", plant.truth.sole_rot, reading.ft[:, :3])
 
 
-def test_platform_impact_peak_is_047_weight(plant):
+def test_platform_impact_peak_is_047_weight(plant, hold_posture):
     """Median over 8 impacts (roll and pitch) of the peak contact-force change."""
     weight = plant.params.weight
     peaks = []
@@ -261,15 +261,7 @@ def test_platform_impact_peak_is_047_weight(plant):
             plant.reset(seed, platform_pose=traj.pose[0])
             forces = []
             for k in range(len(traj.t) - 1):
-                r = plant.step(
-                    plant.nominal_posture,
-                    None,
-                    traj.pose[k + 1],
-                    traj.vel[k + 1],
-                    traj.acc[k + 1],
-                    traj.push[k],
-                )
-                forces.append(_contact_force_world(plant, r))
+                forces.append(_contact_force_world(plant, hold_posture(plant, traj, k)))
             forces = np.array(forces)
             i0 = round(traj.impact_times[0] / 0.005)
             assert traj.impact[i0 + 2] == 1
@@ -279,7 +271,7 @@ def test_platform_impact_peak_is_047_weight(plant):
     assert median == pytest.approx(IMPACT_WEIGHT_FRACTION, rel=0.2), f"peaks {np.round(peaks, 3)}"
 
 
-def test_push_impact_force_measured_from_momentum_balance(plant):
+def test_push_impact_force_measured_from_momentum_balance(plant, hold_posture):
     """The push: m c̈ = F_contact + m g + F_push, so F_push is measured from the robot's motion."""
     weight, m = plant.params.weight, plant.kin.total_mass
     cfg = ImpactConfig(kind="push", first_after=0.5, interval=(1.5, 1.5))
@@ -288,14 +280,7 @@ def test_push_impact_force_measured_from_momentum_balance(plant):
     prev_vel = plant.truth.com_vel
     measured = []
     for k in range(len(traj.t) - 1):
-        r = plant.step(
-            plant.nominal_posture,
-            None,
-            traj.pose[k + 1],
-            traj.vel[k + 1],
-            traj.acc[k + 1],
-            traj.push[k],
-        )
+        r = hold_posture(plant, traj, k)
         truth = plant.truth
         mc_dd = m * (truth.com_vel - prev_vel) / 0.005
         prev_vel = truth.com_vel

@@ -50,47 +50,40 @@ def deep_state(obj: object) -> object:
     return ("opaque", type(obj).__qualname__)
 
 
-def _run(plant: PybulletPlant, traj, k0: int, k1: int) -> np.ndarray:
+def _run(hold_posture, plant: PybulletPlant, traj, k0: int, k1: int) -> np.ndarray:
     """Readings of ticks k0+1 … k1 while holding the posture on the moving platform."""
     out = []
     for k in range(k0, k1):
-        r = plant.step(
-            plant.nominal_posture,
-            None,
-            traj.pose[k + 1],
-            traj.vel[k + 1],
-            traj.acc[k + 1],
-            traj.push[k],
-        )
+        r = hold_posture(plant, traj, k)
         out.append(np.concatenate([r.joint_pos, r.gyro, r.accel, r.ft.ravel(), [r.sim_time]]))
     return np.array(out)
 
 
-def test_snapshot_restore_step_repeats_the_run_without_it_bit_for_bit(plant, traj):
+def test_snapshot_restore_step_repeats_the_run_without_it_bit_for_bit(plant, traj, hold_posture):
     plant.reset(7, traj.pose[0])
-    straight = _run(plant, traj, START, SAVE + AHEAD)
+    straight = _run(hold_posture, plant, traj, START, SAVE + AHEAD)
     end_state = deep_state(plant)
 
     plant.reset(7, traj.pose[0])
-    _run(plant, traj, START, SAVE)
+    _run(hold_posture, plant, traj, START, SAVE)
     snap = plant.save()
     at_save = deep_state(plant)
-    ahead = _run(plant, traj, SAVE, SAVE + AHEAD)
+    ahead = _run(hold_posture, plant, traj, SAVE, SAVE + AHEAD)
     assert ahead.tobytes() == straight[SAVE:].tobytes()
     for _ in range(2):
         plant.restore(snap)
         assert deep_state(plant) == at_save  # every attribute, the sensor model's included
-        again = _run(plant, traj, SAVE, SAVE + AHEAD)
+        again = _run(hold_posture, plant, traj, SAVE, SAVE + AHEAD)
         assert again.tobytes() == straight[SAVE:].tobytes()
         assert deep_state(plant) == end_state
     plant.discard(snap)
 
 
-def test_new_run_state_is_saved_without_being_listed(plant, traj):
+def test_new_run_state_is_saved_without_being_listed(plant, traj, hold_posture):
     """State someone adds later to the sensor model, the failure monitor or the plant itself
     is restored too: a snapshot copies the objects, not a list of names."""
     plant.reset(3, traj.pose[0])
-    _run(plant, traj, START, 5)
+    _run(hold_posture, plant, traj, START, 5)
     plant.sensor_model.new_filter_state = np.array([1.0, 2.0])
     plant.failure_monitor.new_counter = 4
     plant.new_plant_state = [0.5]
@@ -99,7 +92,7 @@ def test_new_run_state_is_saved_without_being_listed(plant, traj):
     plant.sensor_model.new_filter_state[:] = -1.0
     plant.failure_monitor.new_counter += 1
     plant.new_plant_state.append(1.0)
-    _run(plant, traj, 5, 10)
+    _run(hold_posture, plant, traj, 5, 10)
     assert deep_state(plant) != at_save
     plant.restore(snap)
     assert deep_state(plant) == at_save
