@@ -63,7 +63,7 @@ def plan(
             runs = [(c, seed + i) for c in names for i in range(episodes)]
             runs += [(switch, seed + i) for i in range(switching)]
             for ctrl, s in runs:
-                spec = EpisodeSpec(preset, s, duration, impact, True, True, ctrl, motion, True)
+                spec = EpisodeSpec(preset, s, duration, impact, True, True, ctrl, motion)
                 spec.validate()
                 jobs.append(Job(spec, episode_dir(out, spec)))
     return jobs
