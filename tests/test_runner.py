@@ -29,6 +29,29 @@ def test_a_raising_episode_is_retried_then_reported(tmp_path):
     assert "always raises" in out["t2"]["error"] and "RuntimeError" in out["t2"]["traceback"]
 
 
+def test_a_submit_to_a_pool_a_worker_just_broke_fails_like_the_tasks_in_flight(tmp_path):
+    """A worker can die between two waits; the next submit then finds the pool broken. It must
+    hand back a failed handle, not raise out of the run (seen once in CI as a flaky failure of
+    the test below)."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    from gss.studies.runner import _LocalPool
+
+    pool = _LocalPool(1)
+    try:
+        crashed = pool.submit(flaky_task.run, ("crash", str(tmp_path / "c.marker")))
+        with pytest.raises(BrokenProcessPool):
+            pool.result(pool.wait([crashed])[0])
+        late = pool.submit(flaky_task.run, ("ok", str(tmp_path / "o.marker")))
+        assert pool.wait([late]) == [late]
+        with pytest.raises(BrokenProcessPool):
+            pool.result(late)
+        pool.restart()
+        assert pool.result(pool.submit(flaky_task.run, ("ok", str(tmp_path / "o.marker"))))["ok"]
+    finally:
+        pool.close()
+
+
 def test_a_worker_that_dies_costs_its_episode_not_the_run(tmp_path):
     journal = tmp_path / "journal.jsonl"
     tasks = _tasks(tmp_path, ["ok", "crash", "ok", "ok", "once", "ok"])

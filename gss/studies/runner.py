@@ -22,7 +22,7 @@ import multiprocessing as mp
 import os
 import traceback
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
@@ -104,7 +104,15 @@ class _LocalPool:
         self.pool = self._start()
 
     def submit(self, fn, arg):
-        return self.pool.submit(_call, fn, arg)
+        """A handle on fn(arg); if a worker died since the last wait, the pool is broken and
+        the handle fails as the tasks in flight do (BrokenProcessPool), so the run sorts it
+        out with them instead of ending."""
+        try:
+            return self.pool.submit(_call, fn, arg)
+        except BrokenProcessPool as err:
+            failed: Future = Future()
+            failed.set_exception(err)
+            return failed
 
     def wait(self, handles):
         done, _ = wait(handles, return_when=FIRST_COMPLETED)
