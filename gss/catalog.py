@@ -23,7 +23,6 @@ __all__ = [
     "LEVELS",
     "MOTIONS",
     "SWITCH",
-    "TRACK",
     "applies",
     "check_controller",
     "check_motion",
@@ -38,7 +37,6 @@ CONTROLLER_NAMES = tuple(f"{f}{lvl}" for f in FAMILIES for lvl in LEVELS)
 MOTIONS = ("double", "single", "stepping")  # Section 5's three motions
 IMPACTS = ("none", "platform", "push")  # an episode's impact perturbations
 FIXED = "fixed"  # the stiff posture: the motion's nominal posture, no balance control
-TRACK = "track"  # the plain tracking selection, track1..3
 # The global self-stabilizer: "gss" (embedded model) or "gss:PATH", optionally with options
 # "?selection=families&mapping=learned&omega=0.2" (gss.learning.stabilizer).
 LEARNED = "gss"

@@ -298,7 +298,7 @@ def test_npz_writer_is_readable_after_every_flush(tmp_path):
     assert json.loads(path.with_suffix(".json").read_text()) == {"provisional": False}
 
 
-def test_stabilizer_step_on_messages_is_the_runner_step():
+def test_stabilizer_step_reads_sensor_messages_and_records_the_tick():
     """The stabilizer node's step turns sensor and platform messages into the command the
     one-process runner computes from the same reading, with the tick's transition data."""
     from gss.episode.factory import make_controller

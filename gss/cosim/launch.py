@@ -23,8 +23,6 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from gss.catalog import CONTROL_DT
-from gss.episode.spec import episode_ticks
 from gss.nodes import (
     EXIT_ABORTED,
     EXIT_FAILED,
@@ -385,7 +383,7 @@ def run_processes(
     with ZenohBus(listen=[hub], lease_s=cfg.zenoh.lease) as bus:
         bus.declare_liveliness(LAUNCHER)
         ep = cfg.episode
-        ticks = episode_ticks(ep.duration, CONTROL_DT, ep.motion)
+        ticks = ep.ticks
         watch = _Watch(bus, progress, ticks, notice)
         try:
             for name, port in zip(START_ORDER, ports, strict=False):

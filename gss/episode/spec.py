@@ -39,11 +39,6 @@ class EpisodeSpec:
         if self.impact is None:
             object.__setattr__(self, "impact", "none")
 
-    @property
-    def impact_kind(self) -> str | None:
-        """The impact kind, None for an episode without impacts."""
-        return None if self.impact == "none" else self.impact
-
     def validate(self) -> None:
         """ValueError naming the field that is wrong."""
         from platform_sim.presets import get_preset
@@ -98,7 +93,7 @@ def platform_trajectory(spec: EpisodeSpec, dt: float = CONTROL_DT) -> PlatformTr
     from platform_sim.impacts import ImpactConfig
     from platform_sim.motion import delayed, generate_motion
 
-    impacts = ImpactConfig(kind=spec.impact) if spec.impact_kind else None
+    impacts = None if spec.impact == "none" else ImpactConfig(kind=spec.impact)
     rng = episode_rngs(spec.seed)["platform"]
     traj = generate_motion(spec.preset, rng, spec.duration, dt, impacts)
     return delayed(traj, round(platform_start(spec.motion) / dt))

@@ -76,11 +76,6 @@ class StabilizerStep:
         self.controller.reset(rng)
         self._reset_stances()
 
-    @property
-    def stance(self) -> tuple[str, ...]:
-        """The stance the next command acts in."""
-        return self.controller.stance
-
     def observe(
         self, reading: SensorReading, pose: np.ndarray, vel: np.ndarray, acc: np.ndarray
     ) -> tuple[np.ndarray | None, Target]:

@@ -20,7 +20,6 @@ from collections.abc import Callable
 from pathlib import Path
 
 from gss.catalog import CONTROL_DT
-from gss.episode.spec import episode_ticks
 from gss.run_config import RunConfig
 from gss.schema import STATUS
 from gss.transport.bus import Bus, Handle, TypedSubscriber
@@ -169,7 +168,7 @@ class Node:
         ahead = LOCKSTEP_AHEAD
         if self.cfg.run.mode == "realtime":
             ep = self.cfg.episode
-            ahead = episode_ticks(ep.duration, CONTROL_DT, ep.motion) + 1 - expected
+            ahead = ep.ticks + 1 - expected
         return max(0, expected - TICK_BEHIND), expected + max(ahead, LOCKSTEP_AHEAD)
 
     @property

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 from gss.catalog import CONTROL_DT
 from gss.control.targets import STANCES, MotionTargets
-from gss.episode.spec import episode_motion, episode_rngs, episode_ticks
+from gss.episode.spec import episode_motion, episode_rngs
 from gss.episode.steps import Command, PlantStep
 from gss.nodes import (
     EXIT_ABORTED,
@@ -78,7 +78,7 @@ class PlantNode(Node):
         self.dt = self.plant.config.control_dt
         if self.dt != CONTROL_DT:
             raise ValueError(f"plant control_dt {self.dt} s differs from the nodes' {CONTROL_DT} s")
-        self.n = episode_ticks(ep.duration, self.dt, ep.motion)
+        self.n = ep.ticks  # (self.dt is CONTROL_DT, checked above)
         self.realtime = cfg.run.mode == "realtime"
         self.late_commands = 0
         self.late_streak = 0  # late commands in a row, up to this tick

@@ -27,7 +27,6 @@ from typing import Any, Protocol
 import numpy as np
 
 from gss.catalog import CONTROL_DT
-from gss.episode.spec import episode_ticks
 from gss.nodes import EXIT_FAILED, EXIT_OK, EXIT_STOPPED, FINAL_KEY, PLANT_STATUS_KEY, Node, Peers
 from gss.recording.layout import episode_file, refuse_overwrite
 from gss.run_config import RunConfig
@@ -102,7 +101,7 @@ class RecorderNode(Node):
         if writer is None:
             refuse_overwrite(self.path, cfg.run.overwrite)
         self.writer = writer or default_writer(self.path, cfg)
-        self.n = episode_ticks(cfg.episode.duration, CONTROL_DT, cfg.episode.motion)
+        self.n = cfg.episode.ticks
         self.counts: Counter[str] = Counter()
         self.rejects: Counter[str] = Counter()
         self.duplicates = 0
