@@ -14,6 +14,7 @@ turns those into the world angular velocity and acceleration.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,6 +40,22 @@ class PlatformState:
     push: np.ndarray
 
 
+Moves = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # start, duration, origin, target
+
+
+@dataclass(frozen=True)
+class MotionPlan:
+    """What a trajectory was sampled from: each moving axis's moves, the impact schedule, and
+    where the plan's own time 0 sits on the trajectory's time axis (a still lead-in)."""
+
+    preset: PlatformPreset
+    moves: dict[int, Moves]  # by pose axis
+    impacts: ImpactConfig | None
+    schedule: ImpactSchedule
+    t_end: float  # the plan's last sample time (own time)
+    offset: float = 0.0  # s of the trajectory before the plan's t = 0
+
+
 @dataclass
 class PlatformTrajectory:
     """A sampled platform trajectory; arrays share the sample axis N."""
@@ -51,6 +68,7 @@ class PlatformTrajectory:
     push: np.ndarray  # (N, 3) torso push force, world frame, N
     dt: float
     impact_times: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (M,) start times, s
+    plan: MotionPlan | None = None  # what it was sampled from (platform_sim.futures branches it)
 
     def __len__(self) -> int:
         return self.t.size
@@ -78,13 +96,31 @@ def _axis_moves(
     dwell: tuple[float, float],
     frac: tuple[float, float],
     t_end: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> Moves:
     """Start time, duration, start position and target of each move of one axis.
 
     A leading zero-length "move" at t = 0 holds the axis at 0 until the first real move.
     """
-    starts, durations, origins, targets = [np.zeros(1)], [np.ones(1)], [np.zeros(1)], [np.zeros(1)]
-    t_next, x = rng.uniform(*dwell), 0.0
+    head = (np.zeros(1), np.ones(1), np.zeros(1), np.zeros(1))
+    drawn = draw_moves(rng, amp, vmax, amax, dwell, frac, 0.0, 0.0, t_end)
+    return tuple(np.concatenate(a) for a in zip(head, drawn, strict=True))
+
+
+def draw_moves(
+    rng: np.random.Generator,
+    amp: float,
+    vmax: float,
+    amax: float,
+    dwell: tuple[float, float],
+    frac: tuple[float, float],
+    t_from: float,
+    x_from: float,
+    t_end: float,
+) -> Moves:
+    """The moves of one axis at rest in `x_from` at `t_from`: a random dwell, then moves to
+    random targets with random dwells between them, until `t_end`."""
+    starts, durations, origins, targets = [], [], [], []
+    t_next, x = t_from + rng.uniform(*dwell), x_from
     while t_next <= t_end:
         goal = rng.uniform(-amp, amp, _BATCH)
         fv = rng.uniform(*frac, _BATCH)
@@ -106,12 +142,12 @@ def _axis_moves(
         origins.append(x0)
         targets.append(goal)
         t_next, x = t0[-1] + period[-1], goal[-1]
+    if not starts:
+        return tuple(np.zeros(0) for _ in range(4))
     return tuple(np.concatenate(a) for a in (starts, durations, origins, targets))
 
 
-def _sample_axis(
-    t: np.ndarray, moves: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def sample_axis(t: np.ndarray, moves: Moves) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Evaluate the piecewise cycloidal profile of one axis at all sample times."""
     t0, T, x0, goal = moves
     seg = np.searchsorted(t0, t, side="right") - 1
@@ -158,6 +194,7 @@ def generate_motion(
     axis_rngs = motion_rng.spawn(6)
 
     pose, vel, acc = np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 6))
+    plan_moves: dict[int, Moves] = {}
     for i in preset.moving_axes:
         moves = _axis_moves(
             axis_rngs[i],
@@ -168,7 +205,8 @@ def generate_motion(
             preset.speed_fraction,
             t[-1],
         )
-        pose[:, i], vel[:, i], acc[:, i] = _sample_axis(t, moves)
+        plan_moves[i] = moves
+        pose[:, i], vel[:, i], acc[:, i] = sample_axis(t, moves)
 
     if impacts is None:
         schedule = ImpactSchedule(np.zeros(0), np.zeros(0, int), np.zeros(0), np.zeros(0))
@@ -176,7 +214,8 @@ def generate_motion(
     else:
         schedule = draw_schedule(impacts, impact_rng, t[-1])
         impact, push = apply_impacts(impacts, schedule, t, pose, vel, acc)
-    return PlatformTrajectory(t, pose, vel, acc, impact, push, dt, schedule.times)
+    plan = MotionPlan(preset, plan_moves, impacts, schedule, float(t[-1]))
+    return PlatformTrajectory(t, pose, vel, acc, impact, push, dt, schedule.times, plan)
 
 
 def delayed(traj: PlatformTrajectory, samples: int) -> PlatformTrajectory:
@@ -202,6 +241,9 @@ def delayed(traj: PlatformTrajectory, samples: int) -> PlatformTrajectory:
         pad(traj.push, 0.0),
         traj.dt,
         traj.impact_times + samples * traj.dt,
+        None
+        if traj.plan is None
+        else dataclasses.replace(traj.plan, offset=traj.plan.offset + samples * traj.dt),
     )
 
 

@@ -99,6 +99,7 @@ class PlantSnapshot:
 
     state_id: int | None
     attrs: dict  # deep copies of the plant's run state (everything but its world)
+    epoch: int = 0  # the plant's reset count when it was taken
 
 
 class PybulletPlant:
@@ -121,7 +122,8 @@ class PybulletPlant:
         self._build_world()
         # The world is built: every attribute set from here on, here or while running, is run
         # state, which a snapshot saves whole (`save`), so nothing needs listing by hand.
-        self._world = frozenset(vars(self)) | {"_world"}
+        self._world = frozenset(vars(self)) | {"_world", "_epoch"}
+        self._epoch = 0  # resets so far: a snapshot is valid only within its episode
         self.sensor_model = SensorModel(self.params.sensors, self.params.gravity, cfg.sensor_noise)
         self.failure_monitor = FailureMonitor(cfg.control_dt)
         self.tick = 0
@@ -210,6 +212,11 @@ class PybulletPlant:
         biases.
         """
         cfg, c = self.config, self._client
+        # A world built afresh (about a millisecond): pybullet keeps contact and solver history
+        # that its saved states do not cover, and an episode must not depend on the ones run on
+        # this plant before it. Snapshots of earlier episodes are void from here.
+        self._build_world()
+        self._epoch += 1
         self.stance = tuple(stance or cfg.stance)
         if not set(self.stance) <= set(LEGS) or not self.stance:
             raise ValueError(f"stance must be a non-empty subset of {LEGS}, got {self.stance}")
@@ -516,12 +523,14 @@ class PybulletPlant:
         The snapshot holds simulator memory until `discard`.
         """
         run = {name: value for name, value in vars(self).items() if name not in self._world}
-        return PlantSnapshot(self._client.saveState(), copy.deepcopy(run))
+        return PlantSnapshot(self._client.saveState(), copy.deepcopy(run), self._epoch)
 
     def restore(self, snapshot: PlantSnapshot) -> None:
         """Put the plant back in a saved state; the snapshot stays valid for more restores."""
         if snapshot.state_id is None:
             raise ValueError("this plant snapshot has been discarded")
+        if snapshot.epoch != self._epoch:
+            raise ValueError("this plant snapshot is of an earlier episode (the plant was reset)")
         self._client.restoreState(stateId=snapshot.state_id)
         vars(self).update(copy.deepcopy(snapshot.attrs))
         self._apply_command()  # motor targets are not part of pybullet's saved state
@@ -529,7 +538,8 @@ class PybulletPlant:
     def discard(self, snapshot: PlantSnapshot) -> None:
         """Free a snapshot's simulator memory."""
         if snapshot.state_id is not None:
-            self._client.removeState(snapshot.state_id)
+            if snapshot.epoch == self._epoch:  # (a reset has freed the others already)
+                self._client.removeState(snapshot.state_id)
             snapshot.state_id = None
 
     @property

@@ -44,7 +44,9 @@ def deep_state(obj: object) -> object:
         items = obj.items() if isinstance(obj, dict) else ((v, None) for v in obj)
         return ("map", tuple(sorted((repr(k), deep_state(v)) for k, v in items)))
     if type(obj).__module__.startswith("robot_io") and hasattr(obj, "__dict__"):
-        return (type(obj).__name__, deep_state(vars(obj)))
+        # (the plant's reset count differs between two runs by design)
+        own = {k: v for k, v in vars(obj).items() if k != "_epoch"}
+        return (type(obj).__name__, deep_state(own))
     if dataclasses.is_dataclass(obj):
         return (type(obj).__name__, deep_state(vars(obj)))
     return ("opaque", type(obj).__qualname__)
@@ -117,3 +119,26 @@ def test_the_world_is_not_copied_and_a_restored_failure_is_the_saved_one(plant, 
     plant.restore(snap)
     assert not plant.failed and math.isnan(plant.failure_monitor.time)
     plant.discard(snap)
+
+
+def test_an_episode_does_not_depend_on_the_ones_run_on_the_plant_before(plant):
+    """pybullet keeps contact and solver history that no saved state covers: the reset
+    rebuilds the world, so a single-leg episode repeats bit for bit on a used plant."""
+    from gss.episode.run import run_episode
+    from gss.episode.spec import EpisodeSpec
+
+    spec = EpisodeSpec("sim-tilt", 1003, 0.3, controller="TE1", motion="single")
+    first = run_episode(spec, plant=plant)
+    run_episode(EpisodeSpec("sim-tilt", 4, 0.5, "platform", controller="TC1"), plant=plant)
+    again = run_episode(spec, plant=plant)
+    assert np.array_equal(first.signals["joint_pos"], again.signals["joint_pos"])
+
+
+def test_a_snapshot_of_an_earlier_episode_is_refused(plant):
+    plant.reset(0)
+    old = plant.save()
+    plant.reset(0)
+    with pytest.raises(ValueError, match="earlier episode"):
+        plant.restore(old)
+    plant.discard(old)  # harmless: the reset freed it
+    assert old.state_id is None

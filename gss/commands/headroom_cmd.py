@@ -1,0 +1,281 @@
+"""`gss headroom`: what a state-feedback switcher can gain over the best controller."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+from gss.catalog import CONTROLLER_NAMES, IMPACTS, MOTIONS, applies
+from gss.episode.spec import EpisodeSpec
+from gss.studies.evaluate import expand, wilson
+from gss.studies.headroom import MIN_GAIN, BranchPoint, HeadroomJob, run_headroom, summarize
+from gss.studies.paired import compare_success
+from gss.studies.runner import Task, run_tasks
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "headroom",
+        help="branch the best controller's states under independent platform futures: "
+        "what switching controllers from the state can gain",
+    )
+    p.add_argument("--controller", default="TC1", help="the base (best) controller")
+    p.add_argument("--motion", default="double", choices=MOTIONS)
+    p.add_argument("--preset", default="sim-tilt")
+    p.add_argument("--impact", default="none", choices=IMPACTS)
+    p.add_argument("--episodes", type=int, default=4)
+    p.add_argument("--seed", type=int, default=1000, help="first seed")
+    p.add_argument("--duration", type=float, default=20.0, help="s of platform motion")
+    p.add_argument("--futures", type=int, default=8, help="platform futures per branch point")
+    p.add_argument("--every", type=float, default=1.0, help="s between branch points")
+    p.add_argument("--start", type=float, default=0.5, help="s of the first branch point")
+    p.add_argument("--window", type=float, default=0.5, help="s an alternative holds")
+    p.add_argument(
+        "--horizon", type=float, default=None, help="s of each rollout (default: until γⁿ ≤ 0.01)"
+    )
+    p.add_argument(
+        "--candidates",
+        default="all",
+        help="alternatives to roll out (a list, or all that apply to the motion)",
+    )
+    p.add_argument(
+        "--before-fall",
+        type=float,
+        default=None,
+        metavar="S",
+        help="branch only in the last S s before the base falls (seeds it stands on give none)",
+    )
+    p.add_argument(
+        "--policy",
+        action="store_true",
+        help="run the improved policy (switches by the rollouts' estimates; decides every "
+        "--every s, holds its pick --window s) and compare it with the base on the same seeds",
+    )
+    p.add_argument(
+        "--min-gain",
+        type=float,
+        default=MIN_GAIN,
+        help=f"return an alternative must gain at the 95%% interval's low end (default {MIN_GAIN})",
+    )
+    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--out", type=Path, default=Path("recordings/headroom"))
+    p.set_defaults(func=_run)
+
+
+def _run_job(job: HeadroomJob) -> dict:
+    r = run_headroom(job)
+    return {
+        "seed": r.seed,
+        "success": r.success,
+        "base_success": r.base_success,
+        "ticks": r.ticks,
+        "switches": r.switches,
+        "points": [p.row() for p in r.points],
+    }
+
+
+def _jobs(args: argparse.Namespace) -> list[HeadroomJob]:
+    if args.episodes < 1 or args.futures < 2:
+        raise ValueError("--episodes must be at least 1 and --futures at least 2")
+    for name in ("duration", "every", "start", "window"):
+        if not getattr(args, name) > 0:
+            raise ValueError(f"--{name} must be positive")
+    if args.horizon is not None and args.horizon < args.window:
+        raise ValueError("--horizon must be at least --window")
+    if args.policy and args.every < args.window:
+        raise ValueError("--policy decides every --every s: it must be at least --window")
+    if args.policy and args.before_fall is not None:
+        raise ValueError("--before-fall picks states of the base's own episode, not --policy's")
+    names = [c for c in CONTROLLER_NAMES if applies(c, args.motion)]
+    candidates = tuple(
+        names if args.candidates == "all" else expand(args.candidates, names, "controller")
+    )
+    for name in (args.controller, *candidates):
+        if name not in CONTROLLER_NAMES or not applies(name, args.motion):
+            raise ValueError(f"{name} is not a Table 5 controller of the {args.motion} motion")
+    jobs = []
+    for i in range(args.episodes):
+        spec = EpisodeSpec(
+            args.preset,
+            args.seed + i,
+            args.duration,
+            args.impact,
+            controller=args.controller,
+            motion=args.motion,
+        )
+        spec.validate()
+        jobs.append(
+            HeadroomJob(
+                spec,
+                candidates,
+                args.futures,
+                args.every,
+                args.start,
+                args.window,
+                args.horizon,
+                args.policy,
+                args.before_fall,
+                args.min_gain,
+            )
+        )
+    return jobs
+
+
+def _run(args: argparse.Namespace) -> int:
+    jobs = _jobs(args)
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    j = jobs[0]
+    setting = "|".join(
+        str(v)
+        for v in (
+            j.spec.controller,
+            j.spec.preset,
+            j.spec.motion,
+            j.spec.impact,
+            j.spec.duration,
+            j.candidates,
+            j.futures,
+            j.every,
+            j.start,
+            j.window,
+            j.horizon,
+            j.policy,
+            j.before_fall,
+            j.min_gain,
+        )
+    )
+    tasks = [Task(f"{setting}|{job.spec.seed}", job) for job in jobs]
+    episodes, failed = [], []
+    for rec in run_tasks(tasks, _run_job, args.workers, out / "episodes.jsonl", "headroom"):
+        if rec["ok"]:
+            episodes.append(rec["result"])
+        else:
+            failed.append(f"seed {rec['key'].rsplit('|', 1)[1]}: {rec['error']}")
+    episodes.sort(key=lambda e: e["seed"])
+    settings = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
+    settings.pop("func", None)
+    report = write_report(out, episodes, settings)
+    print(report)
+    for line in failed:
+        print(f"failed: {line}")
+    return 1 if failed else 0
+
+
+def points_from_rows(rows: list[dict], min_gain: float) -> list[BranchPoint]:
+    """Branch points back from their CSV/JSON rows."""
+    out = []
+    for r in rows:
+        returns = np.array([[float(v) for v in row.split()] for row in r["returns"].split(";")])
+        fell = np.array([[c == "1" for c in row] for row in r["fell"].split(";")])
+        out.append(
+            BranchPoint(
+                int(r["seed"]),
+                int(r["tick"]),
+                r["names"].split(),
+                returns,
+                fell,
+                r.get("chosen") or None,
+                min_gain,
+            )
+        )
+    return out
+
+
+def write_report(out: Path, episodes: list[dict], settings: dict) -> str:
+    """headroom.csv, episodes.csv, summary.json and headroom.png; returns the printed text."""
+    rows = [row for e in episodes for row in e["points"]]
+    points = points_from_rows(rows, float(settings.get("min_gain", MIN_GAIN)))
+    if rows:
+        with (out / "headroom.csv").open("w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows(rows)
+    with (out / "episodes.csv").open("w", newline="") as fh:
+        fields = ["seed", "success", "base_success", "ticks", "switches"]
+        writer = csv.DictWriter(fh, fieldnames=fields, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(episodes)
+    summary = {"settings": settings, **summarize(points)}
+    n = len(episodes)
+    base = np.array([e["base_success"] for e in episodes], dtype=bool)
+    summary["episodes"] = n
+    summary["base_success"] = int(base.sum())
+    lines = [
+        f"base {settings.get('controller')}: {base.sum()}/{n} stood "
+        f"[{_pct(wilson(int(base.sum()), n))}]",
+    ]
+    if settings.get("policy"):
+        pol = np.array([e["success"] for e in episodes], dtype=bool)
+        cmp = compare_success(pol, base)
+        summary["policy_success"] = int(pol.sum())
+        summary["policy_vs_base"] = cmp.__dict__
+        summary["policy_switches"] = int(sum(e["switches"] for e in episodes))
+        lines.append(
+            f"improved policy: {pol.sum()}/{n} stood [{_pct(wilson(int(pol.sum()), n))}]; "
+            f"against the base {cmp.text()}; {summary['policy_switches']} switches"
+        )
+    s = summary
+    if points:
+        lines += [
+            f"branch points: {s['branch_points']}; the base falls in some future at "
+            f"{100 * s['risky_share']:.0f} % of them",
+            f"some alternative better by more than {settings.get('min_gain', MIN_GAIN)} "
+            f"(95 % interval): {100 * s['better_share']:.1f} % of the states "
+            f"({100 * s['better_share_corrected']:.1f} % Bonferroni-corrected)",
+            f"  gain there: median {s['median_gain']:.2f}, mean {s['mean_gain']:.2f} "
+            f"(return units; standing the whole horizon ≈ 100)",
+            f"  stand rate there: base {_frac(s['base_stands_where_better'])}, the better "
+            f"alternative {_frac(s['better_stands'])}",
+            f"  by controller: {s['better_by_controller']}",
+        ]
+        plot(points, out / "headroom.png")
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+    lines.append(f"\nwrote {out / 'headroom.csv'}, {out / 'episodes.csv'}, {out / 'summary.json'}")
+    return "\n".join(lines)
+
+
+def _pct(ci: tuple[float, float]) -> str:
+    return f"{100 * ci[0]:.0f}–{100 * ci[1]:.0f} %"
+
+
+def _frac(v: float) -> str:
+    return "–" if not np.isfinite(v) else f"{100 * v:.0f} %"
+
+
+def plot(points: list[BranchPoint], path: Path) -> None:
+    """Per branch point: the best alternative's gain with its interval (coloured where it is
+    significant), and the base's stand rate against the best alternative's."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.5))
+    order = sorted(range(len(points)), key=lambda i: points[i].gains()[:, 0].max())
+    for rank, i in enumerate(order):
+        p = points[i]
+        g = p.gains()
+        j = int(np.argmax(g[:, 0]))
+        sig = p.best_better() is not None
+        lo, hi = np.clip(g[j, 1:], -250, 250)
+        ax.plot([rank, rank], [lo, hi], color="tab:red" if sig else "0.7", lw=1)
+        ax.plot(rank, g[j, 0], "o", ms=3, color="tab:red" if sig else "0.4")
+    ax.axhline(0, color="k", lw=0.5)
+    ax.set_xlabel("branch points, sorted by the best alternative's gain")
+    ax.set_ylabel("return gain over the base (95 % interval)")
+    ax.set_title("red: better by more than the minimum gain")
+    base = np.array([1 - p.fell[0].mean() for p in points])
+    best = np.array([(1 - p.fell[1:].mean(axis=1)).max(initial=0.0) for p in points])
+    jitter = np.random.default_rng(0).uniform(-0.02, 0.02, (2, len(points)))
+    bx.scatter(base + jitter[0], best + jitter[1], s=10, alpha=0.6)
+    bx.plot([0, 1], [0, 1], "k", lw=0.5)
+    bx.set_xlabel("base stands (share of futures)")
+    bx.set_ylabel("best alternative stands")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,248 @@
+"""What a state-feedback switcher can gain over the best controller (docs/design.md#headroom).
+
+The oracle (the best controller per seed) knows each seed's future; a stabilizer that picks a
+controller from the state cannot. What it can gain is measured from states the best controller
+(the "base") visits: at a checkpoint, each alternative Table 5 controller takes over for a
+window and then hands back to the base, under K platform futures drawn independently from that
+state (platform_sim.futures); the base itself runs the same K futures. The paired difference of
+discounted returns (Eq. 19, the learner's γ and failure reward) over the futures says whether
+some alternative is better from there, and by how much: Q(s, c) − V(s) of one policy-improvement
+step. The improved policy acts on those estimates along its own episode (the seed's actual
+future, which the rollouts never see): at each decision it runs the alternative whose estimated
+gain is largest with its 95 % interval above a minimum gain, else the base. Its success rate
+against the base's on the same seeds is the ceiling this study reports.
+
+The minimum gain matters: the futures are paired, so return differences of a few hundredths
+(slightly better joint tracking, no fall avoided) come out "significant"; a fall within the
+rollout costs the failure reward discounted from its tick, 2 to 200 units against about 100 for
+standing the whole horizon, so the default of 1 unit counts only changes that move falls.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gss.episode.branching import EpisodeCursor
+from gss.episode.spec import EpisodeSpec
+from gss.learning.train import TrainConfig, weighted_reward
+from gss.learning.values import discount
+from gss.studies.paired import mean_interval
+from gss.studies.ranking_check import discounted_return, window_ticks
+from platform_sim.futures import branch
+from robot_io.pybullet_plant import PlantConfig, PybulletPlant
+
+GAMMA = discount(TrainConfig().horizon)  # what the learned values discount with
+TRACKING_WEIGHT = TrainConfig().tracking_weight
+MIN_GAIN = 1.0  # return units an alternative must gain, at the interval's low end
+
+
+@dataclass(frozen=True)
+class HeadroomJob:
+    """One episode of the base controller (spec.controller) and its branch points (picklable)."""
+
+    spec: EpisodeSpec
+    candidates: tuple[str, ...]  # the alternatives (the base is always rolled out too)
+    futures: int = 8  # K independent platform futures per branch point
+    every: float = 1.0  # s between branch points
+    start: float = 0.5  # s of the first
+    window: float = 0.5  # s an alternative holds before the base takes back
+    horizon: float | None = None  # s of each rollout (None: until γ^n ≤ 0.01)
+    policy: bool = False  # run the improved policy instead of the base between branch points
+    before_fall: float | None = None  # base runs only: the last S s before the base falls
+    min_gain: float = MIN_GAIN
+
+
+@dataclass
+class BranchPoint:
+    """Rollouts from one state: row 0 is the base, then each alternative; a column per future."""
+
+    seed: int
+    tick: int
+    names: list[str]
+    returns: np.ndarray  # (C, K) discounted returns
+    fell: np.ndarray  # (C, K) bool: fell within the rollout
+    chosen: str | None = None  # what the improved policy ran from here (policy runs)
+    min_gain: float = MIN_GAIN
+
+    def gains(self) -> np.ndarray:
+        """(C − 1, 3): each alternative's mean paired gain over the base and its 95 % interval."""
+        d = self.returns[1:] - self.returns[0]
+        return np.array([mean_interval(row) for row in d]).reshape(-1, 3)
+
+    def best_better(self, corrected: bool = False) -> int | None:
+        """Index (into names) of the alternative with the largest gain whose interval is above
+        the minimum gain, or None; `corrected` widens each interval for the number of
+        alternatives (Bonferroni)."""
+        if len(self.names) < 2:
+            return None
+        d = self.returns[1:] - self.returns[0]
+        level = 1.0 - 0.05 / (len(d) if corrected else 1)
+        g = np.array([mean_interval(row, level) for row in d]).reshape(-1, 3)
+        ok = np.flatnonzero(g[:, 1] > self.min_gain)
+        return None if ok.size == 0 else int(ok[np.argmax(g[ok, 0])]) + 1
+
+    def row(self) -> dict:
+        g = self.gains()
+        b = self.best_better()
+        return {
+            "seed": self.seed,
+            "tick": self.tick,
+            "base": self.names[0],
+            "base_return": float(self.returns[0].mean()),
+            "base_stands": float(1.0 - self.fell[0].mean()),
+            "best_alternative": self.names[1 + int(np.argmax(g[:, 0]))] if len(g) else "",
+            "best_gain": float(g[:, 0].max()) if len(g) else 0.0,
+            "better": "" if b is None else self.names[b],
+            "better_gain": float(g[b - 1, 0]) if b is not None else 0.0,
+            "better_stands": float(1.0 - self.fell[b].mean()) if b is not None else np.nan,
+            "better_corrected": self.best_better(corrected=True) is not None,
+            "chosen": self.chosen or "",
+            "returns": ";".join(" ".join(f"{v:.4f}" for v in r) for r in self.returns),
+            "fell": ";".join("".join("1" if f else "0" for f in r) for r in self.fell),
+            "names": " ".join(self.names),
+        }
+
+
+@dataclass
+class HeadroomResult:
+    seed: int
+    success: bool  # the run's: the base's, or the improved policy's (policy runs)
+    ticks: int
+    base_success: bool  # the base alone on this seed
+    points: list[BranchPoint] = field(default_factory=list)
+    switches: int = 0  # decisions where the improved policy ran an alternative
+
+
+class _Rollouts:
+    """Branches one cursor's state through a second cursor of the same episode."""
+
+    def __init__(self, job: HeadroomJob, plant: PybulletPlant) -> None:
+        self.job = job
+        dt = plant.config.control_dt
+        self.window = max(1, round(job.window / dt))
+        self.horizon = window_ticks(GAMMA) if job.horizon is None else round(job.horizon / dt)
+        self.other = EpisodeCursor(job.spec, plant)
+
+    def at(self, cursor: EpisodeCursor) -> BranchPoint:
+        """Every candidate and the base under the same K futures from the cursor's state."""
+        job, k = self.job, cursor.k
+        base = job.spec.controller
+        names = [base, *[c for c in job.candidates if c != base]]
+        futures = [
+            branch(cursor.traj, k, np.random.default_rng([job.spec.seed, k, j, 0x4EAD]))
+            for j in range(job.futures)
+        ]
+        returns = np.zeros((len(names), job.futures))
+        fell = np.zeros((len(names), job.futures), dtype=bool)
+        saved = cursor.save()
+        try:
+            for i, name in enumerate(names):
+                for j, future in enumerate(futures):
+                    self.other.load(saved, name, future)
+                    returns[i, j], fell[i, j] = self._rollout(base)
+        finally:
+            cursor.plant.restore(saved.plant)
+            cursor.discard(saved)
+        return BranchPoint(job.spec.seed, k, names, returns, fell, None, job.min_gain)
+
+    def _rollout(self, base: str) -> tuple[float, bool]:
+        c = self.other
+        rewards, fell = [], False
+        for i in range(self.horizon):
+            if i == self.window:
+                c.switch(base)
+            if c.done:
+                break
+            r, fell = c.advance()
+            rewards.append(r)
+            if fell:
+                break
+        r = np.asarray(rewards)
+        terminal = np.zeros(len(r), dtype=bool)
+        if len(r):
+            terminal[-1] = fell
+        return discounted_return(weighted_reward(r, terminal, TRACKING_WEIGHT), GAMMA), fell
+
+
+def branch_ticks(job: HeadroomJob, n: int, horizon: int, dt: float) -> list[int]:
+    """Branch points: every `every` s from `start`, each with a whole rollout before the end."""
+    first, step = max(1, round(job.start / dt)), max(1, round(job.every / dt))
+    return list(range(first, n - horizon + 1, step))
+
+
+def run_headroom(job: HeadroomJob, plant: PybulletPlant | None = None) -> HeadroomResult:
+    """The base's episode with its branch points, or (job.policy) the improved policy's."""
+    own = plant is None
+    plant = plant or PybulletPlant(PlantConfig(sensor_noise=job.spec.sensor_noise))
+    try:
+        if job.policy and job.every < job.window:
+            raise ValueError("the improved policy decides again only after a whole window")
+        dt = plant.config.control_dt
+        # the base alone first (before the cursors: every cursor resets the plant)
+        fall = _fall_tick(job.spec, plant)
+        rollouts = _Rollouts(job, plant)
+        cursor = EpisodeCursor(job.spec, plant)
+        marks = set(branch_ticks(job, cursor.n, rollouts.horizon, dt))
+        if job.before_fall is not None and not job.policy:
+            back = round(job.before_fall / dt)
+            marks = set() if fall is None else {m for m in marks if fall - back <= m < fall}
+        base = job.spec.controller
+        result = HeadroomResult(job.spec.seed, False, 0, fall is None)
+        hand_back = -1
+        while not cursor.done:
+            if cursor.k == hand_back:
+                cursor.switch(base)
+            if cursor.k in marks:
+                point = rollouts.at(cursor)
+                if job.policy:
+                    b = point.best_better()
+                    point.chosen = base if b is None else point.names[b]
+                    if b is not None:
+                        cursor.switch(point.chosen)
+                        hand_back = cursor.k + rollouts.window
+                        result.switches += 1
+                result.points.append(point)
+            cursor.advance()
+        result.success, result.ticks = not cursor.failed, cursor.k
+        return result
+    finally:
+        if own:
+            plant.close()
+
+
+def _fall_tick(spec: EpisodeSpec, plant: PybulletPlant) -> int | None:
+    cursor = EpisodeCursor(spec, plant)
+    while not cursor.done:
+        cursor.advance()
+    return cursor.k if cursor.failed else None
+
+
+def summarize(points: list[BranchPoint]) -> dict:
+    """Share of states where some alternative is significantly better, and by how much."""
+    if not points:
+        return {"branch_points": 0}
+    better = [p for p in points if p.best_better() is not None]
+    corrected = [p for p in points if p.best_better(corrected=True) is not None]
+    gains = np.array([p.gains()[p.best_better() - 1, 0] for p in better])
+    base_stands = np.array([1.0 - p.fell[0].mean() for p in points])
+    better_stands = np.array([1.0 - p.fell[p.best_better()].mean() for p in better])
+    counts: dict[str, int] = {}
+    for p in better:
+        name = p.names[p.best_better()]
+        counts[name] = counts.get(name, 0) + 1
+    return {
+        "branch_points": len(points),
+        "better_share": len(better) / len(points),
+        "better_share_corrected": len(corrected) / len(points),
+        "median_gain": float(np.median(gains)) if len(gains) else 0.0,
+        "mean_gain": float(gains.mean()) if len(gains) else 0.0,
+        "base_stands": float(base_stands.mean()),
+        "base_stands_where_better": float(
+            np.mean([1.0 - p.fell[0].mean() for p in better]) if better else np.nan
+        ),
+        "better_stands": float(better_stands.mean()) if len(better_stands) else np.nan,
+        "better_by_controller": dict(sorted(counts.items(), key=lambda kv: -kv[1])),
+        "risky_share": float(np.mean(base_stands < 1.0)),  # the base falls in some future
+    }

@@ -1,0 +1,159 @@
+"""The causal headroom study (gss.studies.headroom, `gss headroom`)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from gss.cli import main
+from gss.commands.headroom_cmd import points_from_rows
+from gss.episode.branching import EpisodeCursor
+from gss.episode.run import run_episode
+from gss.episode.spec import EpisodeSpec
+from gss.learning.train import weighted_reward
+from gss.studies.headroom import (
+    GAMMA,
+    TRACKING_WEIGHT,
+    BranchPoint,
+    HeadroomJob,
+    _Rollouts,
+    run_headroom,
+    summarize,
+)
+from gss.studies.ranking_check import discounted_return
+from robot_io.pybullet_plant import PlantConfig, PybulletPlant
+
+
+def _point(offsets: dict[str, list[float]], base_fell=(0, 0, 0, 0)) -> BranchPoint:
+    base = np.array([90.0, 95.0, 100.0, 85.0])
+    names = ["TC1", *offsets]
+    returns = np.array([base, *[base + np.array(v) for v in offsets.values()]])
+    fell = np.zeros(returns.shape, dtype=bool)
+    fell[0] = np.array(base_fell, dtype=bool)
+    return BranchPoint(1000, 200, names, returns, fell)
+
+
+def test_an_alternative_counts_as_better_only_by_more_than_the_minimum_gain():
+    p = _point(
+        {
+            "TC2": [5.0, 6.0, 5.0, 6.0],  # clearly better: mean 5.5, t interval [4.6, 6.4]
+            "TE1": [0.02, 0.03, 0.02, 0.03],  # "significant", but no fall moves
+            "TB1": [50.0, -50.0, 40.0, -40.0],  # large and noisy
+        }
+    )
+    g = p.gains()
+    assert g[0] == pytest.approx([5.5, 5.5 - 0.9187, 5.5 + 0.9187], abs=1e-3)  # t(.975, 3) = 3.182
+    assert g[1, 1] > 0 and g[2, 1] < 0
+    assert p.names[p.best_better()] == "TC2"
+    assert p.best_better(corrected=True) == 1
+    assert _point({"TE1": [0.02, 0.03, 0.02, 0.03]}).best_better() is None
+    row = p.row()
+    assert (row["better"], row["best_alternative"]) == ("TC2", "TC2")
+    assert row["better_gain"] == pytest.approx(5.5)
+
+
+def test_bonferroni_asks_more_of_each_alternative():
+    # mean 3, sd 0.816, 4 futures: the 95 % interval is above 1 (1.70), the 98.75 % one not (0.62)
+    p = _point({"TC2": [2.0, 3.0, 4.0, 3.0], "TE1": [0.0] * 4, "TB1": [0.0] * 4, "TC3": [0.0] * 4})
+    assert p.best_better() == 1 and p.best_better(corrected=True) is None
+
+
+def test_points_round_trip_through_their_rows():
+    p = _point({"TC2": [5.0, 6.0, 5.0, 6.0]}, base_fell=(1, 0, 0, 1))
+    (q,) = points_from_rows([p.row()], p.min_gain)
+    assert q.names == p.names and (q.seed, q.tick) == (p.seed, p.tick)
+    assert np.allclose(q.returns, p.returns, atol=1e-4) and np.array_equal(q.fell, p.fell)
+
+
+def test_summary_by_hand():
+    better = _point({"TC2": [5.0, 6.0, 5.0, 6.0]}, base_fell=(1, 0, 0, 0))
+    none = _point({"TC2": [0.0, 0.0, 0.0, 0.0]})
+    s = summarize([better, none])
+    assert s["branch_points"] == 2 and s["better_share"] == 0.5
+    assert s["mean_gain"] == pytest.approx(5.5)
+    assert s["base_stands_where_better"] == 0.75 and s["better_stands"] == 1.0
+    assert s["risky_share"] == 0.5 and s["better_by_controller"] == {"TC2": 1}
+    assert summarize([]) == {"branch_points": 0}
+
+
+@pytest.fixture(scope="module")
+def plant():
+    p = PybulletPlant(PlantConfig(sensor_noise=True))
+    yield p
+    p.close()
+
+
+def test_the_base_rolled_out_on_the_episodes_own_future_is_the_episodes_return(plant):
+    spec = EpisodeSpec("sim-tilt", 1002, 1.5, "platform", controller="TC1")
+    ref = run_episode(spec, plant=PybulletPlant(PlantConfig(sensor_noise=True)))
+    job = HeadroomJob(spec, ("TC2",), futures=2, horizon=0.5)
+    rollouts = _Rollouts(job, plant)
+    cursor = EpisodeCursor(spec, plant)
+    k = 80
+    while cursor.k < k:
+        cursor.advance()
+    saved = cursor.save()
+    rollouts.other.load(saved, "TC1")  # the trunk's own trajectory: its own future
+    got, fell = rollouts._rollout("TC1")
+    r = ref.signals["reward"][k + 1 : k + 1 + rollouts.horizon]
+    want = discounted_return(weighted_reward(r, np.zeros(len(r), bool), TRACKING_WEIGHT), GAMMA)
+    assert not fell and got == want
+
+
+def test_the_improved_policy_switches_only_when_an_alternative_is_better(plant):
+    spec = EpisodeSpec("sim-tilt", 1002, 1.2, "platform", controller="TC1")
+    kw = dict(futures=2, every=0.5, start=0.25, window=0.5, horizon=0.3, policy=True)
+    never = run_headroom(HeadroomJob(spec, ("TB2",), min_gain=np.inf, **kw), plant)
+    base = run_episode(spec)
+    assert never.switches == 0 and never.points and all(p.chosen == "TC1" for p in never.points)
+    assert (never.success, never.ticks) == (base.success, base.ticks) == (never.base_success, 240)
+    always = run_headroom(HeadroomJob(spec, ("TB2",), min_gain=-np.inf, **kw), plant)
+    assert always.switches == len(always.points) > 0
+    assert all(p.chosen == "TB2" for p in always.points)
+
+
+def test_headroom_command_writes_its_tables_and_figure(tmp_path, capsys):
+    out = tmp_path / "hr"
+    rc = main(
+        [
+            "headroom",
+            "--episodes",
+            "1",
+            "--duration",
+            "1.0",
+            "--futures",
+            "2",
+            "--horizon",
+            "0.3",
+            "--window",
+            "0.2",
+            "--candidates",
+            "TC2",
+            "--policy",
+            "--out",
+            str(out),
+        ]
+    )
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "improved policy: " in text and "branch points: " in text
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["episodes"] == 1 and summary["branch_points"] >= 1
+    assert (out / "headroom.png").stat().st_size > 0
+    assert (out / "headroom.csv").read_text().startswith("seed,tick,base")
+
+
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["--candidates", "FC1"], "not a Table 5 controller of the double motion"),
+        (["--policy", "--before-fall", "2"], "--before-fall"),
+        (["--policy", "--every", "0.2", "--window", "0.5"], "at least --window"),
+        (["--futures", "1"], "--futures"),
+    ],
+)
+def test_headroom_refuses_bad_settings(tmp_path, capsys, args, needle):
+    assert main(["headroom", "--out", str(tmp_path / "x"), *args]) != 0
+    assert needle in capsys.readouterr().err
