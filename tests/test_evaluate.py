@@ -111,3 +111,35 @@ def test_oracle_counts_seeds_some_controller_survived():
     assert (o["episodes"], o["successes"], o["controllers"]) == (3, 2, 2)  # gss is not counted
     assert o["ci95"][0] < 2 / 3 < o["ci95"][1]
     assert oracle_cells([row("TC1", 1, True)]) == []  # one controller: no oracle
+
+
+def test_paired_comparison_against_the_best_controller_by_hand():
+    from gss.studies.evaluate import paired_cells, paired_table
+
+    def row(ctrl, seed, ok):
+        return {
+            "controller": ctrl,
+            "motion": "double",
+            "preset": "p",
+            "impact": "none",
+            "seed": seed,
+            "success": ok,
+        }
+
+    tc1 = [True, True, True, False, False, True]  # the best: 4/6
+    tb2 = [False, True, False, True, False, False]  # 2/6
+    gss = [True, False, True, True, True, True]  # 5/6: 2 won, 1 lost against TC1
+    rows = [
+        row(c, s, ok)
+        for c, v in (("TC1", tc1), ("TB2", tb2), ("gss", gss))
+        for s, ok in enumerate(v)
+    ]
+    got = {p["controller"]: p for p in paired_cells(rows)}
+    assert set(got) == {"gss", "oracle"}
+    g = got["gss"]
+    assert (g["against"], g["episodes"], g["won"], g["lost"]) == ("TC1", 6, 2, 1)
+    assert g["difference"] == pytest.approx(1 / 6) and g["p_value"] == pytest.approx(1.0)
+    o = got["oracle"]  # seeds some Table 5 controller survived: 5 of 6, one won, none lost
+    assert (o["won"], o["lost"], o["difference"]) == (1, 0, pytest.approx(1 / 6))
+    assert "gss − TC1 +16.7 points" in paired_table(list(got.values()))
+    assert paired_cells([row("gss", 0, True)]) == [] and paired_table([]) == ""

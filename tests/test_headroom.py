@@ -109,9 +109,19 @@ def test_the_improved_policy_switches_only_when_an_alternative_is_better(plant):
     base = run_episode(spec)
     assert never.switches == 0 and never.points and all(p.chosen == "TC1" for p in never.points)
     assert (never.success, never.ticks) == (base.success, base.ticks) == (never.base_success, 240)
-    always = run_headroom(HeadroomJob(spec, ("TB2",), min_gain=-np.inf, **kw), plant)
+    always = run_headroom(HeadroomJob(spec, ("TB2",), min_gain=-np.inf, screen=False, **kw), plant)
     assert always.switches == len(always.points) > 0
     assert all(p.chosen == "TB2" for p in always.points)
+
+
+def test_alternatives_are_skipped_only_where_the_base_stands_in_every_future(plant):
+    spec = EpisodeSpec("sim-tilt", 1004, 5.0, "platform", controller="TC1")
+    kw = dict(futures=3, every=1.0, start=2.5, horizon=1.0)  # TC1 falls on this seed at 4.4 s
+    points = run_headroom(HeadroomJob(spec, ("TB1",), **kw), plant).points
+    assert points
+    for p in points:
+        assert (len(p.names) == 1) == (not p.fell[0].any())
+    assert any(len(p.names) == 2 for p in points)
 
 
 def test_headroom_command_writes_its_tables_and_figure(tmp_path, capsys):

@@ -25,11 +25,11 @@ from gss.episode.spec import EpisodeSpec
 from gss.learning.model import GssModel, default_model_path
 from gss.recording.repair import verify
 from gss.recording.viewer import has_blueprint
-from gss.report import build_report
+from gss.report import build_report, tables
 from gss.report.maps import success_map_figure, success_rate_map
 from gss.report.rundir import EpisodeRef, load_run
 from gss.report.select import map_source
-from gss.studies.evaluate import oracle_cells, wilson
+from gss.studies.evaluate import oracle_cells, paired_cells, wilson
 from gss.studies.traces import (
     TRACE_VERSION,
     Trace,
@@ -87,6 +87,7 @@ def _summary(rows: list[dict], cells: list[tuple]) -> dict:
         "duration": 2.0,
         "cells": out,
         "oracle": oracle_cells(rows),
+        "paired": paired_cells(rows),
     }
 
 
@@ -276,6 +277,56 @@ def test_table8_rows_are_the_summary_counts(run_dir, report):
             c["success_rate"],
         )
         assert [b["lo"], b["hi"]] == c["ci95"]
+
+
+def test_table8_section_pairs_the_learned_stabilizer_with_the_best_controller(report):
+    text = report.sections["table8"]
+    assert "Paired on the same seeds" in text
+    row = next(line for line in text.splitlines() if line.endswith(" |") and " of 2 |" in line)
+    assert row.startswith("| single |") and "gss" in row and "| TC1 |" in row
+
+
+def test_paired_and_headroom_markdown_by_hand():
+    paired = [
+        {
+            "motion": "double",
+            "preset": "sim-tilt",
+            "impact": "platform",
+            "controller": "gss",
+            "against": "TC1",
+            "episodes": 100,
+            "won": 9,
+            "lost": 4,
+            "difference": 0.05,
+            "ci95": [-0.02, 0.12],
+            "p_value": 0.267,
+        }
+    ]
+    md = tables.paired_markdown(paired)
+    assert "| +5.0 [-2.0, +12.0] | 9 / 4 of 100 | 0.267 |" in md
+    assert tables.paired_markdown([]) == ""
+    summary = {
+        "settings": {
+            "controller": "TC1",
+            "motion": "double",
+            "preset": "sim-tilt",
+            "impact": "platform",
+            "futures": 8,
+            "min_gain": 1.0,
+        },
+        "branch_points": 40,
+        "episodes": 10,
+        "better_share": 0.1,
+        "better_share_corrected": 0.05,
+        "mean_gain": 12.5,
+        "risky_share": 0.3,
+        "policy_success": 8,
+        "base_success": 7,
+        "policy_vs_base": {"difference": 0.1, "low": -0.1, "high": 0.3},
+    }
+    md = tables.headroom_markdown(summary)
+    assert "40 branch points on 10 seeds" in md and "10.0 % of the states" in md
+    assert "improved policy 8/10 against the base's 7/10: +10.0 points [-10.0, +30.0]" in md
 
 
 def test_table8_best_is_over_table5_controllers_only():

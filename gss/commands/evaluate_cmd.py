@@ -8,7 +8,7 @@ from pathlib import Path
 
 from gss.catalog import CONTROLLER_NAMES, MOTIONS
 from gss.commands.options import add_command_delay
-from gss.studies.evaluate import all_cells, evaluate, expand, fall_table, table8
+from gss.studies.evaluate import all_cells, evaluate, expand, fall_table, paired_table, table8
 from platform_sim.presets import PRESETS
 
 
@@ -73,8 +73,11 @@ def _run(args: argparse.Namespace) -> int:
         args.address,
         command_delay=args.command_delay,
     )
-    oracle = json.loads((args.out / "summary.json").read_text())["oracle"]
-    print(table8(summary, oracle))
+    written = json.loads((args.out / "summary.json").read_text())
+    print(table8(summary, written["oracle"]))
+    paired = paired_table(written["paired"])
+    if paired:
+        print(paired)
     falls = fall_table(summary)
     if falls:
         print(falls)

@@ -61,6 +61,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=MIN_GAIN,
         help=f"return an alternative must gain at the 95%% interval's low end (default {MIN_GAIN})",
     )
+    p.add_argument(
+        "--all-points",
+        action="store_true",
+        help="roll the alternatives out at every branch point, also where the base stands in "
+        "every future (by default they are skipped there: no fall to avoid)",
+    )
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.add_argument("--out", type=Path, default=Path("recordings/headroom"))
     p.set_defaults(func=_run)
@@ -120,6 +126,7 @@ def _jobs(args: argparse.Namespace) -> list[HeadroomJob]:
                 args.policy,
                 args.before_fall,
                 args.min_gain,
+                not args.all_points,
             )
         )
     return jobs
@@ -147,6 +154,7 @@ def _run(args: argparse.Namespace) -> int:
             j.policy,
             j.before_fall,
             j.min_gain,
+            j.screen,
         )
     )
     tasks = [Task(f"{setting}|{job.spec.seed}", job) for job in jobs]
@@ -223,7 +231,8 @@ def write_report(out: Path, episodes: list[dict], settings: dict) -> str:
     if points:
         lines += [
             f"branch points: {s['branch_points']}; the base falls in some future at "
-            f"{100 * s['risky_share']:.0f} % of them",
+            f"{100 * s['risky_share']:.0f} % of them (alternatives rolled out at "
+            f"{s['branch_points'] - s['base_only']})",
             f"some alternative better by more than {settings.get('min_gain', MIN_GAIN)} "
             f"(95 % interval): {100 * s['better_share']:.1f} % of the states "
             f"({100 * s['better_share_corrected']:.1f} % Bonferroni-corrected)",
@@ -248,30 +257,34 @@ def _frac(v: float) -> str:
 
 
 def plot(points: list[BranchPoint], path: Path) -> None:
-    """Per branch point: the best alternative's gain with its interval (coloured where it is
-    significant), and the base's stand rate against the best alternative's."""
+    """Per branch point with alternatives: the best one's gain with its interval (coloured where
+    it counts), and the base's stand rate against the best alternative's."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    tried = [p for p in points if len(p.names) > 1]
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.5))
-    order = sorted(range(len(points)), key=lambda i: points[i].gains()[:, 0].max())
-    for rank, i in enumerate(order):
-        p = points[i]
+    tried.sort(key=lambda p: p.gains()[:, 0].max())
+    for rank, p in enumerate(tried):
         g = p.gains()
         j = int(np.argmax(g[:, 0]))
-        sig = p.best_better() is not None
+        colour = "tab:red" if p.best_better() is not None else "0.5"
         lo, hi = np.clip(g[j, 1:], -250, 250)
-        ax.plot([rank, rank], [lo, hi], color="tab:red" if sig else "0.7", lw=1)
-        ax.plot(rank, g[j, 0], "o", ms=3, color="tab:red" if sig else "0.4")
+        ax.plot([rank, rank], [lo, hi], color=colour, lw=1)
+        ax.plot(rank, g[j, 0], "o", ms=3, color=colour)
     ax.axhline(0, color="k", lw=0.5)
-    ax.set_xlabel("branch points, sorted by the best alternative's gain")
+    ax.set_xlabel("branch points with alternatives, by the best one's gain")
     ax.set_ylabel("return gain over the base (95 % interval)")
-    ax.set_title("red: better by more than the minimum gain")
-    base = np.array([1 - p.fell[0].mean() for p in points])
-    best = np.array([(1 - p.fell[1:].mean(axis=1)).max(initial=0.0) for p in points])
-    jitter = np.random.default_rng(0).uniform(-0.02, 0.02, (2, len(points)))
+    ax.set_title(
+        f"red: better by more than the minimum gain ({len(points) - len(tried)} "
+        "points where the base always stood not shown)",
+        fontsize=9,
+    )
+    base = np.array([1 - p.fell[0].mean() for p in tried])
+    best = np.array([(1 - p.fell[1:].mean(axis=1)).max() for p in tried])
+    jitter = np.random.default_rng(0).uniform(-0.02, 0.02, (2, len(tried)))
     bx.scatter(base + jitter[0], best + jitter[1], s=10, alpha=0.6)
     bx.plot([0, 1], [0, 1], "k", lw=0.5)
     bx.set_xlabel("base stands (share of futures)")

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from gss.catalog import CONTROLLER_NAMES, MOTIONS
-from gss.studies.evaluate import expand, table8
+from gss.studies.evaluate import expand, paired_table, table8
 from gss.studies.verify import (
     VerifyConfig,
     episode_count,
@@ -83,6 +83,9 @@ def _run(args: argparse.Namespace) -> int:
     sim = json.loads((args.out / "simulation" / "summary.json").read_text())
     print("\nSimulation (Table 8)")
     print(table8(sim["cells"], sim["oracle"]))
+    paired = paired_table(sim.get("paired", []))
+    if paired:
+        print(paired)
     rows = experiment_counts(args.out)
     if rows:
         print(f"\nExperiment protocol (Section 6.2, {cfg.window:g} s windows)")

@@ -84,7 +84,19 @@ class _Builder:
             f"{summ.get('seed', '?')}, {summ.get('duration', '?')} s each. Cells: successes/"
             "episodes, rate, [95% Wilson interval]; best (max) is over the Table 5 controllers."
         )
-        return meta + "\n\n" + md + "\n" + self.figure_md(fig, md)
+        parts = [meta, md, self.figure_md(fig, md)]
+        paired = tables.paired_markdown(summ.get("paired") or [])
+        if paired:
+            parts += [
+                "Paired on the same seeds (paired-bootstrap interval, exact McNemar):",
+                paired,
+            ]
+        for path in sorted(self.run.root.glob("headroom*/summary.json")):
+            try:
+                parts.append(tables.headroom_markdown(json.loads(path.read_text())))
+            except (OSError, ValueError) as err:
+                self.run.problems.append(f"{self.run.rel(path)} unreadable ({err}) — skipped")
+        return "\n\n".join(parts)
 
     def falls(self) -> str:
         summ = self.run.parts["simulation"].summary

@@ -108,6 +108,52 @@ def table8_markdown(rows: list[dict]) -> str:
     return "\n".join(out)
 
 
+def paired_markdown(paired: list[dict]) -> str:
+    """The learned stabilizer (and the oracle) against the cell's best Table 5 controller on the
+    same seeds; empty without comparisons (an older run, or no Table 5 controller in it)."""
+    if not paired:
+        return ""
+    lines = [
+        "| motion | preset | impact | controller | against | difference [95 %] | won / lost "
+        "| McNemar p |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in paired:
+        lo, hi = r["ci95"]
+        lines.append(
+            f"| {r['motion']} | {r['preset']} | {r['impact']} | {_esc(r['controller'])} | "
+            f"{r['against']} | {100 * r['difference']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}] "
+            f"| {r['won']} / {r['lost']} of {r['episodes']} | {r['p_value']:.3g} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def headroom_markdown(summary: dict) -> str:
+    """The key figures of a `gss headroom` run (its summary.json)."""
+    st = summary.get("settings", {})
+    lines = [
+        f"`gss headroom` on {st.get('controller', '?')}, {st.get('motion', '?')} stance, "
+        f"{st.get('preset', '?')}, impact {st.get('impact', '?')}: "
+        f"{summary.get('branch_points', 0)} branch points on {summary.get('episodes', 0)} "
+        f"seeds, {st.get('futures', '?')} futures each.",
+        "",
+        f"- some alternative better by more than {st.get('min_gain', '?')} return units "
+        f"(95 %): {100 * summary.get('better_share', 0):.1f} % of the states "
+        f"({100 * summary.get('better_share_corrected', 0):.1f} % Bonferroni-corrected), "
+        f"mean gain {summary.get('mean_gain', 0):.2f}",
+        f"- the base falls in some future at {100 * summary.get('risky_share', 0):.0f} % of them",
+    ]
+    if "policy_success" in summary:
+        cmp = summary["policy_vs_base"]
+        lines.append(
+            f"- improved policy {summary['policy_success']}/{summary['episodes']} against the "
+            f"base's {summary['base_success']}/{summary['episodes']}: "
+            f"{100 * cmp['difference']:+.1f} points [{100 * cmp['low']:+.1f}, "
+            f"{100 * cmp['high']:+.1f}]"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def table9(summary: dict | None, windows: list[dict] | None) -> dict[str, Any]:
     """Success/overall per controller × motion (× impact): episodes and stability windows."""
     episodes: dict[tuple, tuple[int, int]] = {}

@@ -25,6 +25,7 @@ from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec
 from gss.studies.fall_diagnosis import PHASES, SATURATIONS, diagnose
 from gss.studies.fall_diagnosis import count as count_falls
+from gss.studies.paired import compare_success
 from gss.studies.runner import Task, run_tasks
 from gss.studies.traces import episode_trace, save_trace, windows
 from gss.timeline import COMMAND_DELAY
@@ -263,6 +264,7 @@ def evaluate(
                 "duration": duration,
                 "cells": summary,
                 "oracle": oracle,
+                "paired": paired_cells(rows),
             },
             indent=2,
         )
@@ -315,6 +317,66 @@ def oracle_cells(rows: list[dict]) -> list[dict]:
             }
         )
     return out
+
+
+def paired_cells(rows: list[dict]) -> list[dict]:
+    """Per motion, preset and impact: every controller that is not one of Table 5 (the learned
+    stabilizer above all), and the oracle, against the best Table 5 controller on the seeds both
+    ran (docs/design.md#evaluation): seeds won and lost, the difference of success rates with
+    its paired-bootstrap 95 % interval, and the exact McNemar p."""
+    groups: dict[tuple, dict[str, dict[int, bool]]] = {}
+    for r in rows:
+        key = (r["motion"], r["preset"], r["impact"])
+        groups.setdefault(key, {}).setdefault(r["controller"], {})[r["seed"]] = bool(r["success"])
+    out = []
+    for (motion, preset, impact), by_ctrl in groups.items():
+        table5 = {c: v for c, v in by_ctrl.items() if c in CONTROLLER_NAMES}
+        if not table5:
+            continue
+        best = max(table5, key=lambda c: (sum(table5[c].values()) / len(table5[c]), c))
+        others = {c: v for c, v in by_ctrl.items() if c not in CONTROLLER_NAMES}
+        if len(table5) > 1:
+            seeds = set.intersection(*(set(v) for v in table5.values()))
+            others["oracle"] = {s: any(v[s] for v in table5.values()) for s in seeds}
+        for name, outcome in others.items():
+            seeds = sorted(set(outcome) & set(table5[best]))
+            if not seeds:
+                continue
+            a = np.array([outcome[s] for s in seeds])
+            b = np.array([table5[best][s] for s in seeds])
+            cmp = compare_success(a, b)
+            out.append(
+                {
+                    "motion": motion,
+                    "preset": preset,
+                    "impact": impact,
+                    "controller": name,
+                    "against": best,
+                    "episodes": cmp.n,
+                    "won": cmp.a_wins,
+                    "lost": cmp.b_wins,
+                    "difference": cmp.difference,
+                    "ci95": [cmp.low, cmp.high],
+                    "p_value": cmp.p_value,
+                }
+            )
+    return out
+
+
+def paired_table(paired: list[dict]) -> str:
+    """One line per paired comparison (empty when there is none)."""
+    if not paired:
+        return ""
+    lines = ["\npaired on the same seeds, against the best Table 5 controller of the cell:"]
+    for p in paired:
+        lo, hi = p["ci95"]
+        lines.append(
+            f"  {p['motion']} {p['preset']} {p['impact']}: {p['controller']} − {p['against']} "
+            f"{100 * p['difference']:+.1f} points [{100 * lo:+.1f}, {100 * hi:+.1f}] "
+            f"({p['won']} won, {p['lost']} lost of {p['episodes']}; McNemar p = "
+            f"{p['p_value']:.3g})"
+        )
+    return "\n".join(lines)
 
 
 def table8(summary: list[dict], oracle: list[dict] | None = None) -> str:
@@ -417,5 +479,6 @@ __all__ = [
     "evaluate",
     "expand",
     "fall_table",
+    "paired_table",
     "table8",
 ]

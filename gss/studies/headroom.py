@@ -52,6 +52,9 @@ class HeadroomJob:
     policy: bool = False  # run the improved policy instead of the base between branch points
     before_fall: float | None = None  # base runs only: the last S s before the base falls
     min_gain: float = MIN_GAIN
+    # roll the alternatives out only where the base falls in some future: where it stands in
+    # all of them no alternative avoids a fall, and tracking alone gains less than the minimum
+    screen: bool = True
 
 
 @dataclass
@@ -139,6 +142,9 @@ class _Rollouts:
         saved = cursor.save()
         try:
             for i, name in enumerate(names):
+                if i == 1 and job.screen and not fell[0].any():
+                    names, returns, fell = names[:1], returns[:1], fell[:1]
+                    break
                 for j, future in enumerate(futures):
                     self.other.load(saved, name, future)
                     returns[i, j], fell[i, j] = self._rollout(base)
@@ -224,6 +230,7 @@ def summarize(points: list[BranchPoint]) -> dict:
     if not points:
         return {"branch_points": 0}
     better = [p for p in points if p.best_better() is not None]
+    screened = [p for p in points if len(p.names) == 1]
     corrected = [p for p in points if p.best_better(corrected=True) is not None]
     gains = np.array([p.gains()[p.best_better() - 1, 0] for p in better])
     base_stands = np.array([1.0 - p.fell[0].mean() for p in points])
@@ -234,6 +241,7 @@ def summarize(points: list[BranchPoint]) -> dict:
         counts[name] = counts.get(name, 0) + 1
     return {
         "branch_points": len(points),
+        "base_only": len(screened),  # the base stood in every future: alternatives not rolled out
         "better_share": len(better) / len(points),
         "better_share_corrected": len(corrected) / len(points),
         "median_gain": float(np.median(gains)) if len(gains) else 0.0,
