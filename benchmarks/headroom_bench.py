@@ -15,7 +15,7 @@ import numpy as np
 from gss.episode.branching import EpisodeCursor
 from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec
-from gss.studies.headroom import HeadroomJob, _Rollouts
+from gss.studies.headroom import HeadroomJob, Rollouts
 from platform_sim.futures import branch
 from robot_io.pybullet_plant import PlantConfig, PybulletPlant
 
@@ -53,7 +53,7 @@ def main() -> None:
         cursor.advance()
     saves, loads, futures, rollouts = [], [], [], []
     job = HeadroomJob(spec, ("TC2",))
-    ro = _Rollouts(job, plant)
+    ro = Rollouts(job, plant)
     for i in range(args.repeats):
         t = time.perf_counter()
         saved = cursor.save()

@@ -18,7 +18,7 @@ from gss.studies.headroom import (
     TRACKING_WEIGHT,
     BranchPoint,
     HeadroomJob,
-    _Rollouts,
+    Rollouts,
     run_headroom,
     summarize,
 )
@@ -89,7 +89,7 @@ def test_the_base_rolled_out_on_the_episodes_own_future_is_the_episodes_return(p
     spec = EpisodeSpec("sim-tilt", 1002, 1.5, "platform", controller="TC1")
     ref = run_episode(spec, plant=PybulletPlant(PlantConfig(sensor_noise=True)))
     job = HeadroomJob(spec, ("TC2",), futures=2, horizon=0.5)
-    rollouts = _Rollouts(job, plant)
+    rollouts = Rollouts(job, plant)
     cursor = EpisodeCursor(spec, plant)
     k = 80
     while cursor.k < k:

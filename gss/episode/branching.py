@@ -37,8 +37,7 @@ class SavedTick:
     plant: PlantSnapshot
     controller: CommandedState
     estimator: Estimator | None
-    stance: tuple[str, ...]
-    stances: CommandPipe
+    stances: tuple  # StabilizerStep.stance_state()
     pipe: CommandPipe
     reading: SensorReading
     x: np.ndarray | None
@@ -127,8 +126,7 @@ class EpisodeCursor:
             self.plant.save(),
             self.controller.commanded_state(),
             _fork(st.estimator),
-            st._stance,
-            copy.deepcopy(st._stances),
+            st.stance_state(),
             copy.deepcopy(self.pipe),
             self.reading,
             None if self.x is None else self.x.copy(),
@@ -152,8 +150,7 @@ class EpisodeCursor:
         self.controller.switch(controller or self.spec.controller)
         st = self.stabilizer
         st.estimator = _fork(saved.estimator)
-        st._stance, st._stances = saved.stance, copy.deepcopy(saved.stances)
-        st._started = True
+        st.load_stance_state(saved.stances)
         self.pipe = copy.deepcopy(saved.pipe)
         self.reading, self.k = saved.reading, saved.k
         self.x = None if saved.x is None else saved.x.copy()

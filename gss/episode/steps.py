@@ -9,6 +9,7 @@ stabilizer and plant nodes call them on the messages they receive (docs/design.m
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -75,6 +76,14 @@ class StabilizerStep:
         """Start the episode; `rng` is its "controller" generator (gss.episode.spec)."""
         self.controller.reset(rng)
         self._reset_stances()
+
+    def stance_state(self) -> tuple[tuple[str, ...], CommandPipe, bool]:
+        """The stance bookkeeping between ticks (copies), for a branch (gss.episode.branching)."""
+        return self._stance, copy.deepcopy(self._stances), self._started
+
+    def load_stance_state(self, state: tuple[tuple[str, ...], CommandPipe, bool]) -> None:
+        stance, stances, started = state
+        self._stance, self._stances, self._started = stance, copy.deepcopy(stances), started
 
     def observe(
         self, reading: SensorReading, pose: np.ndarray, vel: np.ndarray, acc: np.ndarray

@@ -118,7 +118,7 @@ class HeadroomResult:
     switches: int = 0  # decisions where the improved policy ran an alternative
 
 
-class _Rollouts:
+class Rollouts:
     """Branches one cursor's state through a second cursor of the same episode."""
 
     def __init__(self, job: HeadroomJob, plant: PybulletPlant) -> None:
@@ -188,7 +188,7 @@ def run_headroom(job: HeadroomJob, plant: PybulletPlant | None = None) -> Headro
         dt = plant.config.control_dt
         # the base alone first (before the cursors: every cursor resets the plant)
         fall = _fall_tick(job.spec, plant)
-        rollouts = _Rollouts(job, plant)
+        rollouts = Rollouts(job, plant)
         cursor = EpisodeCursor(job.spec, plant)
         marks = set(branch_ticks(job, cursor.n, rollouts.horizon, dt))
         if job.before_fall is not None and not job.policy:
