@@ -75,6 +75,21 @@ def test_summary_by_hand():
     assert s["mean_gain"] == pytest.approx(5.5)
     assert s["base_stands_where_better"] == 0.75 and s["better_stands"] == 1.0
     assert s["risky_share"] == 0.5 and s["better_by_controller"] == {"TC2": 1}
+    assert s["better_stands_more_share"] == 1.0  # 4/4 against 3/4 futures
+    assert s["rescue_share"] == 0.0  # one future won, none lost: not significant
+
+
+def test_a_rescue_is_an_alternative_standing_in_significantly_more_futures():
+    names = ["TC1", "TB1"]
+    returns = np.array([[0.0] * 8, [90.0] * 8])
+    stand_all = np.array([[True] * 8, [False] * 8])  # base falls in all 8, TB1 in none
+    five = np.array([[True] * 5 + [False] * 3, [False] * 8])  # 5 won, 0 lost: p = 1/32
+    four = np.array([[True] * 4 + [False] * 4, [False] * 8])  # 4 won: p = 1/16, not below 5 %
+    got = [
+        summarize([BranchPoint(1, 1, names, returns, fell)])["rescue_share"]
+        for fell in (stand_all, five, four)
+    ]
+    assert got == [1.0, 1.0, 0.0]
     assert summarize([]) == {"branch_points": 0}
 
 

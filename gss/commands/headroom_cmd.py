@@ -239,8 +239,11 @@ def write_report(out: Path, episodes: list[dict], settings: dict) -> str:
             f"  gain there: median {s['median_gain']:.2f}, mean {s['mean_gain']:.2f} "
             f"(return units; standing the whole horizon ≈ 100)",
             f"  stand rate there: base {_frac(s['base_stands_where_better'])}, the better "
-            f"alternative {_frac(s['better_stands'])}",
+            f"alternative {_frac(s['better_stands'])}; it stands in more futures than the base "
+            f"at {_frac(s['better_stands_more_share'])} of them (the rest only fall later)",
             f"  by controller: {s['better_by_controller']}",
+            f"some alternative stands in significantly more futures than the base (one-sided "
+            f"exact test): {100 * s['rescue_share']:.1f} % of the states",
         ]
         plot(points, out / "headroom.png")
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))

@@ -28,7 +28,7 @@ from gss.episode.branching import EpisodeCursor
 from gss.episode.spec import EpisodeSpec
 from gss.learning.train import TrainConfig, weighted_reward
 from gss.learning.values import discount
-from gss.studies.paired import mean_interval
+from gss.studies.paired import mcnemar_p, mean_interval
 from gss.studies.ranking_check import discounted_return, window_ticks
 from platform_sim.futures import branch
 from robot_io.pybullet_plant import PlantConfig, PybulletPlant
@@ -225,6 +225,17 @@ def _fall_tick(spec: EpisodeSpec, plant: PybulletPlant) -> int | None:
     return cursor.k if cursor.failed else None
 
 
+def _stands_more(p: BranchPoint) -> bool:
+    """Some alternative stands in more of the futures than the base, the difference significant
+    (one-sided exact test on the futures where exactly one of the two fell)."""
+    base = ~p.fell[0]
+    for alt in ~p.fell[1:]:
+        wins, losses = int(np.sum(alt & ~base)), int(np.sum(~alt & base))
+        if wins > losses and mcnemar_p(wins, losses) / 2 < 0.05:
+            return True
+    return False
+
+
 def summarize(points: list[BranchPoint]) -> dict:
     """Share of states where some alternative is significantly better, and by how much."""
     if not points:
@@ -251,6 +262,14 @@ def summarize(points: list[BranchPoint]) -> dict:
             np.mean([1.0 - p.fell[0].mean() for p in better]) if better else np.nan
         ),
         "better_stands": float(better_stands.mean()) if len(better_stands) else np.nan,
+        # the return also rewards a later fall: the better alternative that also stands in
+        # more of the futures than the base is the one a switcher could turn into a success
+        "better_stands_more_share": float(
+            np.mean([1.0 - p.fell[p.best_better()].mean() > 1.0 - p.fell[0].mean() for p in better])
+            if better
+            else np.nan
+        ),
+        "rescue_share": float(np.mean([_stands_more(p) for p in points])),
         "better_by_controller": dict(sorted(counts.items(), key=lambda kv: -kv[1])),
         "risky_share": float(np.mean(base_stands < 1.0)),  # the base falls in some future
     }
