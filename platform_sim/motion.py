@@ -88,21 +88,23 @@ class PlatformTrajectory:
         )
 
 
-def _axis_moves(
-    rng: np.random.Generator,
-    amp: float,
-    vmax: float,
-    amax: float,
-    dwell: tuple[float, float],
-    frac: tuple[float, float],
-    t_end: float,
-) -> Moves:
-    """Start time, duration, start position and target of each move of one axis.
+def _axis_moves(rng: np.random.Generator, preset: PlatformPreset, i: int, t_end: float) -> Moves:
+    """Start time, duration, start position and target of each move of pose axis i.
 
     A leading zero-length "move" at t = 0 holds the axis at 0 until the first real move.
     """
     head = (np.zeros(1), np.ones(1), np.zeros(1), np.zeros(1))
-    drawn = draw_moves(rng, amp, vmax, amax, dwell, frac, 0.0, 0.0, t_end)
+    drawn = draw_moves(
+        rng,
+        preset.amplitude[i],
+        preset.max_vel[i],
+        preset.max_acc[i],
+        preset.dwell,
+        preset.speed_fraction,
+        0.0,
+        0.0,
+        t_end,
+    )
     return tuple(np.concatenate(a) for a in zip(head, drawn, strict=True))
 
 
@@ -196,15 +198,7 @@ def generate_motion(
     pose, vel, acc = np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 6))
     plan_moves: dict[int, Moves] = {}
     for i in preset.moving_axes:
-        moves = _axis_moves(
-            axis_rngs[i],
-            preset.amplitude[i],
-            preset.max_vel[i],
-            preset.max_acc[i],
-            preset.dwell,
-            preset.speed_fraction,
-            t[-1],
-        )
+        moves = _axis_moves(axis_rngs[i], preset, i, t[-1])
         plan_moves[i] = moves
         pose[:, i], vel[:, i], acc[:, i] = sample_axis(t, moves)
 

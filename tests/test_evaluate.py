@@ -85,52 +85,44 @@ def test_evaluate_rejects_bad_arguments(tmp_path):
     assert main(["evaluate", "--episodes", "0", "--out", str(tmp_path)]) == 2
 
 
+def _row(ctrl: str, seed: int, ok: bool) -> dict:
+    """One episodes.csv row of a double-stance cell on preset "p"."""
+    return {
+        "controller": ctrl,
+        "motion": "double",
+        "preset": "p",
+        "impact": "none",
+        "seed": seed,
+        "success": ok,
+    }
+
+
 def test_oracle_counts_seeds_some_controller_survived():
     from gss.studies.evaluate import oracle_cells
 
-    def row(ctrl, seed, ok):
-        return {
-            "controller": ctrl,
-            "motion": "double",
-            "preset": "p",
-            "impact": "none",
-            "seed": seed,
-            "success": ok,
-        }
-
     rows = [
-        row("TC1", 1, True),
-        row("TB2", 1, False),
-        row("TC1", 2, False),
-        row("TB2", 2, True),
-        row("TC1", 3, False),
-        row("TB2", 3, False),
-        row("gss", 3, True),
+        _row("TC1", 1, True),
+        _row("TB2", 1, False),
+        _row("TC1", 2, False),
+        _row("TB2", 2, True),
+        _row("TC1", 3, False),
+        _row("TB2", 3, False),
+        _row("gss", 3, True),
     ]
     (o,) = oracle_cells(rows)
     assert (o["episodes"], o["successes"], o["controllers"]) == (3, 2, 2)  # gss is not counted
     assert o["ci95"][0] < 2 / 3 < o["ci95"][1]
-    assert oracle_cells([row("TC1", 1, True)]) == []  # one controller: no oracle
+    assert oracle_cells([_row("TC1", 1, True)]) == []  # one controller: no oracle
 
 
 def test_paired_comparison_against_the_best_controller_by_hand():
     from gss.studies.evaluate import paired_cells, paired_table
 
-    def row(ctrl, seed, ok):
-        return {
-            "controller": ctrl,
-            "motion": "double",
-            "preset": "p",
-            "impact": "none",
-            "seed": seed,
-            "success": ok,
-        }
-
     tc1 = [True, True, True, False, False, True]  # the best: 4/6
     tb2 = [False, True, False, True, False, False]  # 2/6
     gss = [True, False, True, True, True, True]  # 5/6: 2 won, 1 lost against TC1
     rows = [
-        row(c, s, ok)
+        _row(c, s, ok)
         for c, v in (("TC1", tc1), ("TB2", tb2), ("gss", gss))
         for s, ok in enumerate(v)
     ]
@@ -142,4 +134,4 @@ def test_paired_comparison_against_the_best_controller_by_hand():
     o = got["oracle"]  # seeds some Table 5 controller survived: 5 of 6, one won, none lost
     assert (o["won"], o["lost"], o["difference"]) == (1, 0, pytest.approx(1 / 6))
     assert "gss − TC1 +16.7 points" in paired_table(list(got.values()))
-    assert paired_cells([row("gss", 0, True)]) == [] and paired_table([]) == ""
+    assert paired_cells([_row("gss", 0, True)]) == [] and paired_table([]) == ""
