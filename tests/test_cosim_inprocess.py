@@ -328,32 +328,3 @@ def test_in_process_same_seed_twice_is_identical(tmp_path):
     ra, rb = load_recording(a.recording), load_recording(b.recording)
     for key in (SENSORS.key, COMMAND.key):
         assert ra[key].data.tobytes() == rb[key].data.tobytes()
-
-
-def test_the_platform_sends_its_state_a_tick_ahead_and_never_past_the_last_step(tmp_path):
-    """platform(k+2) answers sensors(k), so the plant's step k -> k+1 finds platform(k+1) in;
-    the first sensors, a repeat and a gap get platform(k+1) too; nothing past platform(n+1)."""
-    cfg = _cfg(tmp_path, episode__duration=0.05)  # n = 10 ticks
-    bus = InProcessBus()
-    node = PlatformNode(bus, cfg)
-    sent: list[int] = []
-    bus.subscribe(PLATFORM.key, lambda key, payload: sent.append(decode(payload, PLATFORM).tick))
-    node.start()
-    try:
-        sensors = SENSORS.zeros()
-
-        def tick(k: int) -> list[int]:
-            sent.clear()
-            bus.publish(SENSORS.key, encode(SENSORS, k, k * 0.005, sensors))
-            return list(sent)
-
-        assert tick(0) == [1, 2]
-        assert tick(1) == [3]
-        assert tick(1) == [2, 3]  # a repeat: both again
-        assert tick(2) == [4]
-        assert tick(5) == [6, 7]  # after a gap
-        assert tick(6) == [8]
-        assert tick(9) == [10, 11]  # a gap again; n + 1 = 11 is the last a step needs
-        assert tick(10) == []
-    finally:
-        node.close()

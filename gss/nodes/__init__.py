@@ -34,7 +34,7 @@ FINAL_KEY = "sim/status/final"
 # Every node stamps tick k with sim_time k * CONTROL_DT (gss.catalog), as the plant does; the
 # plant node checks its plant ticks at that period.
 TICK_BEHIND = 400  # ticks (2 s) a message may trail the expected tick (late or repeated)
-LOCKSTEP_AHEAD = 2  # ticks a lock-step message may lead it: platform(k + 2) answers sensors(k)
+LOCKSTEP_AHEAD = 2  # ticks a lock-step message may lead it: the reply to tick k is k or k + 1
 
 EXIT_OK = 0
 EXIT_FAILED = 1  # the node itself failed (e.g. the recorder could not write its file)

@@ -10,9 +10,7 @@ deadline is late: the plant holds the previous one (a servo keeps its last set-p
 ``run.watchdog``, it stops the run with that reason, as a servo's watchdog would.
 
 Tick 0 is always a handshake: sensors(0) is repeated until both replies arrive, because a Zenoh
-route is only usable some time after the peer's token is visible. The platform node sends its
-state a tick ahead (platform(k+2) answers sensors(k)), so in lock-step the step k -> k+1 finds
-platform(k+1) already in and waits only for the command. The push of platform(k) acts
+route is only usable some time after the peer's token is visible. The push of platform(k) acts
 during tick k -> k+1, as in ``gss.episode.run.run_episode``.
 """
 
@@ -97,8 +95,7 @@ class PlantNode(Node):
         self._inbox: queue.SimpleQueue[Message | _Event] = queue.SimpleQueue()
         self.delay = ep.command_delay  # command(k) drives the step k+delay -> k+delay+1
         self._cmds: dict[int, Message] = {}  # commands received and not yet superseded
-        self._plat: Message | None = None  # newest platform state up to k + 1
-        self._ahead: dict[int, Message] = {}  # platform(k + 2), sent ahead (platform node)
+        self._plat: Message | None = None  # newest platform state
         self._prev_plat: Message | None = None  # platform(k): its push acts during tick k
         self._started = False
         self._t_created = time.monotonic()
@@ -225,10 +222,6 @@ class PlantNode(Node):
             return
         self._prev_plat = plat
         self.tick = self.plant.tick
-        ahead = self._ahead.pop(self.tick + 1, None)  # what the next step drives towards
-        if ahead is not None and (self._plat is None or ahead.tick > self._plat.tick):
-            self._plat = ahead
-        self._ahead.clear()
         self._publish_tick(reading)
         if self.tick % STATUS_EVERY == 0 or time.monotonic() >= self._next_status:
             self.publish_status()  # and at least every status interval: the launcher's heartbeat
@@ -331,8 +324,6 @@ class PlantNode(Node):
                 self._cmds[item.tick] = item
         elif (self._plat is None or item.tick > self._plat.tick) and item.tick <= k + 1:
             self._plat = item
-        elif item.tick == k + 2:  # sent a tick ahead: kept for the next step
-            self._ahead[item.tick] = item
         return True
 
     def _truth(self) -> GroundTruth:

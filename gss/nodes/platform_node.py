@@ -1,10 +1,4 @@
-"""The platform node: answers the plant's sensors(k) with the platform state of tick k+2.
-
-The plant needs platform(k+1) for its step k -> k+1: sent a tick ahead, it is there when the
-step is due, and the lock-step waits for the stabilizer's command alone. sensors(0) is answered
-with platform(1) and platform(2), and a repeated sensors(k) (the start-up handshake) with both
-again. Nothing past platform(n+1) is sent, so a run's recording holds the same platform ticks
-as without the lead.
+"""The platform node: answers the plant's sensors(k) with the platform state of tick k+1.
 
 The whole seeded trajectory is generated at start-up (gss.episode.spec.platform_trajectory at the
 control dt), so answering is a table look-up and the motion is the same on every bus and in a
@@ -42,8 +36,7 @@ def make_trajectory(cfg: RunConfig) -> PlatformTrajectory:
 
 
 class PlatformNode(Node):
-    """Publishes platform(k+2) for each sensors(k) (and platform(k+1) with it at the first and
-    at repeats); after the last sample it holds that sample."""
+    """Publishes platform(k+1) for each sensors(k); after the last sample it holds that sample."""
 
     name = "platform"
 
@@ -52,7 +45,6 @@ class PlatformNode(Node):
         self.trajectory = make_trajectory(cfg)
         self._rows = platform_rows(self.trajectory)
         self._last = -1  # last sensors tick answered
-        self._end = cfg.episode.ticks + 1  # the last platform tick a step can need
         self._next_repeat = 0.0
 
     def start(self) -> None:
@@ -68,14 +60,10 @@ class PlatformNode(Node):
     def _on_sensors(self, msg: Message) -> None:
         if msg.tick < self._last or self.done.is_set():
             return  # a stale repeat
-        # the first, a repeat or after a gap (a lost sensors message in real time): both
-        first = self._last < 0 or msg.tick == self._last or msg.tick > self._last + 1
         if msg.tick > self._last:
             self._last = self.tick = msg.tick
             self.handled += 1
-        for k in (msg.tick + 1, msg.tick + 2) if first else (msg.tick + 2,):
-            if k <= self._end:
-                self._publish_state(k)
+        self._publish_state(msg.tick + 1)  # a repeated sensors(k) gets the same answer again
 
     def _on_final(self, msg: Message) -> None:
         self.finish()

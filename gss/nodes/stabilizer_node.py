@@ -56,8 +56,7 @@ class StabilizerNode(Node):
 
     def start(self) -> None:
         self.subscribe(SENSORS.key, self._on_sensors, expect=lambda: self._last + 1)
-        # the platform's state leads the sensors by a tick (gss.nodes.platform_node)
-        self.subscribe(PLATFORM.key, self._on_platform, expect=lambda: self._last + 2)
+        self.subscribe(PLATFORM.key, self._on_platform, expect=lambda: self._last + 1)
         self.subscribe(FINAL_KEY, self._on_final)
         super().start()
 
