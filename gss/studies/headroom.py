@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gss.episode.branching import EpisodeCursor
+from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec
 from gss.learning.train import TrainConfig, weighted_reward
 from gss.learning.values import discount
@@ -219,10 +220,9 @@ def run_headroom(job: HeadroomJob, plant: PybulletPlant | None = None) -> Headro
 
 
 def _fall_tick(spec: EpisodeSpec, plant: PybulletPlant) -> int | None:
-    cursor = EpisodeCursor(spec, plant)
-    while not cursor.done:
-        cursor.advance()
-    return cursor.k if cursor.failed else None
+    """The tick the base alone falls at on this seed (None: it stands)."""
+    result = run_episode(spec, plant=plant, estimate=False)
+    return None if result.success else result.ticks
 
 
 def _stands_more(p: BranchPoint) -> bool:
@@ -240,16 +240,16 @@ def summarize(points: list[BranchPoint]) -> dict:
     """Share of states where some alternative is significantly better, and by how much."""
     if not points:
         return {"branch_points": 0}
-    better = [p for p in points if p.best_better() is not None]
+    picks = [(p, p.best_better()) for p in points]
+    better = [(p, b) for p, b in picks if b is not None]
     screened = [p for p in points if len(p.names) == 1]
     corrected = [p for p in points if p.best_better(corrected=True) is not None]
-    gains = np.array([p.gains()[p.best_better() - 1, 0] for p in better])
+    gains = np.array([p.gains()[b - 1, 0] for p, b in better])
     base_stands = np.array([1.0 - p.fell[0].mean() for p in points])
-    better_stands = np.array([1.0 - p.fell[p.best_better()].mean() for p in better])
+    better_stands = np.array([1.0 - p.fell[b].mean() for p, b in better])
     counts: dict[str, int] = {}
-    for p in better:
-        name = p.names[p.best_better()]
-        counts[name] = counts.get(name, 0) + 1
+    for p, b in better:
+        counts[p.names[b]] = counts.get(p.names[b], 0) + 1
     return {
         "branch_points": len(points),
         "base_only": len(screened),  # the base stood in every future: alternatives not rolled out
@@ -259,13 +259,13 @@ def summarize(points: list[BranchPoint]) -> dict:
         "mean_gain": float(gains.mean()) if len(gains) else 0.0,
         "base_stands": float(base_stands.mean()),
         "base_stands_where_better": float(
-            np.mean([1.0 - p.fell[0].mean() for p in better]) if better else np.nan
+            np.mean([1.0 - p.fell[0].mean() for p, _ in better]) if better else np.nan
         ),
         "better_stands": float(better_stands.mean()) if len(better_stands) else np.nan,
         # the return also rewards a later fall: the better alternative that also stands in
         # more of the futures than the base is the one a switcher could turn into a success
         "better_stands_more_share": float(
-            np.mean([1.0 - p.fell[p.best_better()].mean() > 1.0 - p.fell[0].mean() for p in better])
+            np.mean([1.0 - p.fell[b].mean() > 1.0 - p.fell[0].mean() for p, b in better])
             if better
             else np.nan
         ),
