@@ -135,8 +135,15 @@ class PybulletPlant:
         c, cfg = self._client, self.config
         c.resetSimulation()
         c.setGravity(0, 0, -self.params.gravity)
+        # Overlapping pairs sorted: a foot that leaves the platform and lands again re-adds its
+        # pair at the end of the list, and the solver's order then depends on what ran since
+        # a saved state; sorted, a restored state steps as the run that saved it (a fresh
+        # world's order is already sorted, so plain episodes are unchanged).
         c.setPhysicsEngineParameter(
-            fixedTimeStep=cfg.physics_dt, numSolverIterations=cfg.solver_iterations, numSubSteps=0
+            fixedTimeStep=cfg.physics_dt,
+            numSolverIterations=cfg.solver_iterations,
+            numSubSteps=0,
+            deterministicOverlappingPairs=1,
         )
         sx, sy, sz = cfg.platform_size
         col = c.createCollisionShape(

@@ -81,3 +81,28 @@ def test_only_balance_controllers_run_in_a_cursor(plant):
         cursor.advance()
     with pytest.raises(RuntimeError, match="over"):
         cursor.advance()
+
+
+@pytest.mark.parametrize("motion", ["single", "stepping"])
+def test_long_detours_through_lift_offs_leave_the_trunk_bit_identical(plant, motion):
+    # A detour that lifts a foot and sets it down again changes pybullet's broadphase pairs;
+    # the trunk, restored after it, must still step exactly as the episode alone does.
+    spec = EpisodeSpec("sim-tilt", 1002, 3.0, "platform", controller="TC1", motion=motion)
+    ref = run_episode(spec, plant=plant)
+    trunk, other = EpisodeCursor(spec, plant), EpisodeCursor(spec, plant)
+    ft = []  # the trunk's F/T readings, ticks 0 to n − 1 (the first sign of a disturbed step)
+
+    def detour(c: EpisodeCursor) -> None:
+        ft.append(c.reading.ft.copy())
+        if c.k in (20, 60):
+            saved = c.save()
+            other.load(saved, "FC1", branch(c.traj, c.k, np.random.default_rng(c.k)))
+            while not other.done:
+                other.advance()
+            plant.restore(saved.plant)
+            c.discard(saved)
+
+    got = _joints(trunk, detour)
+    assert trunk.k == ref.ticks and trunk.failed == (not ref.success)
+    assert np.array_equal(got, ref.signals["joint_pos"])
+    assert np.array_equal(np.array(ft), ref.signals["ft"][: len(ft)])
