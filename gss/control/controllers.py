@@ -78,13 +78,14 @@ def selection(family: str) -> np.ndarray:
         raise ValueError(f"unknown controller family {family!r}") from None
 
 
-_POSITION_ROWS = np.concatenate([TORSO[:3], COM, ZMP])
+_POSITION_ROW = np.zeros(N_ACTIONS, dtype=bool)
+_POSITION_ROW[np.concatenate([TORSO[:3], COM, ZMP])] = True
 
 
 def holds_position(selected: np.ndarray) -> bool:
     """Whether a selection holds the body's position on the platform (torso or CoM position, or
     the ZMP); TE's forces and moments do not, and its swing foot rides with the body."""
-    return bool(np.isin(_POSITION_ROWS, selected).any())
+    return bool(_POSITION_ROW[selected].any())  # (a mask: np.isin cost 26 µs a tick)
 
 
 def swing_rows_tracked(selected: np.ndarray) -> np.ndarray:
@@ -128,9 +129,18 @@ class GatedMotionClock:
     gate: ContactGate
     tick: int
 
+    _cached: tuple[int, int | None, Target] | None = None
+
     def current_target(self) -> Target:
-        """The target this tick's command acts on: the motion tick's, after contact gating."""
-        return self.motion.target(self.tick, landed=self.gate.landing(self.tick))
+        """The target this tick's command acts on: the motion tick's, after contact gating.
+
+        A tick asks for it more than once (the estimator's stance, the command), so the last
+        one is kept; targets are never modified in place."""
+        landed = self.gate.landing(self.tick)
+        c = self._cached
+        if c is None or c[0] != self.tick or c[1] != landed:
+            c = self._cached = (self.tick, landed, self.motion.target(self.tick, landed=landed))
+        return c[2]
 
     @property
     def stance(self) -> tuple[str, ...]:

@@ -31,6 +31,7 @@ from robot_io.kinematics import RobotKinematics
 from robot_io.robot_model import BASE_LINK, LEGS, SOLE_LINKS
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+_EYE12 = np.eye(12)  # the single-joint rows of B (made once: np.eye costs more than the copy)
 
 
 @dataclass
@@ -201,7 +202,7 @@ class TaskModel:
         zc = com[2]
         mg = self.mass * g_n
         b = np.zeros((N_ACTIONS, 12))
-        b[JOINT] = np.eye(12)
+        b[JOINT] = _EYE12
         b[TORSO] = jt
         b[SWING] = js
         b[COM] = jc

@@ -58,6 +58,15 @@ UNSUPPORTED = 1e3  # value of a pair with no data support at x (never preferred)
 # 0/1 selection rows of the Table 5 families (the "controllers" selection scores them at once)
 _FAMILY_INDEX = {f: i for i, f in enumerate(FAMILIES)}
 _FAMILY_MASK = np.array([np.isin(np.arange(N_ACTIONS), selection(f)) for f in FAMILIES], float)
+_FAMILY_ROWS: dict[tuple[str, ...], np.ndarray] = {}
+
+
+def _family_rows(families: tuple[str, ...]) -> np.ndarray:
+    """(k, 35) 0/1 selection rows of the given families (a tick asks for one of a few sets)."""
+    rows = _FAMILY_ROWS.get(families)
+    if rows is None:
+        rows = _FAMILY_ROWS[families] = _FAMILY_MASK[[_FAMILY_INDEX[f] for f in families]]
+    return rows
 
 
 @dataclass
@@ -151,7 +160,8 @@ class GlobalStabilizer(BalanceController):
         else:
             choice = select_actions(va, b, 12, omega=self.omega, required=SWING if double else None)
         target = self.swing_target(target, state, choice.selected)
-        used = np.unique(levels)  # "controllers" uses one level: one evaluation, not three
+        # "controllers" uses one level: one evaluation, not three
+        used = (level,) if self.selection_kind == "controllers" else np.unique(levels)
         q = np.zeros(N_ACTIONS)
         for lv in used:  # ≤ 3 levels
             at = levels == lv
@@ -177,7 +187,7 @@ class GlobalStabilizer(BalanceController):
         """
         c = mutual_influence(b)
         vv = np.where(np.isfinite(v), v, -UNSUPPORTED)
-        s = _FAMILY_MASK[[_FAMILY_INDEX[f] for f in families]]  # (k, 35)
+        s = _family_rows(families)  # (k, 35)
         penalty = self.omega * np.einsum("ij,ij->i", s @ c, s)
         return s @ vv - penalty[:, None]  # families in the given (Table 5) order
 
@@ -201,7 +211,7 @@ class GlobalStabilizer(BalanceController):
         and this is checked before the support rule. Below the floor the rule above decides.
         """
         scores = self.controller_scores(v, b, families)
-        s = _FAMILY_MASK[[_FAMILY_INDEX[f] for f in families]]  # (k, 35)
+        s = _family_rows(families)  # (k, 35)
         # (k, levels): every selected value supported; None = support not required
         ok = s @ (~(sup & np.isfinite(v))) == 0 if self.require_support else None
         pick = scores if ok is None or not ok.any() else np.where(ok, scores, -np.inf)
