@@ -58,6 +58,9 @@ class SupportZone:
         self._normals = normals / np.linalg.norm(normals, axis=1, keepdims=True)
         self._offsets = (self._normals * self.vertices).sum(axis=1)
         self.centre = self.vertices.mean(axis=0)
+        rel = self.vertices - self.centre
+        # [x min, x max, y min, y max] of the zone about its centre
+        self.extent = np.array([rel[:, 0].min(), rel[:, 0].max(), rel[:, 1].min(), rel[:, 1].max()])
 
     def margin(self, point_xy: np.ndarray) -> float:
         """Signed distance to the boundary: > 0 inside, < 0 outside (exact inside)."""
@@ -70,11 +73,17 @@ def kabsch_rotation(current: np.ndarray, nominal: np.ndarray) -> np.ndarray:
     Same answer as scipy's Rotation.align_vectors on centred points (tested), at a fraction of
     its per-call cost, which matters on the per-tick path.
     """
-    a = current - current.mean(axis=0)
-    b = nominal - nominal.mean(axis=0)
+    # (np.mean's own sum and division, without its wrapper: this runs on every plant tick)
+    a = current - np.add.reduce(current, axis=0) / len(current)
+    b = nominal - np.add.reduce(nominal, axis=0) / len(nominal)
     u, _, vt = np.linalg.svd(a.T @ b)
-    d = np.sign(np.linalg.det(u @ vt))
+    d = 1.0 if _det3(u @ vt) > 0.0 else -1.0  # the product is orthogonal: det is ±1
     return (u * np.array([1.0, 1.0, d])) @ vt
+
+
+def _det3(m: np.ndarray) -> float:
+    (a, b, c), (d, e, f), (g, h, i) = m.tolist()
+    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
 
 
 def flip_angles(corners_now: np.ndarray, corners_nominal: np.ndarray) -> np.ndarray:

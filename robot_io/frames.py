@@ -91,7 +91,7 @@ def euler321_from_matrix_scalar(rotation: np.ndarray) -> np.ndarray:
 
 def roll_pitch_from_matrix(rotation: np.ndarray) -> np.ndarray:
     """[θ1 roll, θ2 pitch] of one (3, 3) matrix, closed form (the plant's flip angles)."""
-    pitch = np.arcsin(np.clip(-rotation[2, 0], -1.0, 1.0))
+    pitch = np.arcsin(min(max(-float(rotation[2, 0]), -1.0), 1.0))
     roll = np.arctan2(rotation[2, 1], rotation[2, 2])
     return np.array([roll, pitch])
 
@@ -100,9 +100,39 @@ def roll_pitch_from_matrix(rotation: np.ndarray) -> np.ndarray:
 
 
 def euler321_quaternion(angles: np.ndarray) -> np.ndarray:
-    """Quaternion(s) of 3-2-1 Euler angles, (..., 3) -> (..., 4) (scipy; the pybullet platform)."""
+    """Quaternion(s) of 3-2-1 Euler angles, (..., 3) -> (..., 4) (scipy's; the pybullet platform).
+
+    Up to `_FEW_ROWS` samples (the plant's five substeps a tick) the same products as scipy's
+    composition qz ⊗ qy ⊗ qx, zeros included, in Python floats: bit for bit scipy's answer
+    (tested) at a quarter of its per-call cost.
+    """
     angles = np.asarray(angles, dtype=float)
+    if angles.ndim <= 2 and angles.size <= 3 * _FEW_ROWS:
+        rows = angles.reshape(-1, 3).tolist()
+        return np.array([_quaternion_321(*r) for r in rows]).reshape(*angles.shape[:-1], 4)
     return Rotation.from_euler("ZYX", angles[..., ::-1]).as_quat()
+
+
+_FEW_ROWS = 16
+
+
+def _quaternion_321(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """scipy's compose_quat(compose_quat(qz, qy), qx) written out for one sample."""
+    cz, sz = math.cos(yaw / 2.0), math.sin(yaw / 2.0)
+    cy, sy = math.cos(pitch / 2.0), math.sin(pitch / 2.0)
+    cx, sx = math.cos(roll / 2.0), math.sin(roll / 2.0)
+    # qz ⊗ qy: p = (0, 0, sz, cz), q = (0, sy, 0, cy); p_w q + q_w p + p × q, p_w q_w − p·q
+    x1 = cz * 0.0 + cy * 0.0 + (0.0 * 0.0 - sz * sy)
+    y1 = cz * sy + cy * 0.0 + (sz * 0.0 - 0.0 * 0.0)
+    z1 = cz * 0.0 + cy * sz + (0.0 * sy - 0.0 * 0.0)
+    w1 = cz * cy - 0.0 * 0.0 - 0.0 * sy - sz * 0.0
+    # ⊗ qx: q = (sx, 0, 0, cx)
+    return (
+        w1 * sx + cx * x1 + (y1 * 0.0 - z1 * 0.0),
+        w1 * 0.0 + cx * y1 + (z1 * sx - x1 * 0.0),
+        w1 * 0.0 + cx * z1 + (x1 * 0.0 - y1 * sx),
+        w1 * cx - x1 * sx - y1 * 0.0 - z1 * 0.0,
+    )
 
 
 def qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:

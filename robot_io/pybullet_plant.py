@@ -288,15 +288,17 @@ class PybulletPlant:
         quintic through both ends, so velocity stays the exact derivative of the pose.
         """
         cmd = np.asarray(joint_pos, float)
-        if cmd.shape != (len(JOINT_NAMES),) or not np.all(np.isfinite(cmd)):
+        if cmd.shape != (len(JOINT_NAMES),) or not np.isfinite(cmd).all():
             raise ValueError("joint position command must be 12 finite values")
-        self._command_pos = np.clip(cmd, self.params.lower, self.params.upper)
+        # (np.minimum/np.maximum: np.clip's arithmetic without its wrapper, on every tick)
+        self._command_pos = np.minimum(np.maximum(cmd, self.params.lower), self.params.upper)
         if joint_vel is None:
             self._command_vel = np.zeros(len(JOINT_NAMES))
         else:
-            vel = np.nan_to_num(np.asarray(joint_vel, float))
+            vel = np.asarray(joint_vel, float)
+            vel = np.where(np.isnan(vel), 0.0, vel)  # a NaN feed-forward is none; ±inf clips
             lim = self.params.max_velocity
-            self._command_vel = np.clip(vel, -lim, lim)
+            self._command_vel = np.minimum(np.maximum(vel, -lim), lim)
         self._apply_command()
         self._push = np.zeros(3) if push is None else np.asarray(push, float)
         nxt = (
@@ -462,15 +464,13 @@ class PybulletPlant:
         corners_now = self._stance_corners_platform(sole_pos, sole_rot)
         flip = flip_angles(corners_now, self._nominal_corners)
         zone = self._support
-        if np.all(np.isfinite(zmp)):
+        if np.isfinite(zmp).all():
             zmp_plane = (zmp - self._platform_pose[:3]) @ self._platform_rotation()
             margin = zone.margin(zmp_plane[:2])
             zmp_support = zmp_plane[:2] - zone.centre
         else:
             margin = float("nan")
             zmp_support = np.full(2, np.nan)
-        rel = zone.vertices - zone.centre
-        extent = np.array([rel[:, 0].min(), rel[:, 0].max(), rel[:, 1].min(), rel[:, 1].max()])
         truth = GroundTruth(
             tick=self.tick,
             sim_time=self.sim_time,
@@ -490,7 +490,7 @@ class PybulletPlant:
             sole_pos=sole_pos,
             sole_rot=sole_rot,
             zmp_support=zmp_support,
-            support_extent=extent,
+            support_extent=zone.extent.copy(),
         )
         return truth, rot
 

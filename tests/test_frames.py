@@ -101,6 +101,21 @@ def test_quaternions_match_scipy():
     np.testing.assert_allclose(np.linalg.norm(euler321_quaternion_composed(a), axis=-1), 1.0)
 
 
+@pytest.mark.parametrize("shape", [(3,), (1, 3), (5, 3), (16, 3)])
+def test_the_few_sample_quaternions_are_scipys_bit_for_bit(shape):
+    # the plant drives the platform with them: a last-bit difference would change every episode
+    rng = np.random.default_rng(7)
+    for scale in (1e-9, 0.3, np.pi):
+        a = rng.uniform(-scale, scale, shape)
+        a.flat[0] = 0.0
+        ref = Rotation.from_euler("ZYX", a[..., ::-1]).as_quat()
+        got = euler321_quaternion(a)
+        assert got.shape == ref.shape and np.array_equal(got, ref)
+    many = rng.uniform(-np.pi, np.pi, (4000, 3))
+    batch = np.concatenate([euler321_quaternion(many[i : i + 5]) for i in range(0, 4000, 5)])
+    assert np.array_equal(batch, Rotation.from_euler("ZYX", many[:, ::-1]).as_quat())
+
+
 def test_quaternion_algebra():
     rng = np.random.default_rng(3)
     p, q = Rotation.random(50, random_state=rng), Rotation.random(50, random_state=rng)

@@ -339,11 +339,12 @@ class BalanceController(GatedMotionClock):
 
     def _integrate(self, ddtheta: np.ndarray) -> None:
         lim, dt = self.limits, self.dt
-        dd = np.clip(ddtheta, -lim.amax, lim.amax)
-        v = np.clip(self.dtheta + dd * dt, -lim.vmax, lim.vmax)
+        # (np.minimum/np.maximum: np.clip's arithmetic without its per-call wrapper)
+        dd = np.minimum(np.maximum(ddtheta, -lim.amax), lim.amax)
+        v = np.minimum(np.maximum(self.dtheta + dd * dt, -lim.vmax), lim.vmax)
         th = self.theta + v * dt
         clipped = (th < lim.lower) | (th > lim.upper)
-        self.theta = np.clip(th, lim.lower, lim.upper)
+        self.theta = np.minimum(np.maximum(th, lim.lower), lim.upper)
         self.dtheta = np.where(clipped, 0.0, v)
         self.ddtheta = dd
 
