@@ -341,6 +341,7 @@ class PybulletPlant:
         self._pb_reset_vel(self.platform_id, lin_vel.tolist(), omega.tolist())
         self._platform_pose = pose
         self._platform_quat = quat
+        self._platform_rot: np.ndarray | None = None
 
     def _apply_command(self) -> None:
         n = len(JOINT_NAMES)
@@ -381,10 +382,15 @@ class PybulletPlant:
 
     # ------------------------------------------------------------------------------ readings
 
-    def _imu_velocity(self) -> np.ndarray:
-        lin, ang = self._client.getBaseVelocity(self.robot_id)
-        _, quat = self._client.getBasePositionAndOrientation(self.robot_id)
-        rot = np.array(self._client.getMatrixFromQuaternion(quat)).reshape(3, 3)
+    def _imu_velocity(self, base: tuple | None = None) -> np.ndarray:
+        """The IMU's linear velocity; `base` (linear and angular velocity, rotation) when the
+        tick has read them already."""
+        if base is None:
+            lin, ang = self._client.getBaseVelocity(self.robot_id)
+            _, quat = self._client.getBasePositionAndOrientation(self.robot_id)
+            rot = np.array(self._client.getMatrixFromQuaternion(quat)).reshape(3, 3)
+        else:
+            lin, ang, rot = base
         return np.asarray(lin) + cross3(np.asarray(ang), rot @ self._imu_from_com)
 
     def _sole_poses_world(self) -> tuple[np.ndarray, np.ndarray]:
@@ -395,7 +401,10 @@ class PybulletPlant:
         return pos, rot
 
     def _platform_rotation(self) -> np.ndarray:
-        return np.array(self._client.getMatrixFromQuaternion(self._platform_quat)).reshape(3, 3)
+        if self._platform_rot is None:  # once per pose: a tick asks for it several times
+            m = self._client.getMatrixFromQuaternion(self._platform_quat)
+            self._platform_rot = np.array(m).reshape(3, 3)
+        return self._platform_rot
 
     def _stance_corners_platform(self, pos=None, rot=None) -> np.ndarray:
         if pos is None:
@@ -422,14 +431,14 @@ class PybulletPlant:
         `ft_sum` and `zmp_acc` are the tick's sums over its `nsteps` physics steps; `dt_vel` is
         the time since the IMU velocity was last read.
         """
-        truth, rot = self._ground_truth(zmp_acc, nsteps)
+        truth, rot, lin = self._ground_truth(zmp_acc, nsteps)
         reading = self.sensor_model.read(
             self.tick,
             self.sim_time,
             truth.joint_pos,
             rot,
             truth.base_ang_vel,
-            self._imu_velocity(),
+            self._imu_velocity((lin, truth.base_ang_vel, rot)),
             ft_sum / nsteps,
             dt_vel,
         )
@@ -439,9 +448,11 @@ class PybulletPlant:
         self.truth = truth
         return reading
 
-    def _ground_truth(self, zmp_acc: np.ndarray, nsteps: int) -> tuple[GroundTruth, np.ndarray]:
-        """The simulator's state now (no failure verdict yet) and the torso rotation, world ←
-        torso."""
+    def _ground_truth(
+        self, zmp_acc: np.ndarray, nsteps: int
+    ) -> tuple[GroundTruth, np.ndarray, tuple]:
+        """The simulator's state now (no failure verdict yet), the torso rotation (world ←
+        torso) and the base's linear velocity as pybullet gave it (for the IMU)."""
         c, kin = self._client, self._truth_kin
         jstates = c.getJointStates(self.robot_id, self.joint_ids)
         jpos = np.array([s[0] for s in jstates])
@@ -492,7 +503,7 @@ class PybulletPlant:
             zmp_support=zmp_support,
             support_extent=zone.extent.copy(),
         )
-        return truth, rot
+        return truth, rot, lin
 
     def refresh_truth(self) -> GroundTruth:
         """Recompute ground truth from the current simulator state without stepping.
