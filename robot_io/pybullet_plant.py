@@ -367,18 +367,24 @@ class PybulletPlant:
         # The sensor reports minus the external wrench on the child (sole) link; negate it to get
         # the wrench the platform exerts on the foot.
         ft = -np.array([s[2] for s in states])
-        acc = np.zeros(4)
+        # Σ fn·p and Σ fn over the sole contacts, in Python floats (the same sums numpy's
+        # per-contact updates made, at a fraction of their cost: this runs every physics step)
+        ax = ay = az = an = 0.0
         bad = False
+        soles = self._sole_set
         for cp in self._pb_contacts(self.robot_id, self.platform_id):
-            if cp[3] not in self._sole_set:
+            if cp[3] not in soles:
                 bad = True
                 continue
             fn = cp[9]
-            acc[:3] += fn * np.asarray(cp[6])
-            acc[3] += fn
+            x, y, z = cp[6]
+            ax += fn * x
+            ay += fn * y
+            az += fn * z
+            an += fn
         if bad:
             self.failure_monitor.link_contact()
-        return ft, acc
+        return ft, np.array([ax, ay, az, an])
 
     # ------------------------------------------------------------------------------ readings
 
