@@ -19,6 +19,21 @@ def plant():
     p.close()
 
 
+def _branch_off(
+    c: EpisodeCursor, other: EpisodeCursor, names: tuple[str, ...], ticks: int | None
+) -> None:
+    """Run `other` from c's state as each of `names` on a fresh future, then restore c's."""
+    saved = c.save()
+    for name in names:
+        other.load(saved, name, branch(c.traj, c.k, np.random.default_rng(c.k)))
+        for _ in range(other.n if ticks is None else ticks):
+            if other.done:
+                break
+            other.advance()
+    c.plant.restore(saved.plant)
+    c.discard(saved)
+
+
 def _joints(cursor: EpisodeCursor, interrupt=None) -> np.ndarray:
     out = [cursor.reading.joint_pos.copy()]
     while not cursor.done:
@@ -42,14 +57,7 @@ def test_a_cursor_is_the_episode_and_branching_from_it_leaves_it_alone(
 
     def detour(c: EpisodeCursor) -> None:
         if c.k % 100 == 50:
-            saved = c.save()
-            for name in ("TB2", "TC3"):
-                other.load(saved, name, branch(c.traj, c.k, np.random.default_rng(c.k)))
-                for _ in range(40):
-                    if not other.done:
-                        other.advance()
-            plant.restore(saved.plant)
-            c.discard(saved)
+            _branch_off(c, other, ("TB2", "TC3"), 40)
 
     got = _joints(trunk, detour)
     assert trunk.k == ref.ticks and trunk.failed == (not ref.success)
@@ -95,12 +103,7 @@ def test_long_detours_through_lift_offs_leave_the_trunk_bit_identical(plant, mot
     def detour(c: EpisodeCursor) -> None:
         ft.append(c.reading.ft.copy())
         if c.k in (20, 60):
-            saved = c.save()
-            other.load(saved, "FC1", branch(c.traj, c.k, np.random.default_rng(c.k)))
-            while not other.done:
-                other.advance()
-            plant.restore(saved.plant)
-            c.discard(saved)
+            _branch_off(c, other, ("FC1",), None)  # to the episode's end or a fall
 
     got = _joints(trunk, detour)
     assert trunk.k == ref.ticks and trunk.failed == (not ref.success)
