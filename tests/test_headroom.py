@@ -93,6 +93,24 @@ def test_a_rescue_is_an_alternative_standing_in_significantly_more_futures():
     assert summarize([]) == {"branch_points": 0}
 
 
+def test_the_rescue_rule_takes_only_an_alternative_that_stands_in_significantly_more_futures():
+    names = ["TC1", "FC1", "TC3", "FB1"]
+    returns = np.array([[10.0] * 8, [60.0] * 8, [80.0] * 8, [95.0] * 8])
+    fell = np.zeros((4, 8), dtype=bool)
+    fell[0, :7] = True  # the base falls in 7 of the 8 futures
+    fell[1, :1] = True  # FC1 in 1: 6 won, 0 lost (p = 1/64)
+    fell[2, :1] = True  # TC3 in 1 too, with a larger gain: it wins the tie
+    fell[3, :4] = True  # FB1 in 4: 3 won (p = 1/8), not a rescuer despite the largest gain
+    p = BranchPoint(1, 1, names, returns, fell)
+    assert list(p.rescuers()) == [1, 2] and names[p.best_rescue()] == "TC3"
+    assert names[p.best_better()] == "FB1"  # the gain rule takes the largest gain
+    # the base falls in 1 of 8 futures, the alternative in none: a gain, no rescue
+    marginal = _point({"TC2": [5.0, 6.0, 5.0, 6.0]}, base_fell=(1, 0, 0, 0))
+    assert marginal.best_better() == 1 and marginal.best_rescue() is None
+    with pytest.raises(ValueError, match="rule"):
+        HeadroomJob(EpisodeSpec("sim-tilt", 1, 1.0), ("TC2",), rule="luck")
+
+
 @pytest.fixture(scope="module")
 def plant():
     p = PybulletPlant(PlantConfig(sensor_noise=True))
@@ -127,6 +145,11 @@ def test_the_improved_policy_switches_only_when_an_alternative_is_better(plant):
     always = run_headroom(HeadroomJob(spec, ("TB2",), min_gain=-np.inf, screen=False, **kw), plant)
     assert always.switches == len(always.points) > 0
     assert all(p.chosen == "TB2" for p in always.points)
+    # the same points by the rescue rule: nothing falls within these short rollouts
+    rescue = run_headroom(
+        HeadroomJob(spec, ("TB2",), min_gain=-np.inf, screen=False, rule="rescue", **kw), plant
+    )
+    assert rescue.switches == 0 and (rescue.success, rescue.ticks) == (base.success, base.ticks)
 
 
 def test_alternatives_are_skipped_only_where_the_base_stands_in_every_future(plant):
@@ -157,15 +180,18 @@ def test_headroom_command_writes_its_tables_and_figure(tmp_path, capsys):
             "--candidates",
             "TC2",
             "--policy",
+            "--rule",
+            "rescue",
             "--out",
             str(out),
         ]
     )
     assert rc == 0
     text = capsys.readouterr().out
-    assert "improved policy: " in text and "branch points: " in text
+    assert "improved policy (rule rescue): " in text and "branch points: " in text
     summary = json.loads((out / "summary.json").read_text())
     assert summary["episodes"] == 1 and summary["branch_points"] >= 1
+    assert summary["settings"]["rule"] == "rescue"
     assert (out / "headroom.png").stat().st_size > 0
     assert (out / "headroom.csv").read_text().startswith("seed,tick,base")
 
@@ -177,6 +203,7 @@ def test_headroom_command_writes_its_tables_and_figure(tmp_path, capsys):
         (["--policy", "--before-fall", "2"], "--before-fall"),
         (["--policy", "--every", "0.2", "--window", "0.5"], "at least --window"),
         (["--futures", "1"], "--futures"),
+        (["--rule", "rescue"], "give --policy too"),
     ],
 )
 def test_headroom_refuses_bad_settings(tmp_path, capsys, args, needle):

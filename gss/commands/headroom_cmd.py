@@ -12,7 +12,14 @@ import numpy as np
 from gss.catalog import CONTROLLER_NAMES, IMPACTS, MOTIONS, applies
 from gss.episode.spec import EpisodeSpec
 from gss.studies.evaluate import expand, wilson
-from gss.studies.headroom import MIN_GAIN, BranchPoint, HeadroomJob, run_headroom, summarize
+from gss.studies.headroom import (
+    MIN_GAIN,
+    RULES,
+    BranchPoint,
+    HeadroomJob,
+    run_headroom,
+    summarize,
+)
 from gss.studies.paired import compare_success
 from gss.studies.runner import Task, run_tasks
 
@@ -56,6 +63,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--every s, holds its pick --window s) and compare it with the base on the same seeds",
     )
     p.add_argument(
+        "--rule",
+        choices=RULES,
+        default="gain",
+        help="what --policy switches on: gain (the return gain's interval above --min-gain) or "
+        "rescue (only an alternative standing in significantly more futures than the base)",
+    )
+    p.add_argument(
         "--min-gain",
         type=float,
         default=MIN_GAIN,
@@ -94,6 +108,8 @@ def _jobs(args: argparse.Namespace) -> list[HeadroomJob]:
         raise ValueError("--horizon must be at least --window")
     if args.policy and args.every < args.window:
         raise ValueError("--policy decides every --every s: it must be at least --window")
+    if args.rule != "gain" and not args.policy:
+        raise ValueError("--rule is what --policy switches on: give --policy too")
     if args.policy and args.before_fall is not None:
         raise ValueError("--before-fall picks states of the base's own episode, not --policy's")
     names = [c for c in CONTROLLER_NAMES if applies(c, args.motion)]
@@ -127,6 +143,7 @@ def _jobs(args: argparse.Namespace) -> list[HeadroomJob]:
                 args.before_fall,
                 args.min_gain,
                 not args.all_points,
+                args.rule,
             )
         )
     return jobs
@@ -155,6 +172,7 @@ def _run(args: argparse.Namespace) -> int:
             j.before_fall,
             j.min_gain,
             j.screen,
+            j.rule,
         )
     )
     tasks = [Task(f"{setting}|{job.spec.seed}", job) for job in jobs]
@@ -224,7 +242,8 @@ def write_report(out: Path, episodes: list[dict], settings: dict) -> str:
         summary["policy_vs_base"] = cmp.__dict__
         summary["policy_switches"] = int(sum(e["switches"] for e in episodes))
         lines.append(
-            f"improved policy: {pol.sum()}/{n} stood [{_pct(wilson(int(pol.sum()), n))}]; "
+            f"improved policy (rule {settings.get('rule', 'gain')}): {pol.sum()}/{n} stood "
+            f"[{_pct(wilson(int(pol.sum()), n))}]; "
             f"against the base {cmp.text()}; {summary['policy_switches']} switches"
         )
     s = summary

@@ -9,8 +9,9 @@ discounted returns (Eq. 19, the learner's γ and failure reward) over the future
 some alternative is better from there, and by how much: Q(s, c) − V(s) of one policy-improvement
 step. The improved policy acts on those estimates along its own episode (the seed's actual
 future, which the rollouts never see): at each decision it runs the alternative whose estimated
-gain is largest with its 95 % interval above a minimum gain, else the base. Its success rate
-against the base's on the same seeds is the ceiling this study reports.
+gain is largest with its 95 % interval above a minimum gain, else the base (rule "gain"), or
+only one that stands in significantly more of the futures than the base (rule "rescue"). Its
+success rate against the base's on the same seeds is the ceiling this study reports.
 
 The minimum gain matters: the futures are paired, so return differences of a few hundredths
 (slightly better joint tracking, no fall avoided) come out "significant"; a fall within the
@@ -37,6 +38,10 @@ from robot_io.pybullet_plant import PlantConfig, PybulletPlant
 GAMMA = discount(TrainConfig().horizon)  # what the learned values discount with
 TRACKING_WEIGHT = TrainConfig().tracking_weight
 MIN_GAIN = 1.0  # return units an alternative must gain, at the interval's low end
+# The improved policy's switch rule: "gain", the alternative whose return gain is above the
+# minimum (`BranchPoint.best_better`); "rescue", only one that stands in significantly more of
+# the futures than the base (`BranchPoint.best_rescue`).
+RULES = ("gain", "rescue")
 
 
 @dataclass(frozen=True)
@@ -56,6 +61,11 @@ class HeadroomJob:
     # roll the alternatives out only where the base falls in some future: where it stands in
     # all of them no alternative avoids a fall, and tracking alone gains less than the minimum
     screen: bool = True
+    rule: str = "gain"  # what the improved policy switches on (RULES)
+
+    def __post_init__(self) -> None:
+        if self.rule not in RULES:
+            raise ValueError(f"rule must be one of {RULES}, got {self.rule!r}")
 
 
 @dataclass
@@ -86,6 +96,27 @@ class BranchPoint:
         g = np.array([mean_interval(row, level) for row in d]).reshape(-1, 3)
         ok = np.flatnonzero(g[:, 1] > self.min_gain)
         return None if ok.size == 0 else int(ok[np.argmax(g[ok, 0])]) + 1
+
+    def rescuers(self) -> np.ndarray:
+        """Indices (into names) of the alternatives that stand in more futures than the base,
+        the difference significant (one-sided exact test on the futures where exactly one of
+        the two fell)."""
+        base = ~self.fell[0]
+        ok = []
+        for i, alt in enumerate(~self.fell[1:], start=1):
+            wins, losses = int(np.sum(alt & ~base)), int(np.sum(~alt & base))
+            if wins > losses and mcnemar_p(wins, losses) / 2 < 0.05:
+                ok.append(i)
+        return np.array(ok, dtype=int)
+
+    def best_rescue(self) -> int | None:
+        """The rescuer that stands in the most futures (then: the largest mean gain), or None."""
+        ok = self.rescuers()
+        if ok.size == 0:
+            return None
+        stands = (~self.fell[ok]).sum(axis=1)
+        gain = (self.returns[ok] - self.returns[0]).mean(axis=1)
+        return int(ok[np.lexsort((-gain, -stands))[0]])
 
     def row(self) -> dict:
         g = self.gains()
@@ -204,7 +235,7 @@ def run_headroom(job: HeadroomJob, plant: PybulletPlant | None = None) -> Headro
             if cursor.k in marks:
                 point = rollouts.at(cursor)
                 if job.policy:
-                    b = point.best_better()
+                    b = point.best_better() if job.rule == "gain" else point.best_rescue()
                     point.chosen = base if b is None else point.names[b]
                     if b is not None:
                         cursor.switch(point.chosen)
@@ -223,17 +254,6 @@ def _fall_tick(spec: EpisodeSpec, plant: PybulletPlant) -> int | None:
     """The tick the base alone falls at on this seed (None: it stands)."""
     result = run_episode(spec, plant=plant, estimate=False)
     return None if result.success else result.ticks
-
-
-def _stands_more(p: BranchPoint) -> bool:
-    """Some alternative stands in more of the futures than the base, the difference significant
-    (one-sided exact test on the futures where exactly one of the two fell)."""
-    base = ~p.fell[0]
-    for alt in ~p.fell[1:]:
-        wins, losses = int(np.sum(alt & ~base)), int(np.sum(~alt & base))
-        if wins > losses and mcnemar_p(wins, losses) / 2 < 0.05:
-            return True
-    return False
 
 
 def summarize(points: list[BranchPoint]) -> dict:
@@ -269,7 +289,7 @@ def summarize(points: list[BranchPoint]) -> dict:
             if better
             else np.nan
         ),
-        "rescue_share": float(np.mean([_stands_more(p) for p in points])),
+        "rescue_share": float(np.mean([p.rescuers().size > 0 for p in points])),
         "better_by_controller": dict(sorted(counts.items(), key=lambda kv: -kv[1])),
         "risky_share": float(np.mean(base_stands < 1.0)),  # the base falls in some future
     }
