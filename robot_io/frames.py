@@ -99,6 +99,9 @@ def roll_pitch_from_matrix(rotation: np.ndarray) -> np.ndarray:
 # -- quaternions (x, y, z, w), vectorised over leading axes -----------------------------------
 
 
+_FEW_ROWS = 16  # up to this many samples, euler321_quaternion works in Python floats
+
+
 def euler321_quaternion(angles: np.ndarray) -> np.ndarray:
     """Quaternion(s) of 3-2-1 Euler angles, (..., 3) -> (..., 4) (scipy's; the pybullet platform).
 
@@ -111,9 +114,6 @@ def euler321_quaternion(angles: np.ndarray) -> np.ndarray:
         rows = angles.reshape(-1, 3).tolist()
         return np.array([_quaternion_321(*r) for r in rows]).reshape(*angles.shape[:-1], 4)
     return Rotation.from_euler("ZYX", angles[..., ::-1]).as_quat()
-
-
-_FEW_ROWS = 16
 
 
 def _quaternion_321(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
