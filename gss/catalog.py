@@ -22,6 +22,7 @@ __all__ = [
     "LEARNED",
     "LEVELS",
     "MOTIONS",
+    "REGIME",
     "SWITCH",
     "applies",
     "check_controller",
@@ -41,28 +42,42 @@ FIXED = "fixed"  # the stiff posture: the motion's nominal posture, no balance c
 # "?selection=families&mapping=learned&omega=0.2" (gss.learning.stabilizer).
 LEARNED = "gss"
 SWITCH = "switch"  # random switches between the Table 5 controllers (data generation)
+# A Table 5 controller per platform regime, the known answer of an alternating preset
+# ("regime?jolt-z=TC1&shake-xy=TE1", gss.control.regime_switch).
+REGIME = "regime"
 
 _LEVELLED = re.compile(r"(TC|FC|TE|FE|TB|FB|track)([123])")
 
 
 def controller_names() -> list[str]:
     """Every controller name a user can give, for help texts and error messages."""
-    return [*CONTROLLER_NAMES, "track1", "track2", "track3", FIXED, SWITCH, LEARNED, "gss:MODEL"]
+    return [
+        *CONTROLLER_NAMES,
+        "track1",
+        "track2",
+        "track3",
+        FIXED,
+        SWITCH,
+        REGIME,
+        LEARNED,
+        "gss:MODEL",
+    ]
 
 
 def parse_controller(name: str) -> tuple[str, int]:
     """'TB2' → ('TB', 2); also 'track1'..'track3' (tracking selection only), 'fixed',
-    'switch' / 'switch?dither=0.1' (random switching, for data) and 'gss' / 'gss:MODEL.npz'
-    (the learned stabilizer), whose level is 0."""
-    if name in (FIXED, SWITCH, LEARNED) or name.startswith(
-        (LEARNED + ":", LEARNED + "?", SWITCH + "?")
+    'switch' / 'switch?dither=0.1' (random switching, for data), 'regime' /
+    'regime?jolt-z=TC1&shake-xy=TE1' (a controller per platform regime) and 'gss' /
+    'gss:MODEL.npz' (the learned stabilizer), whose level is 0."""
+    if name in (FIXED, SWITCH, REGIME, LEARNED) or name.startswith(
+        (LEARNED + ":", LEARNED + "?", SWITCH + "?", REGIME + "?")
     ):
         return name.split(":", 1)[0].split("?", 1)[0], 0
     m = _LEVELLED.fullmatch(name)
     if not m:
         raise ValueError(
             f"unknown controller {name!r}; use one of {', '.join(CONTROLLER_NAMES)}, "
-            "track1..3, fixed, switch, gss or gss:MODEL.npz"
+            "track1..3, fixed, switch, regime, gss or gss:MODEL.npz"
         )
     return m.group(1), int(m.group(2))
 

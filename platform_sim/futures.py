@@ -45,6 +45,11 @@ def branch(traj: PlatformTrajectory, k: int, rng: np.random.Generator) -> Platfo
     plan = traj.plan
     if plan is None:
         raise ValueError("this trajectory has no motion plan to branch (use generate_motion)")
+    if plan.preset.regimes:
+        raise ValueError(
+            f"futures of the alternating preset {plan.preset.name!r} are not drawn (its "
+            "regime schedule has no continuation); branch a plain preset"
+        )
     n = traj.t.size
     if not 0 <= k < n:
         raise IndexError(f"sample {k} outside trajectory of {n} samples")

@@ -54,6 +54,18 @@ class MotionPlan:
     schedule: ImpactSchedule
     t_end: float  # the plan's last sample time (own time)
     offset: float = 0.0  # s of the trajectory before the plan's t = 0
+    # an alternating preset's stretches: start times (own time) and the index of each's regime
+    regime_starts: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    regime_index: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+
+    def regime_at(self, t: np.ndarray) -> np.ndarray:
+        """The index in `preset.regimes` of the regime at trajectory times t (−1: not alternating,
+        or the still lead-in)."""
+        own = np.asarray(t, dtype=float) - self.offset
+        if not self.regime_starts.size:
+            return np.full(own.shape, -1)
+        at = np.searchsorted(self.regime_starts, own, side="right") - 1
+        return np.where(at >= 0, self.regime_index[np.maximum(at, 0)], -1)
 
 
 @dataclass
@@ -106,6 +118,53 @@ def _axis_moves(rng: np.random.Generator, preset: PlatformPreset, i: int, t_end:
         t_end,
     )
     return tuple(np.concatenate(a) for a in zip(head, drawn, strict=True))
+
+
+def _regime_moves(
+    axis_rngs: list[np.random.Generator],
+    schedule_rng: np.random.Generator,
+    preset: PlatformPreset,
+    t_end: float,
+) -> tuple[dict[int, Moves], np.ndarray, np.ndarray]:
+    """Every axis's moves under an alternating preset: stretches of regime_s s, one regime each,
+    in turn from a random first one. Within a stretch the regime's axes move as that preset
+    would; each returns to 0 by the stretch's end, so the next regime starts from the level
+    platform at rest. Also the stretches' start times and regime indices."""
+    regimes = preset.regimes
+    first = int(schedule_rng.integers(len(regimes)))
+    moves: dict[int, list[Moves]] = {i: [] for i in preset.moving_axes}
+    a, n = 0.0, 0
+    starts, index = [], []
+    while a <= t_end:
+        b = a + float(schedule_rng.uniform(*preset.regime_s))
+        starts.append(a)
+        index.append((first + n) % len(regimes))
+        r = regimes[index[-1]]
+        for i in r.moving_axes:
+            amp, vmax, amax = r.amplitude[i], r.max_vel[i], r.max_acc[i]
+            stop = b - _return_time(amp, vmax, amax)  # room to come back from anywhere
+            t0, T, x0, goal = draw_moves(
+                axis_rngs[i], amp, vmax, amax, r.dwell, r.speed_fraction, a, 0.0, stop
+            )
+            keep = t0 + T <= stop
+            t0, T, x0, goal = t0[keep], T[keep], x0[keep], goal[keep]
+            if goal.size and goal[-1] != 0.0:
+                back = _return_time(abs(goal[-1]), vmax, amax)
+                t0, T = np.append(t0, b - back), np.append(T, back)
+                x0, goal = np.append(x0, goal[-1]), np.append(goal, 0.0)
+            moves[i].append((t0, T, x0, goal))
+        a, n = b, n + 1
+    head = (np.zeros(1), np.ones(1), np.zeros(1), np.zeros(1))
+    joined = {
+        i: tuple(np.concatenate(cols) for cols in zip(head, *parts, strict=True))
+        for i, parts in moves.items()
+    }
+    return joined, np.array(starts), np.array(index, dtype=int)
+
+
+def _return_time(dist: float, vmax: float, amax: float) -> float:
+    """The shortest cycloidal move over `dist` within the limits (and MIN_MOVE_TIME)."""
+    return max(2.0 * dist / vmax, float(np.sqrt(TWO_PI * dist / amax)), MIN_MOVE_TIME)
 
 
 def draw_moves(
@@ -197,8 +256,11 @@ def generate_motion(
 
     pose, vel, acc = np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 6))
     plan_moves: dict[int, Moves] = {}
+    starts, index = np.zeros(0), np.zeros(0, dtype=int)
+    if preset.regimes:  # its own stream for the schedule; plain presets draw as they always did
+        plan_moves, starts, index = _regime_moves(axis_rngs, motion_rng.spawn(1)[0], preset, t[-1])
     for i in preset.moving_axes:
-        moves = _axis_moves(axis_rngs[i], preset, i, t[-1])
+        moves = plan_moves[i] if preset.regimes else _axis_moves(axis_rngs[i], preset, i, t[-1])
         plan_moves[i] = moves
         pose[:, i], vel[:, i], acc[:, i] = sample_axis(t, moves)
 
@@ -208,7 +270,7 @@ def generate_motion(
     else:
         schedule = draw_schedule(impacts, impact_rng, t[-1])
         impact, push = apply_impacts(impacts, schedule, t, pose, vel, acc)
-    plan = MotionPlan(preset, plan_moves, impacts, schedule, float(t[-1]))
+    plan = MotionPlan(preset, plan_moves, impacts, schedule, float(t[-1]), 0.0, starts, index)
     return PlatformTrajectory(t, pose, vel, acc, impact, push, dt, schedule.times, plan)
 
 

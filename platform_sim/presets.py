@@ -41,6 +41,10 @@ class PlatformPreset:
     max_acc: np.ndarray
     dwell: tuple[float, float] = (0.0, 1.0)
     speed_fraction: tuple[float, float] = field(default=(0.4, 1.0))
+    # An alternating preset (`alternating`): the platform moves by one of these presets at a time,
+    # for a stretch of regime_s seconds each (drawn uniformly), in turn from a random first one.
+    regimes: tuple[PlatformPreset, ...] = ()
+    regime_s: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         for key in ("amplitude", "max_vel", "max_acc"):
@@ -61,6 +65,18 @@ class PlatformPreset:
                 f"got {self.speed_fraction}"
             )
         object.__setattr__(self, "speed_fraction", (flo, fhi))
+        if self.regimes:
+            rlo, rhi = (float(v) for v in self.regime_s)
+            if len(self.regimes) < 2 or any(r.regimes for r in self.regimes):
+                raise ValueError(
+                    f"preset {self.name!r}: alternate between two or more plain presets"
+                )
+            if not (0.0 < rlo <= rhi and np.isfinite(rhi)):
+                raise ValueError(
+                    f"preset {self.name!r}: regime_s must be 0 < lo <= hi, got {self.regime_s}"
+                )
+            object.__setattr__(self, "regimes", tuple(self.regimes))
+            object.__setattr__(self, "regime_s", (rlo, rhi))
 
     @property
     def moving_axes(self) -> np.ndarray:
@@ -88,6 +104,30 @@ class PlatformPreset:
         acc[idx] = np.deg2rad(max_acc_deg)
         return cls(name, description, amp, vel, acc, dwell)
 
+    @classmethod
+    def alternating(
+        cls,
+        name: str,
+        description: str,
+        regimes: tuple[PlatformPreset, ...],
+        regime_s: tuple[float, float],
+    ) -> PlatformPreset:
+        """Stretches of one regime at a time; its limits are the largest of the regimes', the
+        bounds a device or a clamp must allow."""
+
+        def most(key: str) -> np.ndarray:
+            return np.max([getattr(r, key) for r in regimes], axis=0)
+
+        return cls(
+            name,
+            description,
+            most("amplitude"),
+            most("max_vel"),
+            most("max_acc"),
+            regimes=regimes,
+            regime_s=regime_s,
+        )
+
     def as_dict(self) -> dict[str, Any]:
         """Plain-Python form, for recording properties and TOML-like configs."""
         return {
@@ -98,6 +138,11 @@ class PlatformPreset:
             "max_acc": self.max_acc.tolist(),
             "dwell": list(self.dwell),
             "speed_fraction": list(self.speed_fraction),
+            **(
+                {"regimes": [r.name for r in self.regimes], "regime_s": list(self.regime_s)}
+                if self.regimes
+                else {}
+            ),
         }
 
 
@@ -112,6 +157,34 @@ def _table9(row: int, amp: float, vel: float, acc: float) -> PlatformPreset:
     )
 
 
+SIM_TILT = PlatformPreset.tilt(
+    "sim-tilt",
+    "Section 5.1 simulation protocol: sagittal and lateral tilt ±25°. The paper gives no "
+    "rate limits; ±30°/s and ±60°/s² are our choice.",
+    25.0,
+    30.0,
+    60.0,
+)
+# The two regimes of the learner's known-answer benchmark (docs/design.md#known-answer): on one
+# leg, energy attenuation (TE) holds horizontal shaking and the CoM controllers (TC) do not;
+# vertical jolts the other way round.
+SHAKE_XY = PlatformPreset(
+    "shake-xy",
+    "Horizontal shaking: x and y ±3 cm, ±0.2 m/s, ±2 m/s², dwells of 0–0.5 s; no tilt.",
+    np.array([0.03, 0.03, 0.0, 0.0, 0.0, 0.0]),
+    np.array([0.2, 0.2, 0.0, 0.0, 0.0, 0.0]),
+    np.array([2.0, 2.0, 0.0, 0.0, 0.0, 0.0]),
+    (0.0, 0.5),
+)
+JOLT_Z = PlatformPreset(
+    "jolt-z",
+    "Vertical jolts: z ±4 cm, ±0.4 m/s, ±6 m/s², dwells of 0–0.5 s; no tilt.",
+    np.array([0.0, 0.0, 0.04, 0.0, 0.0, 0.0]),
+    np.array([0.0, 0.0, 0.4, 0.0, 0.0, 0.0]),
+    np.array([0.0, 0.0, 6.0, 0.0, 0.0, 0.0]),
+    (0.0, 0.5),
+)
+
 PRESETS: dict[str, PlatformPreset] = {
     p.name: p
     for p in (
@@ -123,13 +196,15 @@ PRESETS: dict[str, PlatformPreset] = {
             np.zeros(6),
             (0.0, 0.0),
         ),
-        PlatformPreset.tilt(
-            "sim-tilt",
-            "Section 5.1 simulation protocol: sagittal and lateral tilt ±25°. The paper gives no "
-            "rate limits; ±30°/s and ±60°/s² are our choice.",
-            25.0,
-            30.0,
-            60.0,
+        SIM_TILT,
+        SHAKE_XY,
+        JOLT_Z,
+        PlatformPreset.alternating(
+            "known-answer",
+            "The learner's known-answer benchmark: jolt-z's vertical jolts and shake-xy's "
+            "horizontal shaking in turn, 4–6 s each, from a random first regime.",
+            (JOLT_Z, SHAKE_XY),
+            (4.0, 6.0),
         ),
         PlatformPreset.tilt(
             "platform-2dof",

@@ -163,6 +163,13 @@ def test_a_bad_learned_stabilizer_option_names_it(tmp_path, command):
     assert not (tmp_path / "r").exists()
 
 
+def test_the_generate_command_names_a_bad_pool_in_one_line(tmp_path):
+    proc = gss("generate", "--motion", "double", "--switch-pool", "FC,FE",
+               "--out", str(tmp_path / "d"), cwd=tmp_path)  # fmt: skip
+    one_error_line(proc, "generate", "FC", "double")
+    assert not (tmp_path / "d").exists()
+
+
 @pytest.mark.parametrize("command", ["run", "launch", "evaluate"])
 def test_a_negative_seed_names_the_option(tmp_path, command):
     proc = gss(command, "--seed", "-5", "--out", str(tmp_path / "r"), cwd=tmp_path)

@@ -69,6 +69,7 @@ def _selector(**state):
     from gss.learning.stabilizer import GlobalStabilizer
 
     base = dict(omega=0.1, margin=0.5, dwell_ticks=1, current=None, _held=0, require_support=False)
+    base["home"] = None
     me = SimpleNamespace(**{**base, "floor_value": None, **state})
     me.controller_scores = lambda v, b, fams: GlobalStabilizer.controller_scores(me, v, b, fams)
     return me
@@ -196,6 +197,72 @@ def test_controller_selection_keeps_a_current_controller_above_the_floor():
         GlobalStabilizer._best_controller(me, v, np.ones((35, 3), bool), b, FAMILIES)
         assert me.current == best
     assert kept_high > 20 and switched_low > 20  # both branches were exercised
+
+
+def test_a_home_controller_starts_the_episode_and_is_left_only_below_the_floor():
+    """Home: the first choice; kept while its score is at the floor (or within the dwell, or
+    when nothing beats it by the margin); below the floor left for the best; taken back once its
+    score is at the floor again; away from home below its floor, the plain rule decides."""
+    from gss.catalog import FAMILIES
+    from gss.learning.stabilizer import GlobalStabilizer
+
+    rng = np.random.default_rng(21)
+    sup = np.ones((35, 3), bool)
+    left = returned = 0
+    for _ in range(300):
+        v, b, plain, best, other = _random_case(rng)
+        home = list(plain)[rng.integers(len(plain))]
+        floor = plain[home] + rng.choice([-1e-6, 1e-6])
+        trusted = plain[home] >= floor
+
+        def pick(current, held, dwell=1, v=v, b=b, home=home, floor=floor):
+            me = _selector(current=current, _held=held, floor_value=floor, home=home)
+            me.dwell_ticks = dwell
+            GlobalStabilizer._best_controller(me, v, sup, b, FAMILIES)
+            return me
+
+        assert pick(None, 0).current == home and pick(None, 0)._held == 1
+        at_home = pick(home, 5)
+        goes = not trusted and plain[best] > plain[home] + 0.5
+        assert at_home.current == (best if goes else home)
+        assert at_home._held == (1 if goes and best != home else 6)
+        assert pick(home, 0, dwell=5).current == home  # within the dwell
+        left += goes and best != home
+        if other != home:
+            away = pick(other, 5)
+            plain_rule = pick(other, 5, home=None)
+            assert away.current == (home if trusted else plain_rule.current)
+            returned += trusted
+            assert pick(other, 0, dwell=5).current == other  # within the dwell
+    assert left > 20 and returned > 20  # both ways were exercised
+
+
+def test_without_a_floor_the_home_is_only_where_the_episode_starts():
+    from gss.catalog import FAMILIES
+    from gss.learning.stabilizer import GlobalStabilizer
+
+    rng = np.random.default_rng(22)
+    for _ in range(100):
+        v, b, plain, best, cur = _random_case(rng)
+        home = list(plain)[rng.integers(len(plain))]
+        me = _selector(home=home)
+        GlobalStabilizer._best_controller(me, v, np.ones((35, 3), bool), b, FAMILIES)
+        assert me.current == home
+        me._held = 5
+        GlobalStabilizer._best_controller(me, v, np.ones((35, 3), bool), b, FAMILIES)
+        assert me.current == (best if plain[best] > plain[home] + 0.5 else home)
+
+
+def test_a_home_is_a_table_5_controller_or_none():
+    from gss.learning.stabilizer import GlobalStabilizer, check_home, check_learned, parse_learned
+
+    assert check_home("TC1") == ("TC", 1) and check_home("FB3") == ("FB", 3)
+    assert check_home(None) is None and check_home("none") is None
+    assert parse_learned("gss?home=TE2") == (None, {"home": "TE2"})
+    assert GlobalStabilizer(home="TB2").home == ("TB", 2)
+    for bad in ("TC4", "track1", "fixed", "gss", ""):
+        with pytest.raises(ValueError, match="home must be a Table 5 controller"):
+            check_learned(f"gss?home={bad}")
 
 
 def test_the_floor_is_a_fraction_of_the_standing_return():

@@ -137,7 +137,7 @@ def test_preset_table():
         "table9-row3": (20, 20, 40),
         "table9-row4": (20, 25, 60),
     }
-    assert set(PRESETS) == {"static", *expected}
+    assert set(PRESETS) == {"static", "shake-xy", "jolt-z", "known-answer", *expected}
     assert not PRESETS["static"].amplitude.any()
     for name, (amp, vel, acc) in expected.items():
         p = get_preset(name)

@@ -34,6 +34,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="noise on the switching episodes' action targets, so the joint mapping is "
         "identifiable (0.1 measured well; 0: none)",
     )
+    p.add_argument(
+        "--switch-pool",
+        default=None,
+        help="families or controllers the switching episodes switch among, e.g. TC,TE,TB "
+        "(default: every one that applies to the motion)",
+    )
     p.add_argument("--seed", type=int, default=0, help="first training seed (evaluate from 1000)")
     p.add_argument("--duration", type=float, default=20.0, help="simulated seconds per episode")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
@@ -64,6 +70,7 @@ def _run(args: argparse.Namespace) -> int:
         args.duration,
         controllers,
         args.dither,
+        args.switch_pool.replace(",", "+") if args.switch_pool else None,
     )
     outcome: Counter[str] = Counter()
     for s in generate(jobs, args.workers, args.address):

@@ -5,6 +5,11 @@ Values learned from whole episodes of one controller are valid only where that c
 controller takes over from another's state. The switch times and choices come from the episode's
 controller generator, so an episode is reproducible from its seed.
 
+Optional pool ("switch?pool=TC+TE+TB"): switch only among these families or controllers (those
+of them that apply to the motion). Random switching among every family puts a single-leg episode
+in a foot family that cannot hold one leg within a second or two, so most such episodes fall and
+the values learn mostly from falls (docs/design.md#training-data).
+
 Optional dither ("switch?dither=0.1"): small white noise on the targets q of the selected
 actions, so that θ̈ also varies in directions the controllers' own feedback never takes. Without
 it the joint mapping is poorly identifiable from the data: θ̈ is computed to cancel the state-
@@ -21,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gss.catalog import CONTROL_DT, CONTROLLER_NAMES, SWITCH, applies
+from gss.catalog import CONTROL_DT, CONTROLLER_NAMES, FAMILIES, SWITCH, applies, parse_controller
 from gss.control.actions import COM, FORCE, JOINT, MOMENT, N_ACTIONS, SWING, TORSO, ZMP
 from gss.control.controllers import BalanceController
 from gss.control.targets import MotionTargets
@@ -45,26 +50,54 @@ def check_dither(dither: float) -> float:
     return float(dither)
 
 
+def check_pool(pool: str) -> tuple[str, ...]:
+    """'TC+TE+TB1' → ('TC1', 'TC2', 'TC3', 'TE1', …, 'TB1'): families stand for their three
+    levels; a ValueError names an entry that is neither a Table 5 family nor a controller."""
+    names: list[str] = []
+    for entry in pool.split("+"):
+        if entry in FAMILIES:
+            names += [c for c in CONTROLLER_NAMES if parse_controller(c)[0] == entry]
+        elif entry in CONTROLLER_NAMES:
+            names.append(entry)
+        else:
+            raise ValueError(
+                f"pool entry {entry!r} is neither a Table 5 family ({', '.join(FAMILIES)}) "
+                "nor one of their controllers (TC1 … FB3)"
+            )
+    return tuple(c for c in CONTROLLER_NAMES if c in names)  # Table 5's order, no repeats
+
+
 def parse_switch(name: str) -> dict:
-    """'switch' or 'switch?dither=0.1' → the SwitchingController's options."""
+    """'switch', 'switch?dither=0.1' or 'switch?pool=TC+TB&dither=0.1' → the
+    SwitchingController's options."""
     base, _, query = name.partition("?")
     if base != SWITCH:
         raise ValueError(f"not a switching controller: {name!r}")
     options: dict = {}
     for item in filter(None, query.split("&")):
         key, _, value = item.partition("=")
-        if key != "dither":
-            raise ValueError(f"unknown option {key!r} in {name!r} (dither)")
-        try:
-            options["dither"] = float(value)  # its range is checked by SwitchingController
-        except ValueError:
-            raise ValueError(f"dither must be a number, got {value!r} in {name!r}") from None
+        if key == "pool":
+            options["pool"] = check_pool(value)
+        elif key == "dither":
+            try:
+                options["dither"] = float(value)  # its range is checked by SwitchingController
+            except ValueError:
+                raise ValueError(f"dither must be a number, got {value!r} in {name!r}") from None
+        else:
+            raise ValueError(f"unknown option {key!r} in {name!r} (dither, pool)")
     return options
 
 
-def switch_candidates(motion_stance: str) -> list[str]:
-    """The Table 5 controllers that apply to a motion (foot families need a swing foot)."""
-    return [c for c in CONTROLLER_NAMES if applies(c, motion_stance)]
+def switch_candidates(motion_stance: str, pool: tuple[str, ...] | None = None) -> list[str]:
+    """The Table 5 controllers (of the pool, if given) that apply to a motion (foot families
+    need a swing foot); a ValueError if none of the pool does."""
+    names = [c for c in CONTROLLER_NAMES if applies(c, motion_stance)]
+    if pool is None:
+        return names
+    chosen = [c for c in names if c in pool]
+    if not chosen:
+        raise ValueError(f"no controller of the pool {'+'.join(pool)} applies to {motion_stance}")
+    return chosen
 
 
 class SwitchingController(BalanceController):
@@ -79,12 +112,13 @@ class SwitchingController(BalanceController):
         mean_hold: float = MEAN_HOLD_S,
         min_hold: float = MIN_HOLD_S,
         dither: float = 0.0,
+        pool: tuple[str, ...] | None = None,
     ) -> None:
         if not (mean_hold > 0 and 0 < min_hold <= mean_hold):
             raise ValueError("need 0 < min_hold <= mean_hold")
         self.dither = check_dither(dither)
         self._dither_rng: np.random.Generator | None = None
-        self.candidates = switch_candidates(motion_name)
+        self.candidates = switch_candidates(motion_name, pool)
         self.mean_hold, self.min_hold = mean_hold, min_hold
         self._rng = np.random.default_rng(0)
         self._next_switch = 0

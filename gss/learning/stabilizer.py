@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gss.catalog import CONTROL_DT, FAMILIES
+from gss.catalog import CONTROL_DT, CONTROLLER_NAMES, FAMILIES, parse_controller
 from gss.control.actions import N_ACTIONS, N_LEVELS, SWING
 from gss.control.control_law import mutual_influence
 from gss.control.controllers import BalanceController, selection, usable_families
@@ -54,6 +54,10 @@ DEFAULT_DWELL = 0.25
 # 16/50 without the floor and 28/50 with 0.6; sim-tilt double 8/50 and 2/50 without,
 # 9/50 and 4/50 with). 0 switches it off.
 DEFAULT_FLOOR = 0.6
+# A home controller ("home=TC1"; "none": off) is where an episode starts, and left only where its
+# own score is below the floor (its value predicts a fall) and another's is higher by the margin;
+# the stabilizer goes back once the home's score is at the floor again (after the dwell).
+DEFAULT_HOME = None
 UNSUPPORTED = 1e3  # value of a pair with no data support at x (never preferred)
 # 0/1 selection rows of the Table 5 families (the "controllers" selection scores them at once)
 _FAMILY_INDEX = {f: i for i, f in enumerate(FAMILIES)}
@@ -97,6 +101,7 @@ class GlobalStabilizer(BalanceController):
         dwell: float = DEFAULT_DWELL,
         support: bool = False,
         floor: float = DEFAULT_FLOOR,
+        home: str | None = DEFAULT_HOME,
     ) -> None:
         if mapping not in MAPPINGS:
             raise ValueError(f"mapping must be one of {MAPPINGS}, got {mapping!r}")
@@ -116,6 +121,7 @@ class GlobalStabilizer(BalanceController):
         self.dwell_ticks = max(1, int(round(float(dwell) / dt)))
         self._held = 0
         self.current: tuple[str, int] | None = None  # (family, level) in "controllers" mode
+        self.home = check_home(home)
         if self.selection_kind not in SELECTIONS:
             raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
         self.level_gains = [gains(level) for level in range(1, N_LEVELS + 1)]
@@ -209,6 +215,10 @@ class GlobalStabilizer(BalanceController):
         the others score: its value predicts no fall within the horizon, and the gaps between
         controllers there are within the values' noise (docs/design.md#action-selection),
         and this is checked before the support rule. Below the floor the rule above decides.
+
+        With a `home` controller (option `home=TC1`), an episode starts there and stays while its
+        score is at the floor; below it, the home is left (after the dwell) for a controller
+        scoring above it by the margin, and taken again once its score is back at the floor.
         """
         scores = self.controller_scores(v, b, families)
         s = _family_rows(families)  # (k, 35)
@@ -218,6 +228,24 @@ class GlobalStabilizer(BalanceController):
         i, j = np.unravel_index(int(np.argmax(pick)), pick.shape)  # first maximum
         best = (families[i], int(j) + 1)
         cur = self.current
+        home = self.home if self.home is not None and self.home[0] in families else None
+        if home is not None:
+            hi, hj = families.index(home[0]), home[1] - 1
+            # without a floor nothing says the home's value predicts no fall: the plain rule
+            trusted = self.floor_value is not None and scores[hi, hj] >= self.floor_value
+            settled = cur is not None and self._held >= self.dwell_ticks
+            if cur is None or cur == home:
+                leave = (
+                    settled
+                    and not trusted
+                    and scores[i, j] > scores[hi, hj] + self.margin
+                    and (ok is None or bool(ok[i, j]))
+                )
+                if not leave:
+                    best, i, j = home, hi, hj
+                cur = None  # decided here, not by the rule below
+            elif settled and trusted:
+                best, i, j, cur = home, hi, hj, None  # back home
         if cur is not None and cur[0] in families:
             ci, cj = families.index(cur[0]), cur[1] - 1
             if (
@@ -227,7 +255,7 @@ class GlobalStabilizer(BalanceController):
                 or ((ok is None or ok[ci, cj]) and scores[i, j] <= scores[ci, cj] + self.margin)
             ):
                 best, i, j = cur, ci, cj
-        self._held = self._held + 1 if best == cur else 1
+        self._held = self._held + 1 if best == self.current else 1
         self.current = best
         return Choice(selection(best[0]), float(scores[i, j]), 1.0, True), best[1]
 
@@ -245,8 +273,18 @@ def best_family(va: np.ndarray, b: np.ndarray, omega: float, families: tuple[str
     return best
 
 
+def check_home(home: str | None) -> tuple[str, int] | None:
+    """'TC1' → ('TC', 1); None or 'none' → None; a ValueError for anything else."""
+    if home is None or home == "none":
+        return None
+    if home not in CONTROLLER_NAMES:
+        raise ValueError(f"home must be a Table 5 controller (TC1 … FB3) or none, got {home!r}")
+    family, level = parse_controller(home)
+    return family, level
+
+
 def parse_learned(name: str) -> tuple[str | None, dict]:
-    """'gss[:PATH][?selection=…&mapping=…&omega=…&margin=…&dwell=…&support=0|1&floor=f]'.
+    """'gss[:PATH][?selection=…&mapping=…&omega=…&margin=…&dwell=…&support=0|1&floor=f&home=C]'.
 
     Returns the model path (None: the embedded model) and the GlobalStabilizer options.
     """
@@ -260,7 +298,7 @@ def parse_learned(name: str) -> tuple[str | None, dict]:
         key, _, value = item.partition("=")
         if key in ("omega", "margin", "dwell", "floor"):
             options[key] = _number(key, value, name)
-        elif key in ("selection", "mapping"):
+        elif key in ("selection", "mapping", "home"):
             options[key] = value
         elif key == "support":
             if value not in ("0", "1"):
@@ -269,7 +307,7 @@ def parse_learned(name: str) -> tuple[str | None, dict]:
         else:
             raise ValueError(
                 f"unknown option {key!r} in {name!r} "
-                "(selection, mapping, omega, margin, dwell, support, floor)"
+                "(selection, mapping, omega, margin, dwell, support, floor, home)"
             )
     return path or None, options
 
@@ -295,5 +333,6 @@ def check_learned(name: str) -> None:
         raise ValueError(f"selection must be one of {SELECTIONS}, got {options['selection']!r}")
     if not 0.0 <= options.get("floor", 0.0) < 1.0:
         raise ValueError(f"floor is a fraction in [0, 1) (0: off); got {options['floor']}")
+    check_home(options.get("home"))
     if path is not None:
         GssModel.load(path)

@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from gss.catalog import CONTROLLER_NAMES, SWITCH, applies
-from gss.control.switching import check_dither
+from gss.control.switching import check_dither, check_pool, switch_candidates
 from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec
 from gss.studies.runner import Task, run_tasks
@@ -48,14 +48,24 @@ def plan(
     duration: float,
     controllers: list[str] | None = None,
     dither: float = 0.0,
+    pool: str | None = None,
 ) -> list[Job]:
     """Every episode of a generation run; seeds are shared across controllers of a cell.
 
-    dither > 0: the switching episodes dither their action targets (gss.control.switching).
+    dither > 0: the switching episodes dither their action targets; pool ('TC+TE+TB'): they
+    switch only among those families or controllers (gss.control.switching).
     """
     if episodes < 0 or switching < 0 or episodes + switching == 0:
         raise ValueError("need a positive number of episodes")
-    switch = f"{SWITCH}?dither={check_dither(dither):g}" if dither != 0 else SWITCH
+    options = []
+    if pool is not None:
+        options.append(f"pool={pool}")
+        if switching:  # fail before any episode runs if a motion has none of the pool
+            for motion in motions:
+                switch_candidates(motion, check_pool(pool))
+    if dither != 0:
+        options.append(f"dither={check_dither(dither):g}")
+    switch = f"{SWITCH}?{'&'.join(options)}" if options else SWITCH
     jobs = []
     for motion in motions:
         for impact in impacts:
