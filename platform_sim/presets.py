@@ -165,24 +165,35 @@ SIM_TILT = PlatformPreset.tilt(
     30.0,
     60.0,
 )
+
+
+def _translation(
+    name: str, description: str, axes: list[int], amp: float, vel: float, acc: float
+) -> PlatformPreset:
+    """A preset moving the given translation axes (m, m/s, m/s²), with dwells of 0–0.5 s."""
+    limits = np.zeros((3, 6))
+    limits[:, axes] = np.array([[amp], [vel], [acc]])
+    return PlatformPreset(name, description, *limits, (0.0, 0.5))
+
+
 # The two regimes of the learner's known-answer benchmark (docs/design.md#known-answer): on one
 # leg, energy attenuation (TE) holds horizontal shaking and the CoM controllers (TC) do not;
 # vertical jolts the other way round.
-SHAKE_XY = PlatformPreset(
+SHAKE_XY = _translation(
     "shake-xy",
     "Horizontal shaking: x and y ±3 cm, ±0.2 m/s, ±2 m/s², dwells of 0–0.5 s; no tilt.",
-    np.array([0.03, 0.03, 0.0, 0.0, 0.0, 0.0]),
-    np.array([0.2, 0.2, 0.0, 0.0, 0.0, 0.0]),
-    np.array([2.0, 2.0, 0.0, 0.0, 0.0, 0.0]),
-    (0.0, 0.5),
+    [0, 1],
+    0.03,
+    0.2,
+    2.0,
 )
-JOLT_Z = PlatformPreset(
+JOLT_Z = _translation(
     "jolt-z",
     "Vertical jolts: z ±4 cm, ±0.4 m/s, ±6 m/s², dwells of 0–0.5 s; no tilt.",
-    np.array([0.0, 0.0, 0.04, 0.0, 0.0, 0.0]),
-    np.array([0.0, 0.0, 0.4, 0.0, 0.0, 0.0]),
-    np.array([0.0, 0.0, 6.0, 0.0, 0.0, 0.0]),
-    (0.0, 0.5),
+    [2],
+    0.04,
+    0.4,
+    6.0,
 )
 
 PRESETS: dict[str, PlatformPreset] = {
