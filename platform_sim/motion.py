@@ -255,13 +255,12 @@ def generate_motion(
     axis_rngs = motion_rng.spawn(6)
 
     pose, vel, acc = np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 6))
-    plan_moves: dict[int, Moves] = {}
-    starts, index = np.zeros(0), np.zeros(0, dtype=int)
     if preset.regimes:  # its own stream for the schedule; plain presets draw as they always did
         plan_moves, starts, index = _regime_moves(axis_rngs, motion_rng.spawn(1)[0], preset, t[-1])
-    for i in preset.moving_axes:
-        moves = plan_moves[i] if preset.regimes else _axis_moves(axis_rngs[i], preset, i, t[-1])
-        plan_moves[i] = moves
+    else:
+        plan_moves = {i: _axis_moves(axis_rngs[i], preset, i, t[-1]) for i in preset.moving_axes}
+        starts, index = np.zeros(0), np.zeros(0, dtype=int)
+    for i, moves in plan_moves.items():
         pose[:, i], vel[:, i], acc[:, i] = sample_axis(t, moves)
 
     if impacts is None:

@@ -157,16 +157,6 @@ def _table9(row: int, amp: float, vel: float, acc: float) -> PlatformPreset:
     )
 
 
-SIM_TILT = PlatformPreset.tilt(
-    "sim-tilt",
-    "Section 5.1 simulation protocol: sagittal and lateral tilt ±25°. The paper gives no "
-    "rate limits; ±30°/s and ±60°/s² are our choice.",
-    25.0,
-    30.0,
-    60.0,
-)
-
-
 def _translation(
     name: str, description: str, axes: list[int], amp: float, vel: float, acc: float
 ) -> PlatformPreset:
@@ -207,7 +197,14 @@ PRESETS: dict[str, PlatformPreset] = {
             np.zeros(6),
             (0.0, 0.0),
         ),
-        SIM_TILT,
+        PlatformPreset.tilt(
+            "sim-tilt",
+            "Section 5.1 simulation protocol: sagittal and lateral tilt ±25°. The paper gives no "
+            "rate limits; ±30°/s and ±60°/s² are our choice.",
+            25.0,
+            30.0,
+            60.0,
+        ),
         SHAKE_XY,
         JOLT_Z,
         PlatformPreset.alternating(

@@ -33,7 +33,7 @@ def test_switch_names_carry_a_pool_and_a_dither_in_either_order():
 def test_the_pool_keeps_only_what_applies_to_the_motion():
     assert switch_candidates("double", check_pool("TC+FC")) == ["TC1", "TC2", "TC3"]
     assert switch_candidates("single", check_pool("FC1+TB3")) == ["FC1", "TB3"]
-    assert switch_candidates("single") == switch_candidates("single", None)  # default: all 18
+    assert len(switch_candidates("single")) == 18  # no pool: every Table 5 controller
     with pytest.raises(ValueError, match="no controller of the pool FC1\\+FE1 applies to double"):
         switch_candidates("double", check_pool("FC1+FE1"))
 

@@ -29,9 +29,10 @@ def parse_regime(name: str) -> tuple[tuple[str, str], ...]:
     base, _, query = name.partition("?")
     if base != REGIME:
         raise ValueError(f"not a regime controller: {name!r}")
-    pairs = []
-    for item in filter(None, query.split("&")):
-        preset, _, controller = item.partition("=")
+    pairs = [item.partition("=")[::2] for item in filter(None, query.split("&"))]
+    pairs = pairs or list(DEFAULT_ANSWER)
+    axes = []
+    for preset, controller in pairs:
         try:
             p = get_preset(preset)
         except ValueError as err:
@@ -42,9 +43,7 @@ def parse_regime(name: str) -> tuple[tuple[str, str], ...]:
             raise ValueError(
                 f"regime {preset!r} needs a Table 5 controller (TC1 … FB3), got {controller!r}"
             )
-        pairs.append((preset, controller))
-    pairs = pairs or list(DEFAULT_ANSWER)
-    axes = [set(get_preset(p).moving_axes.tolist()) for p, _ in pairs]
+        axes.append(set(p.moving_axes.tolist()))
     if len(pairs) < 2 or any(a & b for i, a in enumerate(axes) for b in axes[i + 1 :]):
         raise ValueError(f"need two or more regimes moving different axes, got {name!r}")
     return tuple(pairs)

@@ -279,8 +279,7 @@ def check_home(home: str | None) -> tuple[str, int] | None:
         return None
     if home not in CONTROLLER_NAMES:
         raise ValueError(f"home must be a Table 5 controller (TC1 … FB3) or none, got {home!r}")
-    family, level = parse_controller(home)
-    return family, level
+    return parse_controller(home)
 
 
 def parse_learned(name: str) -> tuple[str | None, dict]:
