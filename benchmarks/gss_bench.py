@@ -1,6 +1,6 @@
 """Cost of the learned stabilizer: its tick (median, p99, parts) and training per 10⁶ transitions.
 
-Run: python benchmarks/gss_bench.py [--model M.npz] [--data DIR] [--scale 1e6]
+Run: python benchmarks/gss_bench.py [--model M.npz] [--selection S] [--data DIR] [--scale 1e6]
 Prints figures; asserts nothing. The tick is timed inside a real in-process episode; training is
 timed on the recordings under --data, optionally tiled to --scale transitions (tiling repeats
 episodes, so it measures cost, not learning).
@@ -20,10 +20,17 @@ from gss.learning import stabilizer as st
 from gss.learning.model import GssModel
 
 
-def bench_tick(model_path: str | None, duration: float) -> None:
+def bench_tick(model_path: str | None, duration: float, selection: str) -> None:
     model = GssModel.load(model_path)
-    parts: dict[str, list[float]] = {"values": [], "selection": [], "tick": []}
+    parts: dict[str, list[float]] = {"values": [], "scores": [], "selection": [], "tick": []}
     orig_values, orig_select = GssModel.action_values, st.GlobalStabilizer._best_controller
+    orig_scores = st.GlobalStabilizer._scores
+
+    def timed_scores(*a, **k):  # Eq. 16 sums, or the controller values with selection=options
+        t = time.perf_counter()
+        out = orig_scores(*a, **k)
+        parts["scores"].append(time.perf_counter() - t)
+        return out
 
     def timed_values(self, x):
         a = time.perf_counter()
@@ -31,7 +38,7 @@ def bench_tick(model_path: str | None, duration: float) -> None:
         parts["values"].append(time.perf_counter() - a)
         return out
 
-    def timed_select(*a, **k):  # "controllers" selection, the default
+    def timed_select(*a, **k):  # the rules on top of the scores (margin, dwell, floor)
         t = time.perf_counter()
         out = orig_select(*a, **k)
         parts["selection"].append(time.perf_counter() - t)
@@ -46,14 +53,14 @@ def bench_tick(model_path: str | None, duration: float) -> None:
         return out
 
     GssModel.action_values, st.GlobalStabilizer._best_controller = timed_values, timed_select
-    st.GlobalStabilizer.command = timed_cmd
+    st.GlobalStabilizer.command, st.GlobalStabilizer._scores = timed_cmd, timed_scores
     try:
         path = model_path or "(embedded)"
-        name = f"gss:{model_path}" if model_path else "gss"
+        name = (f"gss:{model_path}" if model_path else "gss") + f"?selection={selection}"
         res = run_episode(EpisodeSpec("table9-row1", 1, duration, controller=name))
     finally:
         GssModel.action_values, st.GlobalStabilizer._best_controller = orig_values, orig_select
-        st.GlobalStabilizer.command = orig_cmd
+        st.GlobalStabilizer.command, st.GlobalStabilizer._scores = orig_cmd, orig_scores
     print(f"model {path}: {len(model.pairs)} value functions, {model.values.offsets[-1]} bases")
     print(
         f"episode {res.ticks} ticks, {res.wall_time:.1f} s wall "
@@ -93,10 +100,11 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--model", default=None)
     ap.add_argument("--duration", type=float, default=10.0)
+    ap.add_argument("--selection", default="controllers", choices=st.SELECTIONS)
     ap.add_argument("--data", default=None, help="recordings to time training on")
     ap.add_argument("--scale", type=float, default=0.0, help="tile the data to this many rows")
     args = ap.parse_args()
-    bench_tick(args.model, args.duration)
+    bench_tick(args.model, args.duration, args.selection)
     if args.data:
         bench_training(args.data, args.scale)
 

@@ -170,6 +170,13 @@ def test_the_generate_command_names_a_bad_pool_in_one_line(tmp_path):
     assert not (tmp_path / "d").exists()
 
 
+def test_train_names_an_unknown_variable_group_before_reading_any_data(tmp_path):
+    proc = gss("train", str(tmp_path / "nothing"), "--option-groups", "platform,platfrom",
+               "--out", str(tmp_path / "m.npz"), cwd=tmp_path)  # fmt: skip
+    one_error_line(proc, "train", "platfrom")
+    assert not (tmp_path / "m.npz").exists()
+
+
 @pytest.mark.parametrize("command", ["run", "launch", "evaluate"])
 def test_a_negative_seed_names_the_option(tmp_path, command):
     proc = gss(command, "--seed", "-5", "--out", str(tmp_path / "r"), cwd=tmp_path)

@@ -106,6 +106,32 @@ def test_training_produces_a_consistent_model(model, tmp_path):
         back.mapping(3, x)
 
 
+def test_option_values_round_trip_and_a_model_without_them(model, tmp_path):
+    """The controller values survive the file bit for bit; a model trained without them loads,
+    says so when asked, and refuses selection=options up front."""
+    import dataclasses
+
+    assert model.options is not None and model.meta["option_features"]
+    path = tmp_path / "m.npz"
+    model.save(path)
+    back = GssModel.load(path)
+    x = np.random.default_rng(1).normal(size=113) * 0.01
+    for a, b in zip(model.controller_values(x), back.controller_values(x), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert back.options.gamma == model.options.gamma
+    bare = tmp_path / "bare.npz"
+    dataclasses.replace(model, options=None).save(bare)
+    plain = GssModel.load(bare)
+    assert plain.options is None
+    with pytest.raises(ValueError, match="no controller"):
+        plain.controller_values(x)
+    with pytest.raises(ValueError, match="selection=options needs"):
+        GlobalStabilizer(plain, motion=motion_targets("double", duration=1.0), selection="options")
+    c = GlobalStabilizer(back, motion=motion_targets("double", duration=1.0), selection="options")
+    c.command(np.zeros(6), np.zeros(6), np.zeros(6), x=x)
+    assert c.current is not None and c.current[0] in ("TC", "TE", "TB")
+
+
 def test_model_file_errors(tmp_path, model):
     with pytest.raises(FileNotFoundError, match="gss train"):
         GssModel.load(tmp_path / "missing.npz")

@@ -70,9 +70,17 @@ def _selector(**state):
 
     base = dict(omega=0.1, margin=0.5, dwell_ticks=1, current=None, _held=0, require_support=False)
     base["home"] = None
-    me = SimpleNamespace(**{**base, "floor_value": None, **state})
+    me = SimpleNamespace(**{**base, "floor_value": None, "selection_kind": "controllers", **state})
     me.controller_scores = lambda v, b, fams: GlobalStabilizer.controller_scores(me, v, b, fams)
     return me
+
+
+def _choose(me, v, sup, b, families):
+    """One "controllers" choice as a tick makes it: the scores and support, then the rules."""
+    from gss.learning.stabilizer import GlobalStabilizer
+
+    scores, ok = GlobalStabilizer._scores(me, None, v, sup, b, families)
+    return GlobalStabilizer._best_controller(me, scores, ok, families)
 
 
 def _random_case(rng: np.random.Generator):
@@ -103,7 +111,6 @@ def test_controller_scores_equal_a_plain_sum_over_every_family_and_level():
     """The stabilizer's vectorised "controllers" selection against the sums written out."""
     from gss.catalog import FAMILIES
     from gss.control.controllers import selection
-    from gss.learning.stabilizer import GlobalStabilizer
 
     rng = np.random.default_rng(11)
     for trial in range(200):
@@ -114,9 +121,7 @@ def test_controller_scores_equal_a_plain_sum_over_every_family_and_level():
         plain = _plain_scores(v, b, families)
         want = max(plain, key=plain.__getitem__)
         me = _selector()
-        choice, level = GlobalStabilizer._best_controller(
-            me, v, np.ones((35, 3), bool), b, families
-        )
+        choice, level = _choose(me, v, np.ones((35, 3), bool), b, families)
         assert (me.current, level) == (want, want[1])
         assert choice.objective == pytest.approx(plain[want])
         assert list(choice.selected) == list(selection(want[0]))
@@ -128,7 +133,6 @@ def test_controller_scores_equal_a_plain_sum_over_every_family_and_level():
 
 def test_controller_selection_holds_the_current_one_within_its_margin_and_dwell():
     from gss.catalog import FAMILIES
-    from gss.learning.stabilizer import GlobalStabilizer
 
     rng = np.random.default_rng(12)
     kept = switched = 0
@@ -136,7 +140,7 @@ def test_controller_selection_holds_the_current_one_within_its_margin_and_dwell(
         v, b, plain, best, cur = _random_case(rng)
         held = int(rng.integers(0, 6))
         me = _selector(dwell_ticks=3, current=cur, _held=held)
-        GlobalStabilizer._best_controller(me, v, np.ones((35, 3), bool), b, FAMILIES)
+        _choose(me, v, np.ones((35, 3), bool), b, FAMILIES)
         stay = held < 3 or plain[best] <= plain[cur] + 0.5
         assert me.current == (cur if stay else best)
         assert me._held == (held + 1 if me.current == cur else 1)
@@ -150,7 +154,6 @@ def test_controller_selection_needs_data_support_to_switch():
     one is left for the best supported one, with nothing supported the current one is kept,
     and before any choice the plain largest score decides."""
     from gss.control.controllers import selection
-    from gss.learning.stabilizer import GlobalStabilizer
 
     rng = np.random.default_rng(13)
     fams = ("TC", "TE", "TB")
@@ -161,18 +164,18 @@ def test_controller_selection_needs_data_support_to_switch():
         sup = np.ones((35, 3), bool)
         sup[selection(best[0])[rng.integers(12)], best[1] - 1] = False  # one value unsupported
         me = _selector(margin=0.0, require_support=True)
-        GlobalStabilizer._best_controller(me, v, sup, b, fams)
+        _choose(me, v, sup, b, fams)
         rest = {k: x for k, x in plain.items() if sup[selection(k[0]), k[1] - 1].all()}
         assert best not in rest
         assert me.current == max(rest, key=rest.__getitem__)  # the best supported one
         me.current, me._held, me.margin = best, 5, 1e6  # running the unsupported one: it is
-        GlobalStabilizer._best_controller(me, v, sup, b, fams)  # left, whatever the margin
+        _choose(me, v, sup, b, fams)  # left, whatever the margin
         assert me.current == max(rest, key=rest.__getitem__)
         me._held = 5
-        GlobalStabilizer._best_controller(me, v, np.zeros((35, 3), bool), b, fams)
+        _choose(me, v, np.zeros((35, 3), bool), b, fams)
         assert me.current == max(rest, key=rest.__getitem__)  # nothing supported: kept
         me.current = None
-        GlobalStabilizer._best_controller(me, v, np.zeros((35, 3), bool), b, fams)
+        _choose(me, v, np.zeros((35, 3), bool), b, fams)
         assert me.current == best
 
 
@@ -180,7 +183,6 @@ def test_controller_selection_keeps_a_current_controller_above_the_floor():
     """At or above the floor the current controller is kept whatever the others score; below
     it the margin rule decides, and before any choice the largest score does."""
     from gss.catalog import FAMILIES
-    from gss.learning.stabilizer import GlobalStabilizer
 
     rng = np.random.default_rng(14)
     kept_high = switched_low = 0
@@ -188,13 +190,13 @@ def test_controller_selection_keeps_a_current_controller_above_the_floor():
         v, b, plain, best, cur = _random_case(rng)
         floor = plain[cur] + rng.choice([-1e-6, 1e-6])  # just below or just above
         me = _selector(current=cur, _held=5, floor_value=floor)
-        GlobalStabilizer._best_controller(me, v, np.ones((35, 3), bool), b, FAMILIES)
+        _choose(me, v, np.ones((35, 3), bool), b, FAMILIES)
         stay = plain[cur] >= floor or plain[best] <= plain[cur] + 0.5
         assert me.current == (cur if stay else best)
         kept_high += plain[cur] >= floor and plain[best] > plain[cur] + 0.5
         switched_low += not stay
         me.current = None
-        GlobalStabilizer._best_controller(me, v, np.ones((35, 3), bool), b, FAMILIES)
+        _choose(me, v, np.ones((35, 3), bool), b, FAMILIES)
         assert me.current == best
     assert kept_high > 20 and switched_low > 20  # both branches were exercised
 
@@ -204,7 +206,6 @@ def test_a_home_controller_starts_the_episode_and_is_left_only_below_the_floor()
     when nothing beats it by the margin); below the floor left for the best; taken back once its
     score is at the floor again; away from home below its floor, the plain rule decides."""
     from gss.catalog import FAMILIES
-    from gss.learning.stabilizer import GlobalStabilizer
 
     rng = np.random.default_rng(21)
     sup = np.ones((35, 3), bool)
@@ -218,7 +219,7 @@ def test_a_home_controller_starts_the_episode_and_is_left_only_below_the_floor()
         def pick(current, held, dwell=1, v=v, b=b, home=home, floor=floor):
             me = _selector(current=current, _held=held, floor_value=floor, home=home)
             me.dwell_ticks = dwell
-            GlobalStabilizer._best_controller(me, v, sup, b, FAMILIES)
+            _choose(me, v, sup, b, FAMILIES)
             return me
 
         assert pick(None, 0).current == home and pick(None, 0)._held == 1
@@ -239,17 +240,16 @@ def test_a_home_controller_starts_the_episode_and_is_left_only_below_the_floor()
 
 def test_without_a_floor_the_home_is_only_where_the_episode_starts():
     from gss.catalog import FAMILIES
-    from gss.learning.stabilizer import GlobalStabilizer
 
     rng = np.random.default_rng(22)
     for _ in range(100):
         v, b, plain, best, cur = _random_case(rng)
         home = list(plain)[rng.integers(len(plain))]
         me = _selector(home=home)
-        GlobalStabilizer._best_controller(me, v, np.ones((35, 3), bool), b, FAMILIES)
+        _choose(me, v, np.ones((35, 3), bool), b, FAMILIES)
         assert me.current == home
         me._held = 5
-        GlobalStabilizer._best_controller(me, v, np.ones((35, 3), bool), b, FAMILIES)
+        _choose(me, v, np.ones((35, 3), bool), b, FAMILIES)
         assert me.current == (best if plain[best] > plain[home] + 0.5 else home)
 
 

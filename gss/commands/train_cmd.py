@@ -53,6 +53,35 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=d.max_bases,
         help="bases per value function (bounds the stabilizer's tick)",
     )
+    p.add_argument(
+        "--no-options",
+        dest="options",
+        action="store_false",
+        help="train no controller (option) values (selection=options then refuses the model)",
+    )
+    p.add_argument(
+        "--option-horizon",
+        type=float,
+        default=d.option_horizon,
+        help="look-ahead of the controller values in seconds",
+    )
+    p.add_argument(
+        "--option-features",
+        type=int,
+        default=d.option_features,
+        help="variables per controller value (≤ 12)",
+    )
+    p.add_argument(
+        "--option-groups",
+        default=",".join(d.option_groups),
+        help="variable groups the controller values choose from (e.g. platform,dplatform,torso)",
+    )
+    p.add_argument(
+        "--option-width",
+        type=float,
+        default=d.option_width,
+        help="controller-value basis width as a fraction of each variable's spread",
+    )
     p.add_argument("--seed", type=int, default=d.seed)
     p.set_defaults(func=_run)
 
@@ -67,6 +96,11 @@ def _run(args: argparse.Namespace) -> int:
         width=args.width,
         omega=args.omega,
         max_bases=args.max_bases,
+        options=args.options,
+        option_horizon=args.option_horizon,
+        option_features=args.option_features,
+        option_groups=tuple(filter(None, args.option_groups.split(","))),
+        option_width=args.option_width,
         seed=args.seed,
     )
     cfg.validate()
@@ -98,5 +132,10 @@ def _run(args: argparse.Namespace) -> int:
         f"{len(model.pairs)} value functions (one per action and formula level, over the "
         f"{actions} actions above), {model.meta['converged']} of them converged"
     )
+    if model.options is not None:
+        sizes = dict(zip(model.meta["option_features"], model.options.bank.sizes, strict=True))
+        print(f"controller values ({cfg.option_horizon:g} s ahead; selection=options):")
+        for name, feats in model.meta["option_features"].items():
+            print(f"  {name:<4} {', '.join(feats)}  | {sizes[name]} bases")
     print(f"trained in {t2 - t1:.1f} s, peak memory {peak / 2**20:.0f} MiB; wrote {args.out}")
     return 0

@@ -21,6 +21,7 @@ from gss.control.targets import STANCES
 from gss.estimation.system_variables import VARIABLE_NAMES
 from gss.learning.bases import BasisBank
 from gss.learning.model_file import load_model, save_model
+from gss.learning.options import OptionValues
 
 MODEL_KIND = "global-self-stabilizer"
 MODEL_VERSION = 1
@@ -50,6 +51,7 @@ class GssModel:
     mass: np.ndarray  # (total,) data mass per basis (Σ f̂)
     mappings: dict[int, StanceMapping]  # by stance code (gss.control.targets.STANCES)
     meta: dict[str, Any] = field(default_factory=dict)
+    options: OptionValues | None = None  # values of the Table 5 controllers (optional)
 
     # ------------------------------------------------------------------ run time
     def action_values(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -67,6 +69,15 @@ class GssModel:
         out[self.pairs[:, 0], self.pairs[:, 1]] = v
         ok[self.pairs[:, 0], self.pairs[:, 1]] = sup
         return out, ok
+
+    def controller_values(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """V_c(x) of the 18 Table 5 controllers (CONTROLLER_NAMES order; −inf: none) and their
+        support, from the option values (gss.learning.options)."""
+        if self.options is None:
+            raise ValueError(
+                "this model has no controller (option) values; train it again with options on"
+            )
+        return self.options.values(x, float(self.meta.get("min_support", 0.05)))
 
     def mapping(self, stance: int, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Learned b_i(x) (35, 12), biases (35,) and which actions have a network (Eq. 24).
@@ -101,6 +112,11 @@ class GssModel:
             arrays[f"map{code}.rows"] = m.rows
             arrays[f"map{code}.bias"] = m.bias
             arrays.update({f"map{code}.{k}": v for k, v in m.bank.to_arrays().items()})
+        o = self.options
+        if o is not None:
+            arrays.update({"options.controllers": o.controllers, "options.q": o.q})
+            arrays["options.mass"] = o.mass
+            arrays.update({f"options.{k}": v for k, v in o.bank.to_arrays().items()})
         meta = {
             **self.meta,
             "kind": MODEL_KIND,
@@ -109,6 +125,7 @@ class GssModel:
             "actions": list(ACTION_NAMES),
             "stances": [list(s) for s in STANCES],
             "mapping_stances": sorted(int(c) for c in self.mappings),
+            "option_gamma": None if o is None else o.gamma,
         }
         save_model(path, arrays, meta)
 
@@ -147,6 +164,15 @@ class GssModel:
                 )
                 for c in meta["mapping_stances"]
             }
+            options = None
+            if meta.get("option_gamma") is not None:
+                options = OptionValues(
+                    arrays["options.controllers"].astype(np.int64),
+                    bank("options"),
+                    arrays["options.q"],
+                    arrays["options.mass"],
+                    float(meta["option_gamma"]),
+                )
             model = cls(
                 arrays["pairs"].astype(np.int64),
                 values,
@@ -154,6 +180,7 @@ class GssModel:
                 arrays["mass"],
                 mappings,
                 meta,
+                options,
             )
         except KeyError as e:
             raise ValueError(f"{path}: model file lacks array {e}") from None
@@ -183,3 +210,5 @@ class GssModel:
                 or not 0 <= code < len(STANCES)
             ):
                 raise ValueError(f"model joint mapping for stance {code} is inconsistent")
+        if self.options is not None:
+            self.options.check(len(VARIABLE_NAMES))

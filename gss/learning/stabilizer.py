@@ -37,11 +37,13 @@ DEFAULT_LEVEL = 2  # formula for an action whose values have no support at x
 #   "families": Eq. 16 restricted to the Table 5 selections, each action at its best formula.
 #   "controllers": Eq. 16 restricted to the 18 (selection, level) pairs of Table 5, one level
 #       for all 12 actions, with a hysteresis `margin` (value units) before switching.
+#   "options": the same 18 pairs and rules, scored by the model's controller values V_c(x)
+#       (gss.learning.options) instead of sums of action values.
 # The restricted forms stay where the data has support: an action's value is its
 # Eq. 21 share of the return of the controllers that ran it, so a sum over a mix of actions
 # never run together double-counts (measured: "free" picks CoM, ZMP and moment rows together
 # and falls; docs/design.md#action-selection).
-SELECTIONS = ("controllers", "families", "free")
+SELECTIONS = ("controllers", "families", "free", "options")
 DEFAULT_MARGIN = 0.5
 # Shortest time a choice is kept in "controllers" mode: the values are returns of controllers
 # that ran for at least the data's shortest stretch (gss.control.switching.MIN_HOLD_S); a choice
@@ -115,8 +117,17 @@ class GlobalStabilizer(BalanceController):
             raise ValueError(
                 f"floor is a fraction of the standing return in [0, 1) (0: off); got {floor}"
             )
+        if self.selection_kind == "options" and self.learned.options is None:
+            raise ValueError(
+                "selection=options needs a model with controller values (train it again)"
+            )
         # the score below which the current controller is no longer trusted (None: off)
-        stand = 1.0 / (1.0 - float(self.learned.meta.get("gamma", 0.99)))
+        gamma = (
+            self.learned.options.gamma
+            if self.selection_kind == "options" and self.learned.options is not None
+            else float(self.learned.meta.get("gamma", 0.99))
+        )
+        stand = 1.0 / (1.0 - gamma)
         self.floor_value = float(floor) * stand if floor > 0 else None
         self.dwell_ticks = max(1, int(round(float(dwell) / dt)))
         self._held = 0
@@ -158,8 +169,9 @@ class GlobalStabilizer(BalanceController):
         double = len(target.stance) == 2
         families = usable_families(target)  # no foot family without a free swing foot
         levels = np.where(formula >= 0, formula + 1, DEFAULT_LEVEL)
-        if self.selection_kind == "controllers":
-            choice, level = self._best_controller(v, sup, b, families)
+        if self.selection_kind in ("controllers", "options"):
+            scores, ok = self._scores(x, v, sup, b, families)
+            choice, level = self._best_controller(scores, ok, families)
             levels = np.full(N_ACTIONS, level)
         elif self.selection_kind == "families":
             choice = best_family(va, b, self.omega, families)
@@ -167,7 +179,7 @@ class GlobalStabilizer(BalanceController):
             choice = select_actions(va, b, 12, omega=self.omega, required=SWING if double else None)
         target = self.swing_target(target, state, choice.selected)
         # "controllers" uses one level: one evaluation, not three
-        used = (level,) if self.selection_kind == "controllers" else np.unique(levels)
+        used = (level,) if self.selection_kind in ("controllers", "options") else np.unique(levels)
         q = np.zeros(N_ACTIONS)
         for lv in used:  # ≤ 3 levels
             at = levels == lv
@@ -197,14 +209,37 @@ class GlobalStabilizer(BalanceController):
         penalty = self.omega * np.einsum("ij,ij->i", s @ c, s)
         return s @ vv - penalty[:, None]  # families in the given (Table 5) order
 
+    def _scores(
+        self,
+        x: np.ndarray,
+        v: np.ndarray,
+        sup: np.ndarray,
+        b: np.ndarray,
+        families: tuple[str, ...],
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """(families, levels) scores of the usable controllers and, with `require_support`,
+        which of them have data support at x (None: support not required).
+
+        "controllers": Eq. 16 over the action values (`controller_scores`), supported where every
+        selected value is; "options": the controller values V_c(x) and their own support."""
+        rows = [_FAMILY_INDEX[f] for f in families]
+        if self.selection_kind == "options":
+            vc, okc = self.learned.controller_values(x)
+            scores = np.where(np.isfinite(vc), vc, -UNSUPPORTED).reshape(-1, N_LEVELS)[rows]
+            ok = okc.reshape(-1, N_LEVELS)[rows]
+        else:
+            scores = self.controller_scores(v, b, families)
+            ok = _family_rows(families) @ (~(sup & np.isfinite(v))) == 0
+        return scores, ok if self.require_support else None
+
     def _best_controller(
-        self, v: np.ndarray, sup: np.ndarray, b: np.ndarray, families: tuple[str, ...]
+        self, scores: np.ndarray, ok: np.ndarray | None, families: tuple[str, ...]
     ) -> tuple[Choice, int]:
-        """The Table 5 controller with the largest score (`controller_scores`), with hysteresis.
+        """The Table 5 controller with the largest score (`_scores`), with hysteresis.
 
         With `require_support` (run-time option `support=1`; off by default: measured, it was
         within noise in double stance and lost a single-stance episode the plain rule holds)
-        only a controller whose every value has data support at x (`sup`,
+        only a controller whose every value has data support at x (`ok`,
         docs/design.md#value-learning) can be switched to, as an extrapolated value is no
         evidence for taking it. A current controller that has left its data's support is then
         left for the best supported one (after the dwell) without the margin; with nothing
@@ -220,10 +255,6 @@ class GlobalStabilizer(BalanceController):
         score is at the floor; below it, the home is left (after the dwell) for a controller
         scoring above it by the margin, and taken again once its score is back at the floor.
         """
-        scores = self.controller_scores(v, b, families)
-        s = _family_rows(families)  # (k, 35)
-        # (k, levels): every selected value supported; None = support not required
-        ok = s @ (~(sup & np.isfinite(v))) == 0 if self.require_support else None
         pick = scores if ok is None or not ok.any() else np.where(ok, scores, -np.inf)
         i, j = np.unravel_index(int(np.argmax(pick)), pick.shape)  # first maximum
         best = (families[i], int(j) + 1)

@@ -25,7 +25,9 @@ from gss.estimation.system_variables import GROUPS, VARIABLE_NAMES
 from gss.learning.bases import BasisBank
 from gss.learning.features import select_features
 from gss.learning.model import GssModel, StanceMapping
+from gss.learning.options import DEFAULT_GROUPS, OptionValues, option_candidates
 from gss.learning.rbf_mapping import fit_action
+from gss.learning.train_options import fit_options
 from gss.learning.values import (
     discount,
     discounted_returns,
@@ -55,6 +57,15 @@ class TrainConfig:
     omega: float = 0.1  # ω_C of Eq. 16 (mutual-influence penalty, in value units)
     min_rows: int = 200  # fewer selected ticks than this: no function for that pair/action
     max_bases: int = 300  # per value function, bounds the tick (docs/design.md#gaussian-bases)
+    # Option values, one per Table 5 controller (gss.learning.options; `selection=options`):
+    # their horizon (s), variables per value, candidate variable groups, basis width (fraction
+    # of a variable's spread) and basis cap. options=False trains none.
+    options: bool = True
+    option_horizon: float = 6.0
+    option_features: int = 3
+    option_groups: tuple[str, ...] = DEFAULT_GROUPS
+    option_width: float = 0.1
+    option_bases: int = 1000
     seed: int = 0
 
     def validate(self) -> None:
@@ -69,8 +80,13 @@ class TrainConfig:
             and self.min_rows >= 1
             and self.omega >= 0
             and self.max_bases >= 1
+            and self.option_horizon > 0
+            and 1 <= self.option_features <= 12
+            and self.option_width > 0
+            and self.option_bases >= 1
         ):
             raise ValueError(f"invalid training configuration: {self}")
+        option_candidates(self.option_groups)  # names an unknown group
 
 
 def variable_scale(x: np.ndarray, width: float) -> tuple[np.ndarray, np.ndarray]:
@@ -151,6 +167,25 @@ def reward_shares_batched(
     return out
 
 
+def option_values_for(
+    tr: Transitions, reward: np.ndarray, cfg: TrainConfig, rng: np.random.Generator
+) -> tuple[OptionValues | None, dict[str, list[int]]]:
+    """The controllers' option values with the configuration's settings (fit_options)."""
+    return fit_options(
+        tr,
+        reward,
+        variable_scale(tr.x, cfg.option_width)[0],
+        cfg.option_horizon,
+        cfg.option_features,
+        option_candidates(cfg.option_groups),
+        cfg.threshold,
+        cfg.top,
+        cfg.option_bases,
+        cfg.min_rows,
+        rng,
+    )
+
+
 def train(
     tr: Transitions, cfg: TrainConfig | None = None, progress: Progress | None = None
 ) -> GssModel:
@@ -202,6 +237,10 @@ def train(
         rng,
     )
     t3 = time.perf_counter()
+    options, option_features = (
+        option_values_for(tr, reward, cfg, rng) if cfg.options else (None, {})
+    )
+    t4 = time.perf_counter()
     pairs, groups, qs, masses, iters = [], [], [], [], []
     for j in range(N_ACTIONS):
         for k in range(N_LEVELS):
@@ -240,7 +279,9 @@ def train(
             "mapping": round(t1 - t0, 2),
             "features": round(t2 - t1, 2),
             "values": round(t3 - t2, 2),
+            "options": round(t4 - t3, 2),
         },
+        "option_features": {c: [VARIABLE_NAMES[i] for i in f] for c, f in option_features.items()},
     }
     return GssModel(
         np.array(pairs, dtype=np.int64),
@@ -249,6 +290,7 @@ def train(
         np.concatenate(masses),
         mappings,
         meta,
+        options,
     )
 
 
