@@ -402,11 +402,10 @@ class BasisBank:
                 y += tmp
             np.multiply(y, y, out=tmp)
             d2 += tmp
-        far = d2 > SKIP_D2
-        np.minimum(d2, np.float32(SKIP_D2 + 1.0), out=d2)
-        d2 *= np.float32(-0.5)
-        out = np.exp(d2).astype(np.float64)
-        out[far] = 0.0
+        # Most bases are far from any one x (about three in four here): exp only the near ones.
+        near = np.flatnonzero(d2 <= SKIP_D2)
+        out = np.zeros(len(d2))
+        out[near] = np.exp(d2[near] * np.float32(-0.5))
         return out
 
     def group_sum(self, v: np.ndarray) -> np.ndarray:
