@@ -147,6 +147,28 @@ def test_supervisor_kills_a_child_that_ignores_sigterm(tmp_path):
     assert sup.running() == []
 
 
+def test_supervisor_gives_the_recorder_time_to_close_its_files(tmp_path):
+    """After SIGTERM the other nodes are killed at once; the recorder may finish writing."""
+    stubborn = "import signal, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); time.sleep(60)"
+    done = tmp_path / "closed"
+    slow = (
+        "import signal, sys, time\n"
+        "def stop(*_):\n"
+        "    time.sleep(1.0)\n"
+        f"    open({str(done)!r}, 'w').write('ok')\n"
+        "    sys.exit(0)\n"
+        "signal.signal(signal.SIGTERM, stop)\n"
+        "time.sleep(60)\n"
+    )
+    sup = Supervisor(tmp_path / "logs")
+    plant = sup.spawn("plant", [sys.executable, "-c", stubborn])
+    recorder = sup.spawn("recorder", [sys.executable, "-c", slow])
+    time.sleep(0.5)  # let both install their handlers
+    sup.stop_all(0.1)
+    assert plant.returncode == -signal.SIGKILL
+    assert recorder.returncode == 0 and done.read_text() == "ok"
+
+
 def test_the_result_blames_the_nodes_own_account_of_the_end(tmp_path):
     """The plant's reason (a lost serial link) or the dead node, never a downstream loss."""
     from gss.cosim.launch import real_cause

@@ -46,6 +46,9 @@ log = logging.getLogger(__name__)
 START_ORDER = ("recorder", "plant", "stabilizer", "platform")  # the recorder hears everyone
 DEATH_GRACE_S = 0.5  # s the others get to stop by themselves after a node died
 TERM_GRACE_S = 0.35  # s between SIGTERM and SIGKILL
+# s the recorder gets after SIGTERM: it closes the user's recording and writes the summary, which
+# on a loaded machine took longer than the other nodes' grace (the summary lost its cause)
+RECORDER_TERM_GRACE_S = 3.0
 END_GRACE_S = 3.0  # s the others get to finish after the plant ended the episode
 # s without a status from a running plant after which it counts as hung (its liveliness token
 # can outlive a blocked main thread); it sends one at least every run.status_interval
@@ -331,11 +334,14 @@ class Supervisor:
                     pass
 
     def stop_all(self, grace: float) -> None:
-        """Let the children finish for ``grace`` s, then SIGTERM, then SIGKILL; reap all."""
+        """Let the children finish for ``grace`` s, then SIGTERM, then SIGKILL; reap all. The
+        recorder is killed last, once it has had RECORDER_TERM_GRACE_S to close its files."""
         if not self.wait_all(grace):
             self.signal(self.running(), signal.SIGTERM)
             if not self.wait_all(TERM_GRACE_S):
-                self.signal(self.running(), signal.SIGKILL)
+                self.signal([n for n in self.running() if n != "recorder"], signal.SIGKILL)
+                if not self.wait_all(RECORDER_TERM_GRACE_S - TERM_GRACE_S):
+                    self.signal(self.running(), signal.SIGKILL)
         for name, proc in self.procs.items():
             proc.wait()
             self.exited.setdefault(name, proc.returncode)
