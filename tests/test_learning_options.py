@@ -1,5 +1,6 @@
-"""Option values, one per Table 5 controller: labels, a switch rule recovered from data where it
-is known, the stabilizer's choice by them (docs/design.md#option-values)."""
+"""Option values, one per Table 5 controller: labels, the values of a known chain, a switch rule
+recovered from data where it is known, the stabilizer's choice by them
+(docs/design.md#option-values)."""
 
 from __future__ import annotations
 
@@ -146,3 +147,51 @@ def test_regime_choice_counts_each_regimes_ticks_by_the_controller_that_ran():
     assert jolt["switches_per_s"] == pytest.approx(1 / 2.5)
     assert shake["right_family"] == pytest.approx(4 / 5)
     assert shake["switches_per_s"] == pytest.approx(2 / 2.5)
+
+
+def test_option_values_of_a_known_chain_are_its_discounted_returns():
+    """One controller runs episodes of 200 ticks that end in a fall; the platform's z says how
+    far the fall is. V_TC1 at each distance is the chain's discounted return, within the
+    bases' smoothing (a tenth of the return's span)."""
+    rng = np.random.default_rng(5)
+    n, n_ep = 200, 30
+    cfg = TrainConfig(min_rows=20, option_horizon=0.5, option_features=1)
+    gamma = 1.0 - 0.005 / cfg.option_horizon
+    parts: dict[str, list] = {k: [] for k in Transitions.__dataclass_fields__}
+    for e in range(n_ep):
+        x = np.zeros((n + 1, len(VARIABLE_NAMES)))
+        x[:, PZ] = (n - np.arange(n + 1)) * 1e-4  # ticks to the fall, in 0.1 mm
+        active, level = _ran("TC1", n)
+        reward = np.full(n, 0.9)
+        reward[-1] = -100.0
+        terminal = np.zeros(n, bool)
+        terminal[-1] = True
+        for key, val in dict(
+            x=x[:-1],
+            x_next=x[1:],
+            active=active,
+            level=level,
+            ddtheta=np.zeros((n, 12)),
+            q=np.zeros((n, N_ACTIONS)),
+            stance=np.zeros(n, np.int8),
+            reward=reward,
+            terminal=terminal,
+            episode=np.full(n, e),
+            tick=np.arange(n),
+        ).items():
+            parts[key].append(val)
+    tr = Transitions(**{k: np.concatenate(v) for k, v in parts.items()})
+    opts, chosen = option_values_for(tr, tr.reward, cfg, rng)
+    assert opts is not None and chosen == {"TC1": [PZ]}
+    left = np.arange(1, n + 1)  # ticks left, the fall included
+    exact = 0.9 * (1 - gamma ** (left - 1)) / (1 - gamma) - 100.0 * gamma ** (left - 1)
+    tc = CONTROLLER_NAMES.index("TC1")
+    learned = []
+    for k in left:
+        x = np.zeros(len(VARIABLE_NAMES))
+        x[PZ] = k * 1e-4
+        learned.append(opts.values(x, 0.05)[0][tc])
+    err = np.abs(np.array(learned) - exact)
+    span = exact.max() - exact.min()
+    assert np.median(err) < 0.05 * span and err.max() < 0.15 * span, (np.median(err), err.max())
+    assert np.all(np.diff(np.array(learned)[::20]) > 0)  # farther from the fall is worth more
