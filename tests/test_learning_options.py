@@ -57,18 +57,12 @@ def test_candidate_groups_are_system_variable_groups():
         TrainConfig(option_groups=("torso", "nope")).validate()
 
 
-def _regime_episodes(rng: np.random.Generator, n_ep: int = 40, ticks: int = 300) -> Transitions:
-    """Episodes of TC1 or TE1 in one of two platform regimes seen only in the platform's pose:
-    "jolt" (platform.z ≠ 0) where TE1 falls after ~100 ticks, "shake" (platform.x ≠ 0, z = 0)
-    where TC1 does; otherwise an episode stands its 300 ticks."""
+def _episodes(runs: list[tuple[str, np.ndarray, bool]]) -> Transitions:
+    """Transitions of episodes (controller, states (n + 1, vars), falls at the end), every tick
+    rewarded 0.9 and a fall −100."""
     parts: dict[str, list] = {k: [] for k in Transitions.__dataclass_fields__}
-    for e in range(n_ep):
-        name, jolt = ("TC1", "TE1")[e % 2], (e // 2) % 2 == 0
-        falls = (name == "TE1") == jolt
-        n = int(rng.integers(80, 120)) if falls else ticks
-        x = np.zeros((n + 1, len(VARIABLE_NAMES)))
-        x[:, PZ if jolt else PX] = rng.uniform(0.01, 0.04, n + 1) * rng.choice([-1, 1], n + 1)
-        x[:, 0] = rng.normal(size=n + 1)  # a robot variable that says nothing
+    for e, (name, x, falls) in enumerate(runs):
+        n = len(x) - 1
         active, level = _ran(name, n)
         reward = np.full(n, 0.9)
         terminal = np.zeros(n, bool)
@@ -89,6 +83,22 @@ def _regime_episodes(rng: np.random.Generator, n_ep: int = 40, ticks: int = 300)
         ).items():
             parts[key].append(val)
     return Transitions(**{k: np.concatenate(v) for k, v in parts.items()})
+
+
+def _regime_episodes(rng: np.random.Generator, n_ep: int = 40, ticks: int = 300) -> Transitions:
+    """Episodes of TC1 or TE1 in one of two platform regimes seen only in the platform's pose:
+    "jolt" (platform.z ≠ 0) where TE1 falls after ~100 ticks, "shake" (platform.x ≠ 0, z = 0)
+    where TC1 does; otherwise an episode stands its 300 ticks."""
+    runs = []
+    for e in range(n_ep):
+        name, jolt = ("TC1", "TE1")[e % 2], (e // 2) % 2 == 0
+        falls = (name == "TE1") == jolt
+        n = int(rng.integers(80, 120)) if falls else ticks
+        x = np.zeros((n + 1, len(VARIABLE_NAMES)))
+        x[:, PZ if jolt else PX] = rng.uniform(0.01, 0.04, n + 1) * rng.choice([-1, 1], n + 1)
+        x[:, 0] = rng.normal(size=n + 1)  # a robot variable that says nothing
+        runs.append((name, x, falls))
+    return _episodes(runs)
 
 
 def test_option_values_recover_which_controller_holds_which_regime():
@@ -157,30 +167,9 @@ def test_option_values_of_a_known_chain_are_its_discounted_returns():
     n, n_ep = 200, 30
     cfg = TrainConfig(min_rows=20, option_horizon=0.5, option_features=1)
     gamma = 1.0 - 0.005 / cfg.option_horizon
-    parts: dict[str, list] = {k: [] for k in Transitions.__dataclass_fields__}
-    for e in range(n_ep):
-        x = np.zeros((n + 1, len(VARIABLE_NAMES)))
-        x[:, PZ] = (n - np.arange(n + 1)) * 1e-4  # ticks to the fall, in 0.1 mm
-        active, level = _ran("TC1", n)
-        reward = np.full(n, 0.9)
-        reward[-1] = -100.0
-        terminal = np.zeros(n, bool)
-        terminal[-1] = True
-        for key, val in dict(
-            x=x[:-1],
-            x_next=x[1:],
-            active=active,
-            level=level,
-            ddtheta=np.zeros((n, 12)),
-            q=np.zeros((n, N_ACTIONS)),
-            stance=np.zeros(n, np.int8),
-            reward=reward,
-            terminal=terminal,
-            episode=np.full(n, e),
-            tick=np.arange(n),
-        ).items():
-            parts[key].append(val)
-    tr = Transitions(**{k: np.concatenate(v) for k, v in parts.items()})
+    x = np.zeros((n + 1, len(VARIABLE_NAMES)))
+    x[:, PZ] = (n - np.arange(n + 1)) * 1e-4  # ticks to the fall, in 0.1 mm
+    tr = _episodes([("TC1", x, True)] * n_ep)
     opts, chosen = option_values_for(tr, tr.reward, cfg, rng)
     assert opts is not None and chosen == {"TC1": [PZ]}
     left = np.arange(1, n + 1)  # ticks left, the fall included

@@ -414,3 +414,10 @@ class BasisBank:
 
     def group_max(self, v: np.ndarray) -> np.ndarray:
         return np.maximum.reduceat(v, self.starts, axis=0)
+
+    def mean_at(self, x: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per group at x: the affiliation-weighted mean of the per-basis q (Eq. 11) and the
+        largest raw affiliation (how near the data that trained it x is)."""
+        f = self.raw(x)
+        tot = self.group_sum(f)
+        return self.group_sum(f * q) / np.maximum(tot, 1e-300), self.group_max(f)

@@ -60,10 +60,8 @@ class GssModel:
         Support is the largest raw affiliation (Eq. 10) of x to the function's bases: a value
         is only trusted where the data that trained it went (docs/design.md#value-learning).
         """
-        f = self.values.raw(x)
-        tot = self.values.group_sum(f)
-        v = self.values.group_sum(f * self.q) / np.maximum(tot, 1e-300)
-        sup = self.values.group_max(f) >= float(self.meta.get("min_support", 0.05))
+        v, near = self.values.mean_at(x, self.q)
+        sup = near >= float(self.meta.get("min_support", 0.05))
         out = np.full((N_ACTIONS, N_LEVELS), -np.inf)
         ok = np.zeros((N_ACTIONS, N_LEVELS), dtype=bool)
         out[self.pairs[:, 0], self.pairs[:, 1]] = v
@@ -114,8 +112,9 @@ class GssModel:
             arrays.update({f"map{code}.{k}": v for k, v in m.bank.to_arrays().items()})
         o = self.options
         if o is not None:
-            arrays.update({"options.controllers": o.controllers, "options.q": o.q})
-            arrays["options.mass"] = o.mass
+            arrays.update(
+                {"options.controllers": o.controllers, "options.q": o.q, "options.mass": o.mass}
+            )
             arrays.update({f"options.{k}": v for k, v in o.bank.to_arrays().items()})
         meta = {
             **self.meta,

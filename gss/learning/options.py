@@ -73,12 +73,10 @@ class OptionValues:
 
     def values(self, x: np.ndarray, min_support: float) -> tuple[np.ndarray, np.ndarray]:
         """(18,) V_c(x) (−inf: no function) and (18,) support (largest raw affiliation)."""
-        f = self.bank.raw(x)
-        tot = self.bank.group_sum(f)
         v = np.full(N_CONTROLLERS, -np.inf)
         ok = np.zeros(N_CONTROLLERS, dtype=bool)
-        v[self.controllers] = self.bank.group_sum(f * self.q) / np.maximum(tot, 1e-300)
-        ok[self.controllers] = self.bank.group_max(f) >= min_support
+        v[self.controllers], near = self.bank.mean_at(x, self.q)
+        ok[self.controllers] = near >= min_support
         return v, ok
 
     def check(self, n_vars: int) -> None:

@@ -44,6 +44,7 @@ DEFAULT_LEVEL = 2  # formula for an action whose values have no support at x
 # never run together double-counts (measured: "free" picks CoM, ZMP and moment rows together
 # and falls; docs/design.md#action-selection).
 SELECTIONS = ("controllers", "families", "free", "options")
+ONE_LEVEL = ("controllers", "options")  # selections of a Table 5 controller: one level for all
 DEFAULT_MARGIN = 0.5
 # Shortest time a choice is kept in "controllers" mode: the values are returns of controllers
 # that ran for at least the data's shortest stretch (gss.control.switching.MIN_HOLD_S); a choice
@@ -124,7 +125,7 @@ class GlobalStabilizer(BalanceController):
         # the score below which the current controller is no longer trusted (None: off)
         gamma = (
             self.learned.options.gamma
-            if self.selection_kind == "options" and self.learned.options is not None
+            if self.selection_kind == "options"
             else float(self.learned.meta.get("gamma", 0.99))
         )
         stand = 1.0 / (1.0 - gamma)
@@ -169,7 +170,7 @@ class GlobalStabilizer(BalanceController):
         double = len(target.stance) == 2
         families = usable_families(target)  # no foot family without a free swing foot
         levels = np.where(formula >= 0, formula + 1, DEFAULT_LEVEL)
-        if self.selection_kind in ("controllers", "options"):
+        if self.selection_kind in ONE_LEVEL:
             scores, ok = self._scores(x, v, sup, b, families)
             choice, level = self._best_controller(scores, ok, families)
             levels = np.full(N_ACTIONS, level)
@@ -178,8 +179,8 @@ class GlobalStabilizer(BalanceController):
         else:
             choice = select_actions(va, b, 12, omega=self.omega, required=SWING if double else None)
         target = self.swing_target(target, state, choice.selected)
-        # "controllers" uses one level: one evaluation, not three
-        used = (level,) if self.selection_kind in ("controllers", "options") else np.unique(levels)
+        # a Table 5 controller uses one level: one evaluation, not three
+        used = (level,) if self.selection_kind in ONE_LEVEL else np.unique(levels)
         q = np.zeros(N_ACTIONS)
         for lv in used:  # ≤ 3 levels
             at = levels == lv
