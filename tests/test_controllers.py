@@ -168,6 +168,45 @@ def test_solve_is_exact_when_well_conditioned_and_damped_when_not():
     np.testing.assert_allclose(sol.ddtheta, want, rtol=1e-8, atol=1e-10)
 
 
+def test_a_rejected_solve_about_a_prior_follows_it_where_ab_cannot_act():
+    rng = np.random.default_rng(2)
+    b = rng.normal(size=(N_ACTIONS, 12))
+    sel, prior = np.arange(12), np.arange(12, 24)
+    q = rng.normal(size=N_ACTIONS)
+    well = solve(b, sel, q, np.zeros(N_ACTIONS), prior)
+    assert not well.rejected  # a well-conditioned AB ignores the prior
+    np.testing.assert_allclose(well.ddtheta, solve(b, sel, q, np.zeros(N_ACTIONS)).ddtheta)
+    b[1] = b[0]  # AB singular: one direction it cannot act in
+    sol = solve(b, sel, q, np.zeros(N_ACTIONS), prior)
+    assert sol.rejected
+    base = np.linalg.solve(b[prior], q[prior])  # the prior selection's own exact solution
+    _, s, vt = np.linalg.svd(b[sel])
+    null = vt[-1]  # AB's null direction
+    assert s[-1] < 1e-9 * s[0]
+    assert float(null @ sol.ddtheta) == pytest.approx(float(null @ base), rel=1e-6)
+    about_zero = solve(b, sel, q, np.zeros(N_ACTIONS)).ddtheta
+    assert float(null @ about_zero) == pytest.approx(0.0, abs=1e-9)
+    # written out: θ̈₀ + ABᵀ (AB ABᵀ + λ²I)⁻¹ (r − AB θ̈₀)
+    ab = b[sel]
+    lam2 = (DAMPING * np.linalg.norm(ab, 2)) ** 2
+    want = base + ab.T @ np.linalg.solve(ab @ ab.T + lam2 * np.eye(12), q[sel] - ab @ base)
+    np.testing.assert_allclose(sol.ddtheta, want, rtol=1e-8, atol=1e-10)
+
+
+def test_only_a_single_support_selection_without_swing_rows_gets_the_tracking_prior():
+    from gss.control.controllers import tracking_prior
+    from gss.control.targets import MotionTargets
+    from gss.motions import make_motion
+
+    one = MotionTargets(make_motion("single", np.random.default_rng(3), 6.0))
+    lifted, both = one.target(one.n - 1), one.target(0)
+    assert len(lifted.stance) == 1 and len(both.stance) == 2
+    np.testing.assert_array_equal(tracking_prior(lifted, selection("FE")), selection("track"))
+    for family in ("TC", "FC", "TE", "TB", "FB"):
+        assert tracking_prior(lifted, selection(family)) is None
+    assert tracking_prior(both, selection("TE")) is None
+
+
 def test_mutual_influence_eq15_and_limit_replacement():
     b = np.zeros((N_ACTIONS, 12))
     b[JOINT] = np.eye(12)

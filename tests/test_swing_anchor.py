@@ -135,7 +135,7 @@ def test_com_height_counts_from_the_footprint_centre_on_a_tilt():
 def test_a_selection_that_holds_no_position_carries_the_foot_along_the_platform(stepping):
     t, pos, rot = _leaning(stepping)
     k = int(_single_ticks(stepping)[2])
-    a = anchored_swing(t, _torso(pos, rot, np.zeros(6)), np.zeros(6), horizontal=False)
+    a = anchored_swing(t, _torso(pos, rot, np.zeros(6)), np.zeros(6), along="torso")
     sole_pos, sole_rot, _, _ = t.swing_sole
     carried = pos + rot @ t.swing_pos  # where the plan's torso-relative foot is now
     on_platform = pos + rot @ a.swing_pos
@@ -144,7 +144,7 @@ def test_a_selection_that_holds_no_position_carries_the_foot_along_the_platform(
     assert rot @ a.swing_rot == pytest.approx(sole_rot, abs=1e-12)  # flat as planned
     # On the planned torso both forms are the plan.
     state = _torso(stepping.torso_pos[k], stepping.torso_rot[k], stepping.torso_vel[k])
-    b = anchored_swing(t, state, stepping.torso_acc[k], horizontal=False)
+    b = anchored_swing(t, state, stepping.torso_acc[k], along="torso")
     assert b.swing_pos == pytest.approx(t.swing_pos, abs=1e-9)
     assert b.swing_vel == pytest.approx(t.swing_vel, abs=1e-6)
     assert b.swing_acc == pytest.approx(t.swing_acc, abs=1e-4)
@@ -155,3 +155,61 @@ def test_only_te_holds_no_position():
     from gss.control.controllers import holds_position, selection
 
     assert [f for f in FAMILIES if not holds_position(selection(f))] == ["TE"]
+
+
+def _with_foot(torso, swing_pos, swing_vel):
+    return SimpleNamespace(**torso.__dict__, swing_pos=swing_pos, swing_vel=swing_vel)
+
+
+def test_a_foot_left_to_balance_rows_keeps_the_planned_height_where_it_is(stepping):
+    t, pos, rot = _leaning(stepping)
+    sole_pos, sole_rot, twist, _ = t.swing_sole
+    # the foot kicked 12 cm out and 6 cm forward of its plan (FC, FB move it for balance)
+    foot = sole_pos + np.array([0.06, -0.12, 0.04])
+    torso = _torso(pos, rot, np.array([0.1, 0.0, 0.0, 0.0, 0.2, 0.0]))
+    rel_vel = np.array([0.3, -0.2, 0.1, 0.0, 0.0, 0.0])
+    state = _with_foot(torso, rot.T @ (foot - pos), rel_vel)
+    a = anchored_swing(t, state, np.zeros(6), along="foot")
+    on_platform = pos + rot @ a.swing_pos
+    assert on_platform[:2] == pytest.approx(foot[:2], abs=1e-12)  # where the foot is ...
+    assert on_platform[2] == pytest.approx(sole_pos[2], abs=1e-12)  # ... at the planned height
+    assert rot @ a.swing_rot == pytest.approx(sole_rot, abs=1e-12)
+    # its x, y rate is the foot's own (torso twist plus the leg's), z the plan's
+    arm = rot @ state.swing_pos
+    foot_vel = torso.torso_vel[:3] + np.cross(torso.torso_vel[3:], arm) + rot @ rel_vel[:3]
+    w_b = rot.T @ torso.torso_vel[3:]
+    platform_rate = rot @ (a.swing_vel[:3] + np.cross(w_b, a.swing_pos)) + torso.torso_vel[:3]
+    assert platform_rate[:2] == pytest.approx(foot_vel[:2], abs=1e-12)
+    assert platform_rate[2] == pytest.approx(twist[2], abs=1e-12)
+    # The plan's placement would put the height row's target 12 cm sideways on a platform
+    # rolled under the foot: here only the height differs from the foot's own place.
+    with pytest.raises(ValueError, match="along"):
+        anchored_swing(t, state, np.zeros(6), along="nowhere")
+
+
+def test_the_swing_placement_of_each_family():
+    from gss.catalog import FAMILIES
+    from gss.control.controllers import selection, swing_placement, swing_rows_tracked
+
+    def placement(family: str) -> str:
+        sel = selection(family)
+        return swing_placement(sel, swing_rows_tracked(sel))
+
+    assert {f: placement(f) for f in (*FAMILIES, "track")} == {
+        "TC": "plan",
+        "TB": "plan",
+        "track": "plan",
+        "TE": "torso",
+        "FC": "foot",
+        "FE": "foot",
+        "FB": "foot",
+    }
+
+
+def test_fc_moves_the_com_along_the_platform_and_keeps_the_swing_foot_height():
+    from gss.control.actions import COM, SWING, SWING_ROT, TORSO
+    from gss.control.controllers import selection
+
+    fc = set(selection("FC").tolist())
+    assert len(fc) == 12
+    assert fc == set(TORSO) | set(COM[:2]) | {SWING[2]} | set(SWING_ROT)

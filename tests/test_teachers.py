@@ -38,3 +38,31 @@ def test_best_teacher_stands_where_the_stiff_posture_falls(
     waited = lifts[-1] - planned[-1] if len(lifts) else 0
     assert teacher.summary()["liftoff_wait_s"] == pytest.approx(waited * 0.005)
     assert waited > 0 or motion != "stepping"
+
+
+def _single(controller: str, preset: str, seed: int, duration: float):
+    spec = EpisodeSpec(
+        preset=preset, seed=seed, duration=duration, controller=controller, motion="single"
+    )
+    res = run_episode(spec, estimate=False)
+    after = res.signals["t"] >= 3.0  # the platform moves after the 3 s lead-in
+    return res, after
+
+
+def test_fe_holds_its_sole_flat_on_one_leg():
+    """FE's six swing-leg rows (F, M) are nearly dependent; solved about zero, the weak
+    directions let the free foot drift and the stance sole rocked to −14 mm of margin on a still
+    platform. Solved about the tracking selection, it keeps 43 mm (docs/design.md#control-law)."""
+    res, after = _single("FE2", "static", 0, 2.0)
+    assert res.success
+    assert res.signals["support_margin"][after].min() > 0.03
+
+
+def test_fc_keeps_its_swing_foot_off_a_platform_rolling_up_under_it():
+    """Table 9 row 4, seed 1002: FC1 with the CoM's height on the swing foot struck the platform
+    with it (126 N on the swing sole) and fell at 6.24 s; holding the foot's height above the
+    platform where the foot is, it stands with the swing sole unloaded."""
+    res, after = _single("FC1", "table9-row4", 1002, 4.0)
+    assert res.success, f"fell at {res.failure_time} ({res.failure_reason})"
+    swing_load = res.signals["ft"][after, :, 2].min(axis=1)
+    assert swing_load.max() < 15.0

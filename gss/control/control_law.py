@@ -30,12 +30,21 @@ def mutual_influence(b: np.ndarray) -> np.ndarray:
     return np.abs(unit @ unit.T)
 
 
-def solve(b: np.ndarray, selected: np.ndarray, q: np.ndarray, offset: np.ndarray) -> Solution:
+def solve(
+    b: np.ndarray,
+    selected: np.ndarray,
+    q: np.ndarray,
+    offset: np.ndarray,
+    prior: np.ndarray | None = None,
+) -> Solution:
     """Joint accelerations realising the selected actions' targets q (Eq. 14).
 
     Each action is affine in θ̈: value_j = b_j·θ̈ + offset_j, so AB θ̈ = A(q − offset).
     One SVD AB = U S Vᵀ gives both the condition number and the solution: θ̈ = V S⁻¹ Uᵀ r, or
     when AB is rejected the damped least squares ABᵀ(AB ABᵀ + λ²I)⁻¹ r = V S (S² + λ²)⁻¹ Uᵀ r.
+    `prior` (indices of another selection of 12 rows) makes the damped solve one about that
+    selection's solution θ̈₀ instead of about zero: θ̈₀ + V S (S² + λ²)⁻¹ Uᵀ (r − AB θ̈₀), so
+    the directions AB cannot act in follow θ̈₀.
     """
     ab = b[selected]
     rhs = q[selected] - offset[selected]
@@ -45,6 +54,10 @@ def solve(b: np.ndarray, selected: np.ndarray, q: np.ndarray, offset: np.ndarray
     if cond <= COND_MAX:
         return Solution(vt.T @ (ur / s), cond, False)
     lam2 = (DAMPING * s[0]) ** 2
+    if prior is not None:
+        base = solve(b, prior, q, offset).ddtheta
+        ur = u.T @ (rhs - ab @ base)
+        return Solution(base + vt.T @ (ur * s / (s * s + lam2)), cond, True)
     return Solution(vt.T @ (ur * s / (s * s + lam2)), cond, True)
 
 

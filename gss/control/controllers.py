@@ -43,7 +43,9 @@ from robot_io.robot_model import JOINT_NAMES
 _SELECTIONS: dict[str, np.ndarray] = {
     "track": np.concatenate([TORSO, SWING]),
     "TC": np.concatenate([COM, TORSO_ROT, SWING]),
-    "FC": np.concatenate([TORSO, COM, SWING_ROT]),
+    # FC keeps the swing foot's height: the CoM moves along the platform with the swing foot's
+    # x and y, and its height row would take the foot's height off its anchor (docs/design.md#fc).
+    "FC": np.concatenate([TORSO, COM[:2], SWING[2:3], SWING_ROT]),
     "TE": np.concatenate([FORCE, MOMENT, SWING]),
     "FE": np.concatenate([TORSO, FORCE, MOMENT]),
     "TB": np.concatenate([ZMP, TORSO[2:3], TORSO_ROT, SWING]),
@@ -93,6 +95,26 @@ def swing_rows_tracked(selected: np.ndarray) -> np.ndarray:
     mask = np.zeros(N_ACTIONS, dtype=bool)
     mask[selected] = True
     return mask[SWING]
+
+
+def swing_placement(selected: np.ndarray, tracked: np.ndarray) -> str:
+    """Where along the platform a selection's swing-foot target sits (`anchored_swing`):
+    where the foot is when its x and y are left to balance rows (FC, FB), carried with the
+    torso when nothing holds the body's position (TE), where the plan puts it otherwise."""
+    if not tracked[:2].all():
+        return "foot"
+    return "plan" if holds_position(selected) else "torso"
+
+
+def tracking_prior(target: Target, chosen: np.ndarray) -> np.ndarray | None:
+    """The selection a rejected (badly conditioned) solve falls back on in the directions it
+    cannot act in: the plain tracking selection, for a single-support selection that holds no
+    swing-foot row (FE: its six swing-leg rows, F and M, are nearly dependent, AB ~1e5, and a
+    damped solve towards zero acceleration let the free foot drift and the sole rock;
+    docs/design.md#control-law). None: the damped solve as it is."""
+    if len(target.stance) != 1 or swing_rows_tracked(chosen).any():
+        return None
+    return _SELECTIONS["track"]
 
 
 @dataclass
@@ -278,8 +300,10 @@ class BalanceController(GatedMotionClock):
     def swing_target(self, target: Target, state: TaskState, selected: np.ndarray) -> Target:
         """The swing foot's plan on the platform, read from the torso as it is, then the
         hand-back blend of rows the selection takes back (docs/motions.md)."""
-        anchored = anchored_swing(target, state, target.torso_acc, holds_position(selected))
-        return self.handback.target(anchored, state, swing_rows_tracked(selected))
+        tracked = swing_rows_tracked(selected)
+        along = swing_placement(selected, tracked)
+        anchored = anchored_swing(target, state, target.torso_acc, along)
+        return self.handback.target(anchored, state, tracked)
 
     def adjust(
         self,
@@ -324,7 +348,7 @@ class BalanceController(GatedMotionClock):
             self.gains.eps_joint,
         )
         chosen = replace_for_limits(base, b, near) if near.any() else base
-        sol = solve(b, chosen, q, offset)
+        sol = solve(b, chosen, q, offset, tracking_prior(self.current_target(), chosen))
         self._integrate(sol.ddtheta)
         rec = self.last
         rec.active = np.zeros(N_ACTIONS)

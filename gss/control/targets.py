@@ -183,8 +183,11 @@ def motion_targets(
     return MotionTargets(make_motion(name, rng or np.random.default_rng(0), duration))
 
 
+PLACEMENTS = ("plan", "torso", "foot")
+
+
 def anchored_swing(
-    target: Target, state: TaskState, torso_acc: np.ndarray, horizontal: bool = True
+    target: Target, state: TaskState, torso_acc: np.ndarray, along: str = "plan"
 ) -> Target:
     """The swing-foot target relative to the robot's torso as it is, not as planned.
 
@@ -195,17 +198,27 @@ def anchored_swing(
     relative to the torso's current pose and twist (`state`, platform frame), with the exact
     relative rates; `torso_acc` (6,) is the torso's expected acceleration.
 
-    `horizontal` False anchors only the sole's height above the platform and its attitude; its
-    position along the platform rides with the torso as planned. That is for selections that do
-    not hold the body's position on the platform (TE: forces and moments only): their body
-    drifts, feet put down where planned fall behind it step after step, and feet carried with it
-    keep the gait consistent (measured: docs/motions.md). Double support is returned unchanged.
+    `along` says where along the platform the sole is placed; its height above the platform
+    and its attitude are always the plan's:
+    - "plan": where the plan puts it;
+    - "torso": carried with the torso as the plan carries it from its own torso. For selections
+      that do not hold the body's position on the platform (TE: forces and moments only): their
+      body drifts, feet put down where planned fall behind it step after step, and feet carried
+      with it keep the gait consistent (measured: docs/motions.md);
+    - "foot": where the swing foot is. For selections that leave the foot's x and y to a balance
+      row (FC, FB move the CoM or the ZMP with the swing leg): the height row then holds the
+      sole above the platform where the foot is, not where the plan would have it.
+    Double support is returned unchanged.
     """
+    if along not in PLACEMENTS:
+        raise ValueError(f"along must be one of {', '.join(PLACEMENTS)}, got {along!r}")
     if target.swing_sole is None:
         return target
     pos_f, rot_f, twist_f, acc_f = target.swing_sole
-    if not horizontal:
+    if along == "torso":
         pos_f, twist_f, acc_f = _carried_along(target, state, torso_acc, pos_f, twist_f, acc_f)
+    elif along == "foot":
+        pos_f, twist_f, acc_f = _where_the_foot_is(state, pos_f, twist_f, acc_f)
     rt = state.torso_rot.T
     w_b = rt @ state.torso_vel[3:]
     wd_b = rt @ torso_acc[3:]
@@ -246,4 +259,21 @@ def _carried_along(
         np.r_[pos[:2], pos_f[2]],
         np.r_[vel[:2], twist_f[2:]],
         np.r_[acc[:2], acc_f[2:]],
+    )
+
+
+def _where_the_foot_is(
+    state: TaskState, pos_f: np.ndarray, twist_f: np.ndarray, acc_f: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The planned sole moved along the platform to where the swing foot is, with the foot's
+    own x, y rates (their accelerations are left to the balance rows); z and the attitude stay
+    the plan's on the platform."""
+    rot = state.torso_rot
+    arm = rot @ state.swing_pos
+    pos = state.torso_pos + arm
+    vel = state.torso_vel[:3] + cross3(state.torso_vel[3:], arm) + rot @ state.swing_vel[:3]
+    return (
+        np.r_[pos[:2], pos_f[2]],
+        np.r_[vel[:2], twist_f[2:]],
+        np.r_[0.0, 0.0, acc_f[2:]],
     )
