@@ -181,8 +181,6 @@ def test_a_foot_left_to_balance_rows_keeps_the_planned_height_where_it_is(steppi
     platform_rate = rot @ (a.swing_vel[:3] + np.cross(w_b, a.swing_pos)) + torso.torso_vel[:3]
     assert platform_rate[:2] == pytest.approx(foot_vel[:2], abs=1e-12)
     assert platform_rate[2] == pytest.approx(twist[2], abs=1e-12)
-    # The plan's placement would put the height row's target 12 cm sideways on a platform
-    # rolled under the foot: here only the height differs from the foot's own place.
     with pytest.raises(ValueError, match="along"):
         anchored_swing(t, state, np.zeros(6), along="nowhere")
 

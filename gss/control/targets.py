@@ -237,6 +237,19 @@ def anchored_swing(
     )
 
 
+def _torso_point(
+    state: TaskState, rel_pos: np.ndarray, rel_vel: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A point given relative to the torso (torso axes, with its rate there): its arm and
+    relative rate in platform axes, and its platform-frame position and velocity."""
+    rot = state.torso_rot
+    arm = rot @ rel_pos
+    rel_v = rot @ rel_vel
+    pos = state.torso_pos + arm
+    vel = state.torso_vel[:3] + cross3(state.torso_vel[3:], arm) + rel_v
+    return arm, rel_v, pos, vel
+
+
 def _carried_along(
     target: Target,
     state: TaskState,
@@ -247,13 +260,9 @@ def _carried_along(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The planned sole with its platform x, y (and their rates) where the plan's torso-relative
     target puts it from the torso as it is; z and the attitude stay the plan's on the platform."""
-    rot = state.torso_rot
-    arm = rot @ target.swing_pos
+    arm, rel_v, pos, vel = _torso_point(state, target.swing_pos, target.swing_vel[:3])
     w = state.torso_vel[3:]
-    rel_v = rot @ target.swing_vel[:3]
-    pos = state.torso_pos + arm
-    vel = state.torso_vel[:3] + cross3(w, arm) + rel_v
-    acc = torso_acc[:3] + cross3(torso_acc[3:], arm) + rot @ target.swing_acc[:3]
+    acc = torso_acc[:3] + cross3(torso_acc[3:], arm) + state.torso_rot @ target.swing_acc[:3]
     acc = acc + cross3(w, cross3(w, arm)) + 2.0 * cross3(w, rel_v)
     return (
         np.r_[pos[:2], pos_f[2]],
@@ -268,10 +277,7 @@ def _where_the_foot_is(
     """The planned sole moved along the platform to where the swing foot is, with the foot's
     own x, y rates (their accelerations are left to the balance rows); z and the attitude stay
     the plan's on the platform."""
-    rot = state.torso_rot
-    arm = rot @ state.swing_pos
-    pos = state.torso_pos + arm
-    vel = state.torso_vel[:3] + cross3(state.torso_vel[3:], arm) + rot @ state.swing_vel[:3]
+    _, _, pos, vel = _torso_point(state, state.swing_pos, state.swing_vel[:3])
     return (
         np.r_[pos[:2], pos_f[2]],
         np.r_[vel[:2], twist_f[2:]],
