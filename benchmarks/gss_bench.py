@@ -16,61 +16,98 @@ import numpy as np
 
 from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec
+from gss.estimation import Estimator
 from gss.learning import stabilizer as st
 from gss.learning.model import GssModel
 
 
-def bench_tick(model_path: str | None, duration: float, selection: str) -> None:
-    model = GssModel.load(model_path)
-    parts: dict[str, list[float]] = {"values": [], "scores": [], "selection": [], "tick": []}
-    orig_values, orig_select = GssModel.action_values, st.GlobalStabilizer._best_controller
-    orig_scores = st.GlobalStabilizer._scores
+def _timed_episode(spec: EpisodeSpec, short_cut: bool) -> dict:
+    """Per-tick times (s) of the stabilizer's parts over one in-process episode."""
+    parts: dict[str, list[float]] = {
+        k: [] for k in ("estimator", "tick", "values", "scores", "selection", "keep", "kept")
+    }
+    est_update = Estimator.update
 
-    def timed_scores(*a, **k):  # Eq. 16 sums, or the controller values with selection=options
-        t = time.perf_counter()
-        out = orig_scores(*a, **k)
-        parts["scores"].append(time.perf_counter() - t)
-        return out
+    def wrap(fn, key):
+        def timed(*a, **k):
+            t = time.perf_counter()
+            out = fn(*a, **k)
+            parts[key].append(time.perf_counter() - t)
+            if key == "keep":
+                parts["kept"].append(out is not None)
+            return out
 
-    def timed_values(self, x):
-        a = time.perf_counter()
-        out = orig_values(self, x)
-        parts["values"].append(time.perf_counter() - a)
-        return out
+        return timed
 
-    def timed_select(*a, **k):  # the rules on top of the scores (margin, dwell, floor)
-        t = time.perf_counter()
-        out = orig_select(*a, **k)
-        parts["selection"].append(time.perf_counter() - t)
-        return out
-
-    orig_cmd = st.GlobalStabilizer.command
-
-    def timed_cmd(self, *a, **k):
-        t = time.perf_counter()
-        out = orig_cmd(self, *a, **k)
-        parts["tick"].append(time.perf_counter() - t)
-        return out
-
-    GssModel.action_values, st.GlobalStabilizer._best_controller = timed_values, timed_select
-    st.GlobalStabilizer.command, st.GlobalStabilizer._scores = timed_cmd, timed_scores
+    keep = st.GlobalStabilizer._keep_current if short_cut else (lambda self, *a: None)
+    patches = [
+        (GssModel, "action_values", wrap(GssModel.action_values, "values")),
+        (GssModel, "level_values", wrap(GssModel.level_values, "values")),
+        (st.GlobalStabilizer, "_scores", wrap(st.GlobalStabilizer._scores, "scores")),  # Eq. 16
+        # the rules on top of the scores (margin, dwell, floor)
+        (
+            st.GlobalStabilizer,
+            "_best_controller",
+            wrap(st.GlobalStabilizer._best_controller, "selection"),
+        ),
+        (st.GlobalStabilizer, "command", wrap(st.GlobalStabilizer.command, "tick")),
+        (st.GlobalStabilizer, "_keep_current", wrap(keep, "keep")),
+        (Estimator, "update", wrap(est_update, "estimator")),
+    ]
+    saved = [(obj, name, getattr(obj, name)) for obj, name, _ in patches]
+    for obj, name, fn in patches:
+        setattr(obj, name, fn)
     try:
-        path = model_path or "(embedded)"
-        name = (f"gss:{model_path}" if model_path else "gss") + f"?selection={selection}"
-        res = run_episode(EpisodeSpec("table9-row1", 1, duration, controller=name))
+        run_episode(spec)
     finally:
-        GssModel.action_values, st.GlobalStabilizer._best_controller = orig_values, orig_select
-        st.GlobalStabilizer.command, st.GlobalStabilizer._scores = orig_cmd, orig_scores
-    print(f"model {path}: {len(model.pairs)} value functions, {model.values.offsets[-1]} bases")
+        for obj, name, fn in saved:
+            setattr(obj, name, fn)
+    parts.pop("keep", None)
+    return parts
+
+
+def bench_tick(
+    model_path: str | None, duration: float, selection: str, preset: str, motion: str
+) -> None:
+    """The stabilizer's tick with the short cut (only the kept controller's values) and
+    without it (every value function each tick), the same episode, side by side."""
+    model = GssModel.load(model_path)
+    name = (f"gss:{model_path}" if model_path else "gss") + f"?selection={selection}"
+    spec = EpisodeSpec(preset, 1001, duration, controller=name, motion=motion)
     print(
-        f"episode {res.ticks} ticks, {res.wall_time:.1f} s wall "
-        f"({res.wall_time / (res.ticks * 0.005):.2f} s per simulated s)"
+        f"model {model_path or '(embedded)'}: {len(model.pairs)} value functions, "
+        f"{model.values.offsets[-1]} bases; {motion} on {preset}, {duration:g} s"
     )
-    for k, v in parts.items():
-        if not v:
-            continue
-        v = np.array(v) * 1e3
-        print(f"  {k:10s} median {np.median(v):6.3f} ms   p99 {np.percentile(v, 99):6.3f} ms")
+    runs: dict[str, list[dict]] = {"full": [], "short cut": []}
+    for _ in range(2):  # alternately, so a slow spell of the machine hits both
+        runs["full"].append(_timed_episode(spec, False))
+        runs["short cut"].append(_timed_episode(spec, True))
+    print(f"{'ms per tick':22s} {'full':>17s} {'short cut':>17s}   ratio of medians")
+    for key in ("estimator", "tick", "values", "scores", "selection"):
+        cells, meds, counts = [], [], []
+        for label in ("full", "short cut"):
+            v = np.concatenate([np.asarray(r[key]) for r in runs[label]]) * 1e3
+            if len(v) == 0:
+                cells.append(f"{'–':>17s}")
+                meds.append(np.nan)
+                continue
+            meds.append(np.median(v))
+            cells.append(f"{np.median(v):6.3f} (p99 {np.percentile(v, 99):5.2f})")
+            counts.append(len(v))
+        ratio = meds[1] / meds[0] if meds[0] > 0 else np.nan
+        calls = "/".join(str(c) for c in counts)
+        print(f"  {key:20s} {cells[0]} {cells[1]}   {ratio:5.2f}   ({calls} calls)")
+    for label in ("full", "short cut"):
+        both = [  # the estimator also runs at the last tick, which commands nothing
+            np.asarray(r["estimator"][: len(r["tick"])]) + np.asarray(r["tick"])
+            for r in runs[label]
+        ]
+        v = np.concatenate(both) * 1e3
+        kept = np.concatenate([np.asarray(r["kept"], float) for r in runs[label]])
+        print(
+            f"  stabilizer ({label}): estimator + tick median {np.median(v):.3f} ms, "
+            f"p99 {np.percentile(v, 99):.3f} ms; short cut on {kept.mean():.0%} of ticks"
+        )
 
 
 def bench_training(data: str, scale: float) -> None:
@@ -101,10 +138,12 @@ def main() -> None:
     ap.add_argument("--model", default=None)
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--selection", default="controllers", choices=st.SELECTIONS)
+    ap.add_argument("--preset", default="table9-row1")
+    ap.add_argument("--motion", default="double")
     ap.add_argument("--data", default=None, help="recordings to time training on")
     ap.add_argument("--scale", type=float, default=0.0, help="tile the data to this many rows")
     args = ap.parse_args()
-    bench_tick(args.model, args.duration, args.selection)
+    bench_tick(args.model, args.duration, args.selection, args.preset, args.motion)
     if args.data:
         bench_training(args.data, args.scale)
 

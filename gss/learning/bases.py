@@ -341,6 +341,26 @@ class BasisBank:
         self.starts = self.offsets[:-1]
         return self
 
+    def subset(self, groups: Sequence[int]) -> BasisBank:
+        """A bank of only these groups (in this order), for a tick that needs a few functions.
+
+        Each basis' affiliation and each group's sums are the same arithmetic in the same order
+        as in the whole bank, so the values it gives are bit for bit the whole bank's."""
+        groups = np.asarray(groups, dtype=np.int64)
+        rows = self.rows(groups)
+        sizes = np.diff(self.offsets)[groups]
+        return BasisBank.from_arrays(
+            self.gather[rows],
+            self.means[rows],
+            self.prec_chol[rows],
+            np.concatenate([[0], np.cumsum(sizes)]),
+            self.n_vars,
+        )
+
+    def rows(self, groups: Sequence[int]) -> np.ndarray:
+        """The basis rows of these groups, group after group (per-basis arrays of a subset)."""
+        return np.concatenate([np.arange(self.offsets[g], self.offsets[g + 1]) for g in groups])
+
     def to_arrays(self) -> dict[str, np.ndarray]:
         return {
             "gather": self.gather,

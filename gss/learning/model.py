@@ -52,6 +52,8 @@ class GssModel:
     mappings: dict[int, StanceMapping]  # by stance code (gss.control.targets.STANCES)
     meta: dict[str, Any] = field(default_factory=dict)
     options: OptionValues | None = None  # values of the Table 5 controllers (optional)
+    # (actions, level) → (pairs, bank, q) of `level_values`, built on first use
+    _parts: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     # ------------------------------------------------------------------ run time
     def action_values(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -66,6 +68,30 @@ class GssModel:
         ok = np.zeros((N_ACTIONS, N_LEVELS), dtype=bool)
         out[self.pairs[:, 0], self.pairs[:, 1]] = v
         ok[self.pairs[:, 0], self.pairs[:, 1]] = sup
+        return out, ok
+
+    def level_values(
+        self, x: np.ndarray, actions: np.ndarray, level: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """`action_values` of only these actions at one level (1–3); every other entry is
+        −inf/False. The same numbers as the whole evaluation, for a fraction of the bases: a
+        tick that only checks the current controller's score needs no more."""
+        key = (np.asarray(actions, dtype=np.int64).tobytes(), int(level))
+        part = self._parts.get(key)
+        if part is None:
+            mine = np.isin(self.pairs[:, 0], actions) & (self.pairs[:, 1] == level - 1)
+            at = np.flatnonzero(mine)
+            bank, q = None, None
+            if len(at):
+                bank, q = self.values.subset(at), self.q[self.values.rows(at)]
+            part = self._parts[key] = (self.pairs[at], bank, q)
+        pairs, bank, q = part
+        out = np.full((N_ACTIONS, N_LEVELS), -np.inf)
+        ok = np.zeros((N_ACTIONS, N_LEVELS), dtype=bool)
+        if bank is not None:
+            v, near = bank.mean_at(x, q)
+            out[pairs[:, 0], pairs[:, 1]] = v
+            ok[pairs[:, 0], pairs[:, 1]] = near >= float(self.meta.get("min_support", 0.05))
         return out, ok
 
     def controller_values(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -80,7 +80,8 @@ def _family_rows(families: tuple[str, ...]) -> np.ndarray:
 class Decision:
     """What the stabilizer chose at one tick (logged, and shown as action switching)."""
 
-    values: np.ndarray = field(default_factory=lambda: np.full(N_ACTIONS, -np.inf))  # V_A
+    # V_A; on a tick that kept its controller only that controller's actions (−inf elsewhere)
+    values: np.ndarray = field(default_factory=lambda: np.full(N_ACTIONS, -np.inf))
     formula: np.ndarray = field(default_factory=lambda: np.zeros(N_ACTIONS, dtype=int))
     selected: np.ndarray = field(default_factory=lambda: np.zeros(12, dtype=int))
     cond: float = 1.0
@@ -159,20 +160,25 @@ class GlobalStabilizer(BalanceController):
         x = self.last_x = np.asarray(x, dtype=float)
         self.loads = loads
         target, platform, state = self.task_state(platform_pose, platform_vel, platform_acc)
-        v, sup = self.learned.action_values(x)
-        va, formula = action_values(v, sup)
         code = stance_code(target.stance)
         if self.mapping_kind == "learned":
             b, offset, avail = self.learned.mapping(code, x)
         else:
             b, offset, avail = state.B, state.offset, np.ones(N_ACTIONS, dtype=bool)
-        va = np.where(avail, va, -np.inf)
         double = len(target.stance) == 2
         families = usable_families(target)  # no foot family without a free swing foot
+        kept = self._keep_current(x, b, families)
+        if kept is None:
+            v, sup = self.learned.action_values(x)
+        else:  # only the current controller's values were needed (or none)
+            choice, level, v, sup = kept
+        va, formula = action_values(v, sup)
+        va = np.where(avail, va, -np.inf)
         levels = np.where(formula >= 0, formula + 1, DEFAULT_LEVEL)
         if self.selection_kind in ONE_LEVEL:
-            scores, ok = self._scores(x, v, sup, b, families)
-            choice, level = self._best_controller(scores, ok, families)
+            if kept is None:
+                scores, ok = self._scores(x, v, sup, b, families)
+                choice, level = self._best_controller(scores, ok, families)
             levels = np.full(N_ACTIONS, level)
         elif self.selection_kind == "families":
             choice = best_family(va, b, self.omega, families)
@@ -194,6 +200,42 @@ class GlobalStabilizer(BalanceController):
         d.cond, d.feasible = choice.cond, choice.feasible
         d.supported = int(np.isfinite(va).sum())
         return self.theta.copy(), self.dtheta.copy()
+
+    def _keep_current(
+        self, x: np.ndarray, b: np.ndarray, families: tuple[str, ...]
+    ) -> tuple[Choice, int, np.ndarray, np.ndarray] | None:
+        """The tick's choice when `_best_controller` would keep the current controller whatever
+        the others score: within the dwell, or (with a floor) while the current's own score is
+        at the floor. Then only that controller's 12 value functions are evaluated (none within
+        the dwell), a sixth of the bases or nothing, and the choice is the same as the full
+        rule's bit for bit (tests/test_gss_stabilizer_fast.py). None: every value is needed.
+
+        Returns the choice, its level and the values (35, 3) and support that were evaluated
+        (−inf/False elsewhere)."""
+        cur = self.current
+        if (
+            self.selection_kind != "controllers"
+            or cur is None
+            or cur[0] not in families
+            or self.home is not None
+            or self.require_support
+        ):
+            return None
+        v = np.full((N_ACTIONS, N_LEVELS), -np.inf)
+        sup = np.zeros((N_ACTIONS, N_LEVELS), dtype=bool)
+        score = float("nan")
+        if self._held >= self.dwell_ticks:
+            if self.floor_value is None:
+                return None
+            v, sup = self.learned.level_values(x, selection(cur[0]), cur[1])
+            # the full rule's score of the current controller: the same products, where the
+            # entries it does not select (here −UNSUPPORTED) are multiplied by 0
+            scores = self.controller_scores(v, b, families)
+            score = float(scores[families.index(cur[0]), cur[1] - 1])
+            if not score >= self.floor_value:
+                return None
+        self._held += 1
+        return Choice(selection(cur[0]), score, 1.0, True), cur[1], v, sup
 
     def controller_scores(
         self, v: np.ndarray, b: np.ndarray, families: tuple[str, ...]

@@ -1,0 +1,72 @@
+"""The learned stabilizer's short cut: a tick that keeps its controller evaluates only that
+controller's values, and gives the same episode as the full evaluation bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gss.control.controllers import selection
+from gss.episode.run import run_episode
+from gss.episode.spec import EpisodeSpec
+from gss.learning.model import GssModel
+from gss.learning.stabilizer import GlobalStabilizer
+
+
+@pytest.fixture(scope="module")
+def embedded() -> GssModel:
+    return GssModel.load()
+
+
+def test_subset_bank_gives_the_whole_banks_values(embedded):
+    bank = embedded.values
+    rng = np.random.default_rng(3)
+    groups = rng.choice(bank.n_groups, size=9, replace=False)
+    sub = bank.subset(groups)
+    rows = np.concatenate([np.arange(bank.offsets[g], bank.offsets[g + 1]) for g in groups])
+    assert sub.n_groups == 9 and int(sub.offsets[-1]) == len(rows)
+    for _ in range(5):
+        x = rng.normal(size=bank.n_vars) * 0.3
+        whole, near = bank.mean_at(x, embedded.q)
+        part, near_part = sub.mean_at(x, embedded.q[rows])
+        np.testing.assert_array_equal(part, whole[groups])  # exactly, not approximately
+        np.testing.assert_array_equal(near_part, near[groups])
+
+
+def test_level_values_are_the_full_evaluation_at_those_entries(embedded):
+    rng = np.random.default_rng(4)
+    for fam, level in (("TC", 1), ("TB", 2), ("FE", 3)):
+        acts = selection(fam)
+        for _ in range(3):
+            x = rng.normal(size=embedded.values.n_vars) * 0.3
+            v, sup = embedded.action_values(x)
+            pv, psup = embedded.level_values(x, acts, level)
+            np.testing.assert_array_equal(pv[acts, level - 1], v[acts, level - 1])
+            np.testing.assert_array_equal(psup[acts, level - 1], sup[acts, level - 1])
+            other = np.ones(v.shape, dtype=bool)
+            other[acts, level - 1] = False
+            assert np.all(pv[other] == -np.inf) and not psup[other].any()
+
+
+@pytest.mark.parametrize(
+    "motion, preset, seed", [("single", "sim-tilt", 1002), ("double", "sim-tilt", 1004)]
+)
+def test_short_cut_changes_nothing(monkeypatch, motion, preset, seed):
+    spec = EpisodeSpec(preset=preset, seed=seed, duration=3.0, controller="gss", motion=motion)
+    taken = []
+    keep = GlobalStabilizer._keep_current
+
+    def counting(self, *a):
+        out = keep(self, *a)
+        taken.append(out is not None)
+        return out
+
+    monkeypatch.setattr(GlobalStabilizer, "_keep_current", counting)
+    fast = run_episode(spec)
+    monkeypatch.setattr(GlobalStabilizer, "_keep_current", lambda self, *a: None)
+    full = run_episode(spec)
+    assert fast.ticks == full.ticks and fast.success == full.success
+    assert sorted(fast.signals) == sorted(full.signals)
+    for key in fast.signals:
+        np.testing.assert_array_equal(fast.signals[key], full.signals[key], err_msg=key)
+    assert np.mean(taken) > 0.5  # the short cut is what most ticks took
