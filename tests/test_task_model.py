@@ -119,3 +119,25 @@ def test_zmp_rows_match_numeric_linearisation(kin):
             fd = (zmp(a) - z0) / eps
             b = st.B[ZMP, k]
             assert np.linalg.norm(b - fd) / max(np.linalg.norm(b), 1e-3) < 1e-3, (k, b, fd)
+
+
+def test_point_acceleration_is_the_rigid_body_formula():
+    """a_O + α × r + ω × (ω × r) + 2 ω × v, the scalar form bit for bit the vector one."""
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        a_o, alpha, omega, v_o = rng.normal(size=(4, 3)) * rng.choice([1e-3, 1.0, 10.0], (4, 1))
+        pk = PlatformKinematics(np.eye(3), omega, alpha, v_o, a_o, np.array([0.0, 0.0, -9.81]))
+        r, v = rng.normal(size=(2, 3))
+        vector = (
+            a_o
+            + np.cross(alpha, r)
+            + np.cross(omega, np.cross(omega, r))
+            + 2.0 * np.cross(omega, v)
+        )
+        np.testing.assert_allclose(pk.point_acceleration(r, v), vector, rtol=0, atol=1e-12)
+    # a point at rest on a platform turning at constant rate: the centripetal term alone
+    pk = PlatformKinematics.at_rest(9.81)
+    pk.omega = np.array([0.0, 0.0, 2.0])
+    np.testing.assert_allclose(
+        pk.point_acceleration(np.array([0.5, 0.0, 0.0]), np.zeros(3)), [-2.0, 0.0, 0.0]
+    )

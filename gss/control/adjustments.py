@@ -9,7 +9,9 @@ platform itself imposes (TaskState.com_acc_induced).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -97,6 +99,15 @@ class JointLimits:
     vmax: np.ndarray
     amax: np.ndarray
 
+    @cached_property
+    def stacked(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds (36,) of position, velocity and acceleration, end to end:
+        Eq. 2's three compensations as one vectorised call."""
+        return (
+            np.concatenate([self.lower, -self.vmax, -self.amax]),
+            np.concatenate([self.upper, self.vmax, self.amax]),
+        )
+
 
 def _pose_pd(pos_d, rot_d, vel_d, acc_d, pos, rot, vel, g: LevelGains) -> np.ndarray:
     """PD on a pose (Eq. 3–4): position error, rotation-vector error, twist error, feed-forward."""
@@ -131,15 +142,12 @@ def adjustments(
 ) -> np.ndarray:
     """Target values q (35,) of every action at one parameter level."""
     q = np.zeros(N_ACTIONS)
-    k1, k2, k3 = g.k_joint
-    e1, e2, e3 = g.eps_joint
-    # Eq. 1–2: single-joint actions, an increment on the current joint acceleration.
-    q[JOINT] = (
-        ddtheta
-        + limit_compensation(theta, limits.lower, limits.upper, k1, e1)
-        + limit_compensation(dtheta, -limits.vmax, limits.vmax, k2, e2)
-        + limit_compensation(ddtheta, -limits.amax, limits.amax, k3, e3)
-    )
+    # Eq. 1–2: single-joint actions, an increment on the current joint acceleration; the three
+    # compensations (position, velocity, acceleration) in one call, summed in that order.
+    lo, hi = limits.stacked
+    k, eps = g.joint_rows
+    comp = limit_compensation(np.concatenate([theta, dtheta, ddtheta]), lo, hi, k, eps)
+    q[JOINT] = ddtheta + comp[:12] + comp[12:24] + comp[24:]
     # Eq. 3–4: torso (relative to the stance foot) and swing foot track the motion sample. The
     # sample's torso attitude is read in world axes (upright means upright in the world, as a
     # person stands on a tilted floor): relative to the platform that is R_Pᵀ R_d. Measured
@@ -189,7 +197,8 @@ def adjustments(
     # stance sole as the motion shifts its weight (our reading for motions that move the CoM);
     # the height counts from the feet's footprint centre (com_support_target;
     # docs/design.md#adjustments).
-    up = -platform.gravity / np.linalg.norm(platform.gravity)
+    gravity = platform.gravity
+    up = -gravity / math.sqrt(gravity.dot(gravity))  # np.linalg.norm's arithmetic
     ground = np.array([target.com_ref[0], target.com_ref[1], 0.0])
     ground_rate = np.array([target.com_vel_ref[0], target.com_vel_ref[1], 0.0])
     com_target, v_target = com_support_target(

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gss.control import lapack
 from gss.control.actions import JOINT
 
 COND_MAX = 1e4  # AB worse is rejected (1e4–1e10 near singularity: docs/design.md#control-law)
@@ -48,7 +49,7 @@ def solve(
     """
     ab = b[selected]
     rhs = q[selected] - offset[selected]
-    u, s, vt = np.linalg.svd(ab)
+    u, s, vt = lapack.svd(ab)
     cond = float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
     ur = u.T @ rhs
     if cond <= COND_MAX:

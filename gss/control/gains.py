@@ -10,6 +10,7 @@ Kd = 14.1 / 20 / 28.2 s⁻¹ at levels 1 / 2 / 3.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -26,6 +27,12 @@ class LevelGains:
     k51: float  # energy attenuation of the CoM velocity (Eq. 6), s⁻¹
     k52: float  # energy attenuation of the angular momentum (Eq. 6), s⁻¹
     k6: float  # capture-point gain of the ZMP action (Eq. 7)
+
+    @cached_property
+    def joint_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """K1j and εj (36,) for position, velocity and acceleration end to end, as
+        JointLimits.stacked lays out the bounds (Eq. 2 in one call)."""
+        return np.repeat(self.k_joint, 12), np.repeat(self.eps_joint, 12)
 
 
 def _eps(deg: float, deg_s: float, deg_s2: float) -> tuple[float, float, float]:

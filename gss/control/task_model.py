@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from gss.control import lapack
 from gss.control.actions import COM, FORCE, JOINT, MOMENT, N_ACTIONS, SWING, TORSO, ZMP
 from robot_io.frames import (
     cross3,
@@ -31,7 +32,6 @@ from robot_io.kinematics import RobotKinematics
 from robot_io.robot_model import BASE_LINK, LEGS, SOLE_LINKS
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-_EYE12 = np.eye(12)  # the single-joint rows of B (made once: np.eye costs more than the copy)
 
 
 @dataclass
@@ -70,10 +70,22 @@ class PlatformKinematics:
         return self.v_origin + cross3(self.omega, r)
 
     def point_acceleration(self, r: np.ndarray, v_rel: np.ndarray) -> np.ndarray:
-        """Acceleration a point at r moving at v_rel (platform frame) gets from the platform."""
-        w = self.omega
-        return (
-            self.a_origin + cross3(self.alpha, r) + cross3(w, cross3(w, r)) + 2.0 * cross3(w, v_rel)
+        """Acceleration a point at r moving at v_rel (platform frame) gets from the platform:
+        a_O + α × r + ω × (ω × r) + 2 ω × v_rel, summed in that order. Written out in scalars
+        (a tick calls it for the CoM): the same arithmetic as the vector form, without its
+        four cross3 calls and three array additions."""
+        ax, ay, az = self.a_origin.tolist()
+        lx, ly, lz = self.alpha.tolist()
+        wx, wy, wz = self.omega.tolist()
+        rx, ry, rz = r.tolist()
+        vx, vy, vz = v_rel.tolist()
+        cx, cy, cz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx  # ω × r
+        return np.array(
+            [
+                ax + (ly * rz - lz * ry) + (wy * cz - wz * cy) + 2.0 * (wy * vz - wz * vy),
+                ay + (lz * rx - lx * rz) + (wz * cx - wx * cz) + 2.0 * (wz * vx - wx * vz),
+                az + (lx * ry - ly * rx) + (wx * cy - wy * cx) + 2.0 * (wx * vy - wy * vx),
+            ]
         )
 
 
@@ -114,6 +126,11 @@ class TaskModel:
         self.vj = kin.joint_v_idx
         self.sole_fid = {leg: m.getFrameId(SOLE_LINKS[leg]) for leg in LEGS}
         self.torso_fid = m.getFrameId(BASE_LINK)
+        # made once and copied each tick (a copy costs less than building them)
+        self._q0 = kin.configuration(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(12))
+        self._jq = kin.joint_q_idx
+        self._b0 = np.zeros((N_ACTIONS, 12))
+        self._b0[JOINT] = np.eye(12)  # the single-joint rows of B
 
     def update(
         self,
@@ -124,12 +141,13 @@ class TaskModel:
         platform: PlatformKinematics,
     ) -> TaskState:
         """Task states and B with the first stance sole flat at `ref_sole` (platform frame)."""
-        model, data, kin = self.model, self.data, self.kin
+        model, data = self.model, self.data
         ref = stance[0]
         other = "R" if ref == "L" else "L"
         double = len(stance) == 2
         # Place the base so the reference sole is exactly at its planned pose.
-        q = kin.configuration(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), joints)
+        q = self._q0.copy()
+        q[self._jq] = joints
         pin.framesForwardKinematics(model, data, q)
         base = ref_sole * data.oMf[self.sole_fid[ref]].inverse()
         q[:3] = base.translation
@@ -143,7 +161,7 @@ class TaskModel:
         ag = pin.computeCentroidalMap(model, data, q)
         vj = self.vj
         # Base twist induced by the joints with the reference sole fixed: v_b = N θ̇.
-        base_inv = np.linalg.inv(j_ref[:, :6])  # used twice: velocities and drift
+        base_inv = lapack.inv(j_ref[:, :6])  # used twice: velocities and drift
         n_map = -base_inv @ j_ref[:, vj]
 
         def constrained(j: np.ndarray) -> np.ndarray:
@@ -157,11 +175,11 @@ class TaskModel:
             js = constrained(j_oth)  # second sole relative to the reference sole
             sole_rel = ref_sole.inverse() * data.oMf[self.sole_fid[other]]
             rot_s = ref_sole.rotation
-            js = np.vstack([rot_s.T @ js[:3], rot_s.T @ js[3:]])
+            js = _rotate_rows(rot_s.T, js)
             swing_pose = sole_rel
         else:
             rt = torso.rotation  # swing sole relative to the torso, torso axes
-            js = np.vstack([rt.T @ j_oth[:3, vj], rt.T @ j_oth[3:, vj]])
+            js = _rotate_rows(rt.T, j_oth[:, vj])
             swing_pose = torso.inverse() * data.oMf[self.sole_fid[other]]
 
         # Drift: accelerations at θ̈ = 0 with the reference sole held still (J_ref a = −J̇v).
@@ -201,8 +219,7 @@ class TaskModel:
         g_n = max(-g_vec[2], 1e-3)
         zc = com[2]
         mg = self.mass * g_n
-        b = np.zeros((N_ACTIONS, 12))
-        b[JOINT] = _EYE12
+        b = self._b0.copy()
         b[TORSO] = jt
         b[SWING] = js
         b[COM] = jc
@@ -251,6 +268,14 @@ class TaskModel:
             mass=self.mass,
             double_stance=double,
         )
+
+
+def _rotate_rows(r: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """(6, n) rows [r j_lin; r j_ang]: a twist's rows taken into other axes (no vstack)."""
+    out = np.empty(j.shape)
+    np.matmul(r, j[:3], out=out[:3])
+    np.matmul(r, j[3:], out=out[3:])
+    return out
 
 
 def rotation_error(r_desired: np.ndarray, r: np.ndarray) -> np.ndarray:
