@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import ConvexHull
 
+from robot_io import lapack
 from robot_io.frames import roll_pitch_from_matrix
 
 
@@ -76,7 +77,7 @@ def kabsch_rotation(current: np.ndarray, nominal: np.ndarray) -> np.ndarray:
     # (np.mean's own sum and division, without its wrapper: this runs on every plant tick)
     a = current - np.add.reduce(current, axis=0) / len(current)
     b = nominal - np.add.reduce(nominal, axis=0) / len(nominal)
-    u, _, vt = np.linalg.svd(a.T @ b)
+    u, _, vt = lapack.svd(a.T @ b)  # np.linalg.svd's numbers, without its wrapper
     d = 1.0 if _det3(u @ vt) > 0.0 else -1.0  # the product is orthogonal: det is ±1
     return (u * np.array([1.0, 1.0, d])) @ vt
 

@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
-from gss.control import lapack
+from robot_io import lapack
 
 
 @pytest.mark.parametrize("n", [6, 12])

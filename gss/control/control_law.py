@@ -9,8 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gss.control import lapack
 from gss.control.actions import JOINT
+from robot_io import lapack
 
 COND_MAX = 1e4  # AB worse is rejected (1e4–1e10 near singularity: docs/design.md#control-law)
 DAMPING = 1e-2  # damped least squares used when AB is rejected

@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from gss.control import lapack
 from gss.control.actions import COM, FORCE, JOINT, MOMENT, N_ACTIONS, SWING, TORSO, ZMP
+from robot_io import lapack
 from robot_io.frames import (
     cross3,
     euler321_matrix,
