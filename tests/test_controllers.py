@@ -107,6 +107,43 @@ def test_adjustment_formulas_hand_computed():
     np.testing.assert_allclose(q[JOINT], 0.0)
 
 
+def test_joint_rows_are_eq1_with_the_three_limit_compensations():
+    """q_j = θ̈ + L(θ) + L(θ̇) + L(θ̈) (Eq. 1–2), with each joint's own bounds and the level's
+    K1j and εj, as the three calls they are (adjustments makes them one)."""
+    g = gains(1)
+    rng = np.random.default_rng(2)
+    limits = JointLimits(
+        -rng.uniform(0.5, 1.5, 12),
+        rng.uniform(0.5, 1.5, 12),
+        rng.uniform(2, 4, 12),
+        rng.uniform(20, 40, 12),
+    )
+    # every joint near some limit: position, velocity or acceleration, either side
+    theta = np.where(rng.random(12) < 0.5, limits.upper, limits.lower) * 0.98
+    dtheta = np.where(rng.random(12) < 0.5, limits.vmax, -limits.vmax) * 0.97
+    ddtheta = np.where(rng.random(12) < 0.5, limits.amax, -limits.amax) * 0.99
+    q = adjustments(
+        _state(),
+        _target(),
+        PlatformKinematics.at_rest(9.81),
+        g,
+        limits,
+        theta,
+        dtheta,
+        ddtheta,
+        com_height=0.45,
+    )
+    (k1, k2, k3), (e1, e2, e3) = g.k_joint, g.eps_joint
+    expected = (
+        ddtheta
+        + limit_compensation(theta, limits.lower, limits.upper, k1, e1)
+        + limit_compensation(dtheta, -limits.vmax, limits.vmax, k2, e2)
+        + limit_compensation(ddtheta, -limits.amax, limits.amax, k3, e3)
+    )
+    np.testing.assert_array_equal(q[JOINT], expected)
+    assert np.all(q[JOINT] != ddtheta)  # each joint pushed back from a limit
+
+
 def test_energy_attenuation_does_negative_work():
     """F·v_C < 0 and M·L_C < 0 for any motion, at every level."""
     rng = np.random.default_rng(0)
