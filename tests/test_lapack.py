@@ -26,8 +26,8 @@ def test_a_view_is_read_as_numpy_reads_it():
 
 
 def test_singular_matrix_raises_numpys_error():
-    with pytest.raises(np.linalg.LinAlgError):
-        lapack.inv(np.zeros((6, 6)))
+    with pytest.warns(RuntimeWarning), pytest.raises(np.linalg.LinAlgError):
+        lapack.inv(np.zeros((6, 6)))  # the routine's own warning, then numpy's error
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # also when warnings are errors
         with pytest.raises(np.linalg.LinAlgError):
@@ -37,5 +37,5 @@ def test_singular_matrix_raises_numpys_error():
 def test_svd_of_a_non_finite_matrix_raises_numpys_error():
     a = np.eye(4)
     a[1, 2] = np.nan
-    with pytest.raises(np.linalg.LinAlgError):
+    with pytest.warns(RuntimeWarning), pytest.raises(np.linalg.LinAlgError):
         lapack.svd(a)
