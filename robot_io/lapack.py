@@ -23,7 +23,7 @@ def inv(a: np.ndarray) -> np.ndarray:
     try:
         out = _gufuncs.inv(a, signature="d->d")
     except RuntimeWarning:  # warnings as errors: the failure's warning
-        out = np.full(np.shape(a), np.nan)
+        return np.linalg.inv(a)
     if out[0, 0] != out[0, 0]:  # NaN: singular
         return np.linalg.inv(a)
     return out

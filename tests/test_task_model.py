@@ -122,7 +122,7 @@ def test_zmp_rows_match_numeric_linearisation(kin):
 
 
 def test_point_acceleration_is_the_rigid_body_formula():
-    """a_O + α × r + ω × (ω × r) + 2 ω × v, the scalar form bit for bit the vector one."""
+    """a_O + α × r + ω × (ω × r) + 2 ω × v: the scalar form is the vector formula."""
     rng = np.random.default_rng(5)
     for _ in range(200):
         a_o, alpha, omega, v_o = rng.normal(size=(4, 3)) * rng.choice([1e-3, 1.0, 10.0], (4, 1))

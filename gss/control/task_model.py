@@ -230,7 +230,7 @@ class TaskModel:
         offset = np.zeros(N_ACTIONS)
         offset[TORSO] = torso_drift
         if double:
-            offset[SWING] = np.concatenate([rot_s.T @ other_drift[:3], rot_s.T @ other_drift[3:]])
+            offset[SWING] = _rotate_rows(rot_s.T, other_drift)
         offset[COM] = com_drift
         offset[FORCE] = self.mass * com_drift
         offset[MOMENT] = lrate_drift
@@ -271,7 +271,8 @@ class TaskModel:
 
 
 def _rotate_rows(r: np.ndarray, j: np.ndarray) -> np.ndarray:
-    """(6, n) rows [r j_lin; r j_ang]: a twist's rows taken into other axes (no vstack)."""
+    """[r j_lin; r j_ang] of (6, n) rows or a 6-vector: a twist's rows, or a twist, taken into
+    other axes (without stacking two products)."""
     out = np.empty(j.shape)
     np.matmul(r, j[:3], out=out[:3])
     np.matmul(r, j[3:], out=out[3:])
