@@ -65,7 +65,7 @@ class SupportZone:
 
     def margin(self, point_xy: np.ndarray) -> float:
         """Signed distance to the boundary: > 0 inside, < 0 outside (exact inside)."""
-        return float(np.min(self._offsets - self._normals @ point_xy))
+        return float((self._offsets - self._normals @ point_xy).min())
 
 
 def kabsch_rotation(current: np.ndarray, nominal: np.ndarray) -> np.ndarray:

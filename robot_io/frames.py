@@ -241,6 +241,38 @@ def euler_rates_to_omega_alpha_scalar(
     return omega, alpha
 
 
+def euler321_motion_one(
+    angles: np.ndarray, rates: np.ndarray, accelerations: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(R, ω, dω/dt) of one (3,) sample: `euler321_matrix`, `euler_rates_to_angular_velocity`
+    and `euler_rates_to_angular_acceleration` at once (a controller's tick).
+
+    numpy's own sines and cosines of the three angles (one call each), then the same products
+    and sums as the vectorised functions, in the same order, in Python floats: bit for bit
+    theirs (tested), for a fifth of the cost of the three calls on one sample.
+    """
+    c1, c2, c3 = np.cos(angles).tolist()
+    s1, s2, s3 = np.sin(angles).tolist()
+    d1, d2, d3 = (float(v) for v in rates)
+    a1, a2, a3 = (float(v) for v in accelerations)
+    rot = np.array(
+        [
+            [c3 * c2, c3 * s2 * s1 - s3 * c1, c3 * s2 * c1 + s3 * s1],
+            [s3 * c2, s3 * s2 * s1 + c3 * c1, s3 * s2 * c1 - c3 * s1],
+            [-s2, c2 * s1, c2 * c1],
+        ]
+    )
+    omega = np.array((d1 * c3 * c2 - d2 * s3, d1 * s3 * c2 + d2 * c3, d3 - d1 * s2))
+    alpha = np.array(
+        (
+            (a1 * c3 * c2 - a2 * s3) + (-d1 * (s3 * d3 * c2 + c3 * s2 * d2) - d2 * c3 * d3),
+            (a1 * s3 * c2 + a2 * c3) + (d1 * (c3 * d3 * c2 - s3 * s2 * d2) - d2 * s3 * d3),
+            (a3 - a1 * s2) + (-d1 * c2 * d2),
+        )
+    )
+    return rot, omega, alpha
+
+
 def euler_rate_matrix(angles: np.ndarray) -> np.ndarray:
     """E with ω = E · (Euler rates), (..., 3) -> (..., 3, 3); columns: the rates of θ1, θ2, θ3."""
     angles = np.asarray(angles, dtype=float)
@@ -264,11 +296,19 @@ def angular_acceleration_to_euler_accelerations(
 # -- cross products -----------------------------------------------------------------------------
 
 
+_F64 = np.dtype(np.float64)
+
+
 def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product of two 3-vectors without np.cross's per-call overhead (per-tick paths)."""
-    return np.array(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
+    """Cross product of two 3-vectors without np.cross's per-call overhead (per-tick paths).
+
+    float64 arrays are multiplied out as Python floats (the same IEEE products as numpy's
+    scalars, at a fraction of their cost); anything else as it comes."""
+    if type(a) is np.ndarray and type(b) is np.ndarray and a.dtype == _F64 == b.dtype:
+        (a0, a1, a2), (b0, b1, b2) = a.tolist(), b.tolist()
+    else:
+        (a0, a1, a2), (b0, b1, b2) = a, b
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 def skew(v: np.ndarray) -> np.ndarray:

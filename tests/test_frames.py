@@ -17,6 +17,7 @@ from robot_io.frames import (
     euler321_matrix,
     euler321_matrix_scalar,
     euler321_matrix_scipy,
+    euler321_motion_one,
     euler321_quaternion,
     euler321_quaternion_composed,
     euler_rate_matrix,
@@ -169,6 +170,20 @@ def test_scalar_rates_match_the_vectorised_ones():
         )
 
 
+def test_one_samples_motion_is_the_vectorised_functions_bit_for_bit():
+    q, qd, qdd = _euler_path(np.linspace(0, 10, 201))
+    rng = np.random.default_rng(7)
+    wild = rng.normal(size=(200, 3, 3)) * np.array([3.0, 10.0, 100.0])[None, :, None]
+    wild[::7, 0, 1] = 0.0  # exact zeros (a level platform) and negative zeros
+    wild[::5, 1] = -0.0
+    samples = [*zip(q, qd, qdd, strict=True), *wild]
+    for a, d, dd in samples:
+        rot, omega, alpha = euler321_motion_one(a, d, dd)
+        assert rot.tobytes() == euler321_matrix(a).tobytes()
+        assert omega.tobytes() == euler_rates_to_angular_velocity(a, d).tobytes()
+        assert alpha.tobytes() == euler_rates_to_angular_acceleration(a, d, dd).tobytes()
+
+
 def test_rates_from_angular_velocity_invert_the_forward_map():
     q, qd, qdd = _euler_path(np.linspace(0, 10, 101))
     e = euler_rate_matrix(q)
@@ -188,5 +203,11 @@ def test_skew_and_cross3_are_the_cross_product(seed):
     rng = np.random.default_rng(seed)
     a, b = rng.normal(size=3), rng.normal(size=3)
     np.testing.assert_array_equal(cross3(a, b), np.cross(a, b))
+    # Python floats for float64 arrays, the same numbers for tuples and other dtypes
+    assert cross3(a, b).tobytes() == cross3(tuple(a.tolist()), b).tobytes()
+    np.testing.assert_array_equal(
+        cross3(a.astype(np.float32), b), np.cross(a.astype(np.float32), b)
+    )
+    np.testing.assert_array_equal(cross3(np.array([1, 2, 3]), np.array([4, 5, 6])), [-3, 6, -3])
     np.testing.assert_allclose(skew(a) @ b, cross3(a, b), atol=1e-15)
     np.testing.assert_array_equal(skew(a), -skew(a).T)

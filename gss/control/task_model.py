@@ -24,9 +24,7 @@ from gss.control.actions import COM, FORCE, JOINT, MOMENT, N_ACTIONS, SWING, TOR
 from robot_io import lapack
 from robot_io.frames import (
     cross3,
-    euler321_matrix,
-    euler_rates_to_angular_acceleration,
-    euler_rates_to_angular_velocity,
+    euler321_motion_one,
 )
 from robot_io.kinematics import RobotKinematics
 from robot_io.robot_model import BASE_LINK, LEGS, SOLE_LINKS
@@ -49,9 +47,7 @@ class PlatformKinematics:
     def from_state(
         cls, pose: np.ndarray, vel: np.ndarray, acc: np.ndarray, g: float
     ) -> PlatformKinematics:
-        rot = euler321_matrix(pose[3:])
-        omega_w = euler_rates_to_angular_velocity(pose[3:], vel[3:])
-        alpha_w = euler_rates_to_angular_acceleration(pose[3:], vel[3:], acc[3:])
+        rot, omega_w, alpha_w = euler321_motion_one(pose[3:], vel[3:], acc[3:])
         return cls(
             rot,
             rot.T @ omega_w,
@@ -123,12 +119,12 @@ class TaskModel:
         self.model, self.data = m, m.createData()
         self.mass = kin.total_mass
         self.g = kin.params.gravity
-        self.vj = kin.joint_v_idx
+        self.vj = _as_slice(kin.joint_v_idx)  # a view where the indices are a run (they are)
         self.sole_fid = {leg: m.getFrameId(SOLE_LINKS[leg]) for leg in LEGS}
         self.torso_fid = m.getFrameId(BASE_LINK)
         # made once and copied each tick (a copy costs less than building them)
         self._q0 = kin.configuration(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(12))
-        self._jq = kin.joint_q_idx
+        self._jq = _as_slice(kin.joint_q_idx)
         self._b0 = np.zeros((N_ACTIONS, 12))
         self._b0[JOINT] = np.eye(12)  # the single-joint rows of B
 
@@ -150,8 +146,7 @@ class TaskModel:
         q[self._jq] = joints
         pin.framesForwardKinematics(model, data, q)
         base = ref_sole * data.oMf[self.sole_fid[ref]].inverse()
-        q[:3] = base.translation
-        q[3:7] = pin.Quaternion(base.rotation).coeffs()
+        q[:7] = pin.SE3ToXYZQUAT(base)  # translation, then Quaternion(rotation).coeffs()
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
         j_ref = pin.getFrameJacobian(model, data, self.sole_fid[ref], LWA)
@@ -268,6 +263,15 @@ class TaskModel:
             mass=self.mass,
             double_stance=double,
         )
+
+
+def _as_slice(idx: np.ndarray) -> slice | np.ndarray:
+    """The slice that selects the same entries as the index array `idx` when they are a run
+    of consecutive indices (a view instead of a copy per use), else `idx` itself."""
+    idx = np.asarray(idx)
+    if len(idx) and np.array_equal(idx, np.arange(idx[0], idx[0] + len(idx))):
+        return slice(int(idx[0]), int(idx[0]) + len(idx))
+    return idx
 
 
 def _rotate_rows(r: np.ndarray, j: np.ndarray) -> np.ndarray:
