@@ -70,3 +70,60 @@ def test_short_cut_changes_nothing(monkeypatch, motion, preset, seed):
     for key in fast.signals:
         np.testing.assert_array_equal(fast.signals[key], full.signals[key], err_msg=key)
     assert np.mean(taken) > 0.5  # the short cut is what most ticks took
+
+
+def test_one_controllers_score_is_its_entry_of_all_scores_within_its_bound():
+    st = GlobalStabilizer.__new__(GlobalStabilizer)  # only omega is read
+    st.omega = 0.1
+    rng = np.random.default_rng(5)
+    families = ("TC", "TE", "TB", "FC", "FE", "FB")
+    for k in range(300):
+        fam, level = families[k % 6], 1 + k % 3
+        acts = selection(fam)
+        v = np.full((35, 3), -np.inf)
+        v[acts, level - 1] = rng.normal(size=12) * 10.0
+        if k % 4 == 0:
+            v[acts[k % 12], level - 1] = np.nan  # unsupported: counts as −UNSUPPORTED
+        b = rng.normal(size=(35, 12))
+        b[acts[0]] = 0.0 if k % 5 == 0 else b[acts[0]]  # a zero row: no mutual influence
+        full = st.controller_scores(v, b, families)[families.index(fam), level - 1]
+        one, bound = st.controller_score(v, b, fam, level)
+        assert 0.0 < bound < 1e-6 * (1.0 + abs(full))
+        assert abs(one - full) <= bound * 1e-3  # the bound is far above the rounding
+
+
+def test_a_score_near_the_floor_is_decided_by_the_full_rules_sum(monkeypatch):
+    """Within its rounding bound of the floor, a score decides nothing: the full rule's sum does.
+
+    The one-controller score is replaced by one that says "above the floor" but too close to
+    call; the episode (where the full rule leaves TC1 once) must still be the full rule's."""
+    spec = EpisodeSpec(
+        preset="sim-tilt", seed=1002, duration=2.0, controller="gss?floor=0.8", motion="single"
+    )
+    full = GlobalStabilizer.controller_scores
+    asked, chosen = [], []
+    best = GlobalStabilizer._best_controller
+
+    def close_call(self, v, b, family, level):
+        return self.floor_value + 0.5, 1.0
+
+    def counting(self, *a):
+        asked.append(1)
+        return full(self, *a)
+
+    def recording(self, *a):
+        out = best(self, *a)
+        chosen.append(self.current)
+        return out
+
+    monkeypatch.setattr(GlobalStabilizer, "controller_score", close_call)
+    monkeypatch.setattr(GlobalStabilizer, "controller_scores", counting)
+    fast = run_episode(spec)
+    n_asked = len(asked)
+    monkeypatch.setattr(GlobalStabilizer, "_keep_current", lambda self, *a: None)
+    monkeypatch.setattr(GlobalStabilizer, "_best_controller", recording)
+    ref = run_episode(spec)
+    assert n_asked > 100  # every tick past the dwell asked the full sum
+    assert len(set(chosen)) > 1  # the full rule switched: trusting the close call would not
+    for key in ref.signals:
+        np.testing.assert_array_equal(fast.signals[key], ref.signals[key], err_msg=key)

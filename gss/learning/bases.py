@@ -394,6 +394,7 @@ class BasisBank:
                     c = np.ascontiguousarray(chol[:, i, j], dtype=np.float32)
                     terms.setdefault(j, []).append((i, c))
         self._terms = terms
+        self._xe = np.zeros(self.n_vars + 1, dtype=np.float32)
         self._diff = np.empty((d, total), dtype=np.float32)
         self._y = np.empty(total, dtype=np.float32)
         self._tmp = np.empty(total, dtype=np.float32)
@@ -408,11 +409,11 @@ class BasisBank:
         """
         if not hasattr(self, "_terms"):
             self._prepare()
-        xe = np.append(np.asarray(x, dtype=np.float32), np.float32(0.0))
-        xg = xe[self._group_feat_t]  # (d, G); padded dims read the appended 0
+        xe = self._xe
+        xe[:-1] = x  # float32; padded dims read the trailing 0
         diff, y, tmp, d2 = self._diff, self._y, self._tmp, self._d2
-        for i in range(len(diff)):
-            np.subtract(np.repeat(xg[i], self._sizes), self._means_t[i], out=diff[i])
+        xg = xe[self._group_feat_t]  # (d, G)
+        np.subtract(np.repeat(xg, self._sizes, axis=1), self._means_t, out=diff)
         d2.fill(0.0)
         for terms in self._terms.values():
             (i0, c0), rest = terms[0], terms[1:]

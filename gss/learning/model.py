@@ -84,14 +84,15 @@ class GssModel:
             bank, q = None, None
             if len(at):
                 bank, q = self.values.subset(at), self.q[self.values.rows(at)]
-            part = self._parts[key] = (self.pairs[at], bank, q)
-        pairs, bank, q = part
+            flat = self.pairs[at, 0] * N_LEVELS + self.pairs[at, 1]  # into the (35, 3) outputs
+            part = self._parts[key] = (flat, bank, q)
+        flat, bank, q = part
         out = np.full((N_ACTIONS, N_LEVELS), -np.inf)
         ok = np.zeros((N_ACTIONS, N_LEVELS), dtype=bool)
         if bank is not None:
             v, near = bank.mean_at(x, q)
-            out[pairs[:, 0], pairs[:, 1]] = v
-            ok[pairs[:, 0], pairs[:, 1]] = near >= float(self.meta.get("min_support", 0.05))
+            out.flat[flat] = v
+            ok.flat[flat] = near >= float(self.meta.get("min_support", 0.05))
         return out, ok
 
     def controller_values(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -11,6 +11,7 @@ chain's constraint, not a balance choice (every Table 5 controller keeps them to
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -66,6 +67,7 @@ UNSUPPORTED = 1e3  # value of a pair with no data support at x (never preferred)
 _FAMILY_INDEX = {f: i for i, f in enumerate(FAMILIES)}
 _FAMILY_MASK = np.array([np.isin(np.arange(N_ACTIONS), selection(f)) for f in FAMILIES], float)
 _FAMILY_ROWS: dict[tuple[str, ...], np.ndarray] = {}
+_FAMILY_SELECTED = {f: np.flatnonzero(row) for f, row in zip(FAMILIES, _FAMILY_MASK, strict=True)}
 
 
 def _family_rows(families: tuple[str, ...]) -> np.ndarray:
@@ -174,25 +176,30 @@ class GlobalStabilizer(BalanceController):
             choice, level, v, sup = kept
         va, formula = action_values(v, sup)
         va = np.where(avail, va, -np.inf)
-        levels = np.where(formula >= 0, formula + 1, DEFAULT_LEVEL)
         if self.selection_kind in ONE_LEVEL:
             if kept is None:
                 scores, ok = self._scores(x, v, sup, b, families)
                 choice, level = self._best_controller(scores, ok, families)
             levels = np.full(N_ACTIONS, level)
-        elif self.selection_kind == "families":
-            choice = best_family(va, b, self.omega, families)
         else:
-            choice = select_actions(va, b, 12, omega=self.omega, required=SWING if double else None)
+            levels = np.where(formula >= 0, formula + 1, DEFAULT_LEVEL)
+            if self.selection_kind == "families":
+                choice = best_family(va, b, self.omega, families)
+            else:
+                choice = select_actions(
+                    va, b, 12, omega=self.omega, required=SWING if double else None
+                )
         target = self.swing_target(target, state, choice.selected)
-        # a Table 5 controller uses one level: one evaluation, not three
-        used = (level,) if self.selection_kind in ONE_LEVEL else np.unique(levels)
-        q = np.zeros(N_ACTIONS)
-        for lv in used:  # ≤ 3 levels
-            at = levels == lv
-            q[at] = self.adjust(state, target, platform, self.level_gains[lv - 1])[at]
-        # the joint-limit neighbourhood (Table 6 ε) of the level most of the selection uses
-        dominant = int(np.argmax(np.bincount(levels[choice.selected], minlength=N_LEVELS + 1)))
+        if self.selection_kind in ONE_LEVEL:  # a Table 5 controller: one level, one evaluation
+            q = self.adjust(state, target, platform, self.level_gains[level - 1])
+            dominant = level
+        else:
+            q = np.zeros(N_ACTIONS)
+            for lv in np.unique(levels):  # ≤ 3 levels
+                at = levels == lv
+                q[at] = self.adjust(state, target, platform, self.level_gains[lv - 1])[at]
+            # the joint-limit neighbourhood (Table 6 ε) of the level most of the selection uses
+            dominant = int(np.argmax(np.bincount(levels[choice.selected], minlength=N_LEVELS + 1)))
         self.gains = self.level_gains[dominant - 1]
         self.apply(choice.selected, levels, q, b, offset)
         d = self.decision
@@ -221,21 +228,44 @@ class GlobalStabilizer(BalanceController):
             or self.require_support
         ):
             return None
-        v = np.full((N_ACTIONS, N_LEVELS), -np.inf)
-        sup = np.zeros((N_ACTIONS, N_LEVELS), dtype=bool)
-        score = float("nan")
-        if self._held >= self.dwell_ticks:
+        if self._held < self.dwell_ticks:
+            v = np.full((N_ACTIONS, N_LEVELS), -np.inf)
+            sup = np.zeros((N_ACTIONS, N_LEVELS), dtype=bool)
+            score = float("nan")
+        else:
             if self.floor_value is None:
                 return None
             v, sup = self.learned.level_values(x, selection(cur[0]), cur[1])
-            # the full rule's score of the current controller: the same products, where the
-            # entries it does not select (here −UNSUPPORTED) are multiplied by 0
-            scores = self.controller_scores(v, b, families)
-            score = float(scores[families.index(cur[0]), cur[1] - 1])
+            score, rounding = self.controller_score(v, b, cur[0], cur[1])
+            if not abs(score - self.floor_value) > rounding:  # too close to call (or NaN):
+                # the full rule's own sum, where the entries it does not select (here
+                # −UNSUPPORTED) are multiplied by 0
+                scores = self.controller_scores(v, b, families)
+                score = float(scores[families.index(cur[0]), cur[1] - 1])
             if not score >= self.floor_value:
                 return None
         self._held += 1
         return Choice(selection(cur[0]), score, 1.0, True), cur[1], v, sup
+
+    def controller_score(
+        self, v: np.ndarray, b: np.ndarray, family: str, level: int
+    ) -> tuple[float, float]:
+        """One controller's Eq. 16 score from its own 12 rows, and a bound on its rounding.
+
+        The same terms as its entry of `controller_scores`, summed in another order (that
+        one's matrix products run over all 35 rows), so the two can differ in the last bits;
+        the bound is far above that. `_keep_current` takes this score only where it is clear
+        of the floor by more than the bound, so the decision is the full rule's.
+        """
+        rows = _FAMILY_SELECTED[family]
+        vv = [u if math.isfinite(u) else -UNSUPPORTED for u in v[rows, level - 1].tolist()]
+        br = b[rows]
+        gram = br @ br.T  # c_ij = |b_i·b_j| / (‖b_i‖ ‖b_j‖), Eq. 15, summed over the 12 × 12
+        norms = np.sqrt(gram.diagonal())
+        inv = 1.0 / np.where(norms > 0, norms, 1.0)
+        c = float(inv @ np.abs(gram) @ inv)
+        bound = 1e-9 * (sum(map(abs, vv)) + abs(self.omega) * c)
+        return sum(vv) - self.omega * c, bound
 
     def controller_scores(
         self, v: np.ndarray, b: np.ndarray, families: tuple[str, ...]
