@@ -1,16 +1,28 @@
 """Cost of the learned stabilizer: its tick (median, p99, parts) and training per 10⁶ transitions.
 
 Run: python benchmarks/gss_bench.py [--model M.npz] [--selection S] [--data DIR] [--scale 1e6]
+     python benchmarks/gss_bench.py --against OTHER_CHECKOUT [--pairs 3] [--reps 3]
 Prints figures; asserts nothing. The tick is timed inside a real in-process episode; training is
 timed on the recordings under --data, optionally tiled to --scale transitions (tiling repeats
 episodes, so it measures cost, not learning).
+
+`--against` times the stabilizer of this checkout and of another (its root; say a `git archive`
+of the commit before a change) in child processes, alternately, `--pairs` times. Each child runs
+the same episode `--reps` times and keeps every tick's fastest run: the same tick does the same
+work each time, so the per-tick minimum strips the host's slow spells that a median over one run
+keeps, and the two sides are compared on what the code costs.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
 import time
 import tracemalloc
+from pathlib import Path
 
 import numpy as np
 
@@ -110,6 +122,66 @@ def bench_tick(
         )
 
 
+def best_of_runs(spec: EpisodeSpec, reps: int) -> dict[str, float]:
+    """Medians (ms) of the per-tick fastest of `reps` runs of one episode: estimator, command
+    and their sum (and the sum's p99)."""
+    est, cmd = [], []
+    for _ in range(reps):
+        parts = _timed_episode(spec, True)
+        n = len(parts["tick"])
+        est.append(np.asarray(parts["estimator"][:n]))
+        cmd.append(np.asarray(parts["tick"]))
+    e, c = np.min(est, axis=0) * 1e3, np.min(cmd, axis=0) * 1e3
+    return {
+        "estimator": float(np.median(e)),
+        "command": float(np.median(c)),
+        "sum": float(np.median(e + c)),
+        "sum p99": float(np.percentile(e + c, 99)),
+    }
+
+
+def bench_against(other: str, args: argparse.Namespace) -> None:
+    """This checkout's stabilizer against another's, alternately, in child processes."""
+    roots = {"against": Path(other).resolve(), "this checkout": Path(__file__).resolve().parents[1]}
+    child = [
+        sys.executable,
+        str(Path(__file__).resolve()),
+        "--child",
+        "--reps",
+        str(args.reps),
+        "--duration",
+        str(args.duration),
+        "--preset",
+        args.preset,
+        "--motion",
+        args.motion,
+        "--selection",
+        args.selection,
+    ] + (["--model", args.model] if args.model else [])
+    runs: dict[str, list[dict]] = {k: [] for k in roots}
+    for i in range(args.pairs):
+        for label, root in roots.items():
+            env = dict(os.environ, PYTHONPATH=str(root))
+            out = subprocess.run(child, env=env, cwd=root, capture_output=True, text=True)
+            if out.returncode != 0:
+                raise SystemExit(f"{label} ({root}) failed: {out.stderr.strip().splitlines()[-1]}")
+            runs[label].append(json.loads(out.stdout.strip().splitlines()[-1]))
+            print(f"  pair {i + 1} {label:14s} " + _fmt(runs[label][-1]), flush=True)
+    print(f"{args.motion} on {args.preset}, {args.duration:g} s, per-tick best of {args.reps} runs")
+    for key in ("estimator", "command", "sum", "sum p99"):
+        a = [r[key] for r in runs["against"]]
+        b = [r[key] for r in runs["this checkout"]]
+        ratios = ", ".join(f"{y / x:.2f}" for x, y in zip(a, b, strict=True))
+        print(
+            f"  {key:10s} against {min(a):.3f}–{max(a):.3f} ms, this {min(b):.3f}–{max(b):.3f} ms;"
+            f" ratio per pair {ratios}"
+        )
+
+
+def _fmt(r: dict[str, float]) -> str:
+    return "  ".join(f"{k} {v:.3f}" for k, v in r.items())
+
+
 def bench_training(data: str, scale: float) -> None:
     from gss.data.sources import concat, load_transitions
     from gss.learning.train import train
@@ -142,7 +214,19 @@ def main() -> None:
     ap.add_argument("--motion", default="double")
     ap.add_argument("--data", default=None, help="recordings to time training on")
     ap.add_argument("--scale", type=float, default=0.0, help="tile the data to this many rows")
+    ap.add_argument("--against", default=None, help="another checkout's root to compare with")
+    ap.add_argument("--pairs", type=int, default=3, help="--against: alternations")
+    ap.add_argument("--reps", type=int, default=3, help="--against: runs per tick minimum")
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.child:  # one side of --against: this process's checkout, figures as JSON
+        name = (f"gss:{args.model}" if args.model else "gss") + f"?selection={args.selection}"
+        spec = EpisodeSpec(args.preset, 1001, args.duration, controller=name, motion=args.motion)
+        print(json.dumps(best_of_runs(spec, args.reps)))
+        return
+    if args.against:
+        bench_against(args.against, args)
+        return
     bench_tick(args.model, args.duration, args.selection, args.preset, args.motion)
     if args.data:
         bench_training(args.data, args.scale)
