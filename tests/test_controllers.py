@@ -9,7 +9,13 @@ import pytest
 from gss.catalog import CONTROLLER_NAMES, applies, parse_controller
 from gss.control.actions import COM, FORCE, JOINT, MOMENT, N_ACTIONS, SWING, TORSO, ZMP
 from gss.control.adjustments import JointLimits, Target, adjustments, limit_compensation
-from gss.control.control_law import DAMPING, mutual_influence, replace_for_limits, solve
+from gss.control.control_law import (
+    DAMPING,
+    joints_near_limits,
+    mutual_influence,
+    replace_for_limits,
+    solve,
+)
 from gss.control.controllers import BalanceController, selection
 from gss.control.gains import gains
 from gss.control.task_model import PlatformKinematics, TaskModel, TaskState
@@ -107,10 +113,11 @@ def test_adjustment_formulas_hand_computed():
     np.testing.assert_allclose(q[JOINT], 0.0)
 
 
-def test_joint_rows_are_eq1_with_the_three_limit_compensations():
+@pytest.mark.parametrize("level", [1, 2, 3])
+def test_joint_rows_are_eq1_with_the_three_limit_compensations(level):
     """q_j = θ̈ + L(θ) + L(θ̇) + L(θ̈) (Eq. 1–2), with each joint's own bounds and the level's
     K1j and εj, as the three calls they are (adjustments makes them one)."""
-    g = gains(1)
+    g = gains(level)
     rng = np.random.default_rng(2)
     limits = JointLimits(
         -rng.uniform(0.5, 1.5, 12),
@@ -142,6 +149,28 @@ def test_joint_rows_are_eq1_with_the_three_limit_compensations():
     )
     np.testing.assert_array_equal(q[JOINT], expected)
     assert np.all(q[JOINT] != ddtheta)  # each joint pushed back from a limit
+
+
+@pytest.mark.parametrize("level", [1, 2, 3])
+def test_joints_near_limits_are_those_in_an_eps_neighbourhood(level):
+    g = gains(level)
+    rng = np.random.default_rng(level)
+    limits = JointLimits(-np.ones(12), np.ones(12), 3 * np.ones(12), 30 * np.ones(12))
+    e1, e2, e3 = g.eps_joint
+    for _ in range(50):
+        theta, dtheta = rng.uniform(-1, 1, 12), rng.uniform(-3, 3, 12)
+        ddtheta = rng.uniform(-30, 30, 12)
+        near = joints_near_limits(theta, dtheta, ddtheta, limits.near_thresholds(g.eps_joint))
+        expected = (
+            (theta > 1 - e1) | (theta < -1 + e1) | (abs(dtheta) > 3 - e2) | (abs(ddtheta) > 30 - e3)
+        )
+        np.testing.assert_array_equal(near, expected)
+    theta = np.zeros(12)
+    theta[4] = 1 - e1 / 2  # inside the upper neighbourhood of joint 4 only
+    near = joints_near_limits(
+        theta, np.zeros(12), np.zeros(12), limits.near_thresholds(g.eps_joint)
+    )
+    assert near.tolist() == [k == 4 for k in range(12)]
 
 
 def test_energy_attenuation_does_negative_work():

@@ -108,6 +108,42 @@ class JointLimits:
             np.concatenate([self.upper, self.vmax, self.amax]),
         )
 
+    @cached_property
+    def _made(self) -> dict[str, dict]:  # the per-level constants below, made once
+        return {"compensation": {}, "near": {}}
+
+    def compensation_rows(self, g: LevelGains) -> tuple[np.ndarray, ...]:
+        """`limit_compensation`'s constant terms for one level's gains, made once:
+        (hi − ε, lo + ε, hi, ε, −K, K) of the stacked bounds (36,)."""
+        made = self._made["compensation"]
+        held = made.get(id(g))
+        if held is None or held[0] is not g:  # (g is kept: its id is not reused)
+            lo, hi = self.stacked
+            k, eps = g.joint_rows
+            held = made[id(g)] = (g, (hi - eps, lo + eps, hi, eps, -k, k))
+        return held[1]
+
+    def near_thresholds(self, eps: tuple[float, float, float]) -> tuple[np.ndarray, ...]:
+        """`joints_near_limits`' bounds for one ε triple, made once:
+        (upper − ε1, lower + ε1, vmax − ε2, amax − ε3)."""
+        made = self._made["near"]
+        key = tuple(eps)
+        held = made.get(key)
+        if held is None:
+            e1, e2, e3 = key
+            held = made[key] = (
+                self.upper - e1,
+                self.lower + e1,
+                self.vmax - e2,
+                self.amax - e3,
+            )
+        return held
+
+    @cached_property
+    def negated(self) -> tuple[np.ndarray, np.ndarray]:
+        """(−vmax, −amax): the lower velocity and acceleration bounds of the integration."""
+        return -self.vmax, -self.amax
+
 
 def _pose_pd(pos_d, rot_d, vel_d, acc_d, pos, rot, vel, g: LevelGains) -> np.ndarray:
     """PD on a pose (Eq. 3–4): position error, rotation-vector error, twist error, feed-forward."""
@@ -144,9 +180,10 @@ def adjustments(
     q = np.zeros(N_ACTIONS)
     # Eq. 1–2: single-joint actions, an increment on the current joint acceleration; the three
     # compensations (position, velocity, acceleration) in one call, summed in that order.
-    lo, hi = limits.stacked
-    k, eps = g.joint_rows
-    comp = limit_compensation(np.concatenate([theta, dtheta, ddtheta]), lo, hi, k, eps)
+    # (limit_compensation's formula, its constant terms made once per level)
+    hi_in, lo_in, hi, eps, neg_k, k = limits.compensation_rows(g)
+    x = np.concatenate([theta, dtheta, ddtheta])
+    comp = np.where(x > hi_in, neg_k * (x - hi + eps), np.where(x < lo_in, k * (lo_in - x), 0.0))
     q[JOINT] = ddtheta + comp[:12] + comp[12:24] + comp[24:]
     # Eq. 3–4: torso (relative to the stance foot) and swing foot track the motion sample. The
     # sample's torso attitude is read in world axes (upright means upright in the world, as a

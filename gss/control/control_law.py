@@ -66,20 +66,13 @@ def joints_near_limits(
     theta: np.ndarray,
     dtheta: np.ndarray,
     ddtheta: np.ndarray,
-    lower: np.ndarray,
-    upper: np.ndarray,
-    vmax: np.ndarray,
-    amax: np.ndarray,
-    eps: tuple[float, float, float],
+    thresholds: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
 ) -> np.ndarray:
-    """Boolean mask of joints whose position, velocity or acceleration is in its ε-neighbourhood."""
-    e1, e2, e3 = eps
-    return (
-        (theta > upper - e1)
-        | (theta < lower + e1)
-        | (np.abs(dtheta) > vmax - e2)
-        | (np.abs(ddtheta) > amax - e3)
-    )
+    """Boolean mask of joints whose position, velocity or acceleration is in its ε-neighbourhood.
+
+    thresholds: (upper − ε1, lower + ε1, vmax − ε2, amax − ε3), `JointLimits.near_thresholds`."""
+    pos_hi, pos_lo, vel, acc = thresholds
+    return (theta > pos_hi) | (theta < pos_lo) | (np.abs(dtheta) > vel) | (np.abs(ddtheta) > acc)
 
 
 def replace_for_limits(selected: np.ndarray, b: np.ndarray, near: np.ndarray) -> np.ndarray:

@@ -338,14 +338,7 @@ class BalanceController(GatedMotionClock):
         levels (35,): the formula level each action would use; q its adjustment at that level.
         """
         near = joints_near_limits(
-            self.theta,
-            self.dtheta,
-            self.ddtheta,
-            self.limits.lower,
-            self.limits.upper,
-            self.limits.vmax,
-            self.limits.amax,
-            self.gains.eps_joint,
+            self.theta, self.dtheta, self.ddtheta, self.limits.near_thresholds(self.gains.eps_joint)
         )
         chosen = replace_for_limits(base, b, near) if near.any() else base
         sol = solve(b, chosen, q, offset, tracking_prior(self.current_target(), chosen))
@@ -364,8 +357,9 @@ class BalanceController(GatedMotionClock):
     def _integrate(self, ddtheta: np.ndarray) -> None:
         lim, dt = self.limits, self.dt
         # (np.minimum/np.maximum: np.clip's arithmetic without its per-call wrapper)
-        dd = np.minimum(np.maximum(ddtheta, -lim.amax), lim.amax)
-        v = np.minimum(np.maximum(self.dtheta + dd * dt, -lim.vmax), lim.vmax)
+        neg_vmax, neg_amax = lim.negated
+        dd = np.minimum(np.maximum(ddtheta, neg_amax), lim.amax)
+        v = np.minimum(np.maximum(self.dtheta + dd * dt, neg_vmax), lim.vmax)
         th = self.theta + v * dt
         clipped = (th < lim.lower) | (th > lim.upper)
         self.theta = np.minimum(np.maximum(th, lim.lower), lim.upper)

@@ -166,7 +166,7 @@ class GlobalStabilizer(BalanceController):
         if self.mapping_kind == "learned":
             b, offset, avail = self.learned.mapping(code, x)
         else:
-            b, offset, avail = state.B, state.offset, np.ones(N_ACTIONS, dtype=bool)
+            b, offset, avail = state.B, state.offset, None  # every action has its row
         double = len(target.stance) == 2
         families = usable_families(target)  # no foot family without a free swing foot
         kept = self._keep_current(x, b, families)
@@ -175,7 +175,8 @@ class GlobalStabilizer(BalanceController):
         else:  # only the current controller's values were needed (or none)
             choice, level, v, sup = kept
         va, formula = action_values(v, sup)
-        va = np.where(avail, va, -np.inf)
+        if avail is not None:
+            va = np.where(avail, va, -np.inf)
         if self.selection_kind in ONE_LEVEL:
             if kept is None:
                 scores, ok = self._scores(x, v, sup, b, families)
