@@ -241,6 +241,7 @@ class PybulletPlant:
         self.sim_time = 0.0
         self.failure_monitor.reset()
         self._push = np.zeros(3)
+        self._pushing = False
         self.sensor_model.reset(seed, self._imu_velocity())
         self._nominal_corners = self._stance_corners_platform()
         self._support = SupportZone(self._nominal_corners[:, :2])
@@ -301,6 +302,7 @@ class PybulletPlant:
             self._command_vel = np.minimum(np.maximum(vel, -lim), lim)
         self._apply_command()
         self._push = np.zeros(3) if push is None else np.asarray(push, float)
+        self._pushing = bool(self._push.any())  # asked once a tick, not per physics step
         nxt = (
             np.asarray(platform_pose, float),
             np.asarray(platform_vel, float),
@@ -359,7 +361,7 @@ class PybulletPlant:
     def _physics_step_readings(self) -> tuple[np.ndarray, np.ndarray]:
         """One physics step; returns the sole F/T readings and the contact ZMP accumulators."""
         c = self._client
-        if np.any(self._push):
+        if self._pushing:
             at = c.getBasePositionAndOrientation(self.robot_id)[0]
             c.applyExternalForce(self.robot_id, -1, self._push.tolist(), at, pb.WORLD_FRAME)
         self._pb_step()
