@@ -72,6 +72,38 @@ def test_kinematic_rows_match_finite_differences(kin, stance):
                 assert np.linalg.norm(b - fd) / scale < 1e-5, (rows, k, b, fd)
 
 
+@pytest.mark.parametrize("stance", [("L", "R"), ("R",)])
+def test_constrained_rows_are_each_jacobians_own_product(kin, stance):
+    """B's torso, CoM, angular-momentum (and second-sole) rows, made in one stacked product,
+    are bit for bit J_b N + J_θ of each Jacobian on its own."""
+    tm = TaskModel(kin)
+    rng = np.random.default_rng(8)
+    ref, other = stance[0], "R" if stance[0] == "L" else "L"
+    ref_sole = pin.SE3(np.eye(3), np.array([0.03, 0.0625, 0.0]))
+    lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    for _ in range(5):
+        joints = _random_joints(kin, rng)
+        st = tm.update(joints, np.zeros(12), stance, ref_sole, PlatformKinematics.at_rest(9.81))
+        q, _, _ = _placed(kin, tm, joints, ref_sole, ref)
+        m, d = kin.model, kin.model.createData()
+        pin.computeJointJacobians(m, d, q)
+        pin.updateFramePlacements(m, d)
+        j_ref = pin.getFrameJacobian(m, d, tm.sole_fid[ref], lwa)
+        n_map = -np.linalg.inv(j_ref[:, :6]) @ j_ref[:, 6:]
+        own = [
+            (TORSO, pin.getFrameJacobian(m, d, tm.torso_fid, lwa)),
+            (COM, pin.jacobianCenterOfMass(m, d, q, False)),
+            (MOMENT, pin.computeCentroidalMap(m, d, q)[3:]),
+        ]
+        for rows, j in own:
+            assert st.B[rows].tobytes() == (j[:, :6] @ n_map + j[:, 6:]).tobytes(), rows
+        if len(stance) == 2:
+            j = pin.getFrameJacobian(m, d, tm.sole_fid[other], lwa)
+            rel = j[:, :6] @ n_map + j[:, 6:]
+            r = ref_sole.rotation.T
+            assert st.B[SWING].tobytes() == np.concatenate([r @ rel[:3], r @ rel[3:]]).tobytes()
+
+
 def test_angular_momentum_rows_match_pinocchio(kin):
     """M rows: angular momentum about the CoM per joint velocity, base motion from the placement."""
     tm = TaskModel(kin)

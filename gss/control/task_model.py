@@ -159,18 +159,18 @@ class TaskModel:
         base_inv = lapack.inv(j_ref[:, :6])  # used twice: velocities and drift
         n_map = -base_inv @ j_ref[:, vj]
 
-        def constrained(j: np.ndarray) -> np.ndarray:
-            return j[:, :6] @ n_map + j[:, vj]
-
-        jt = constrained(j_tor)
-        jc = constrained(j_com)
-        jl = constrained(ag[3:])  # angular momentum rows
+        # Rows with the reference sole held still, J_b N + J_θ: torso, CoM, angular momentum
+        # and (double stance) the second sole relative to the reference sole, as one product
+        # (each row's numbers are those of its own product: tests/test_task_model.py).
+        held = (j_tor, j_com, ag[3:], j_oth) if double else (j_tor, j_com, ag[3:])
+        stacked = np.concatenate(held)
+        rows = stacked[:, :6] @ n_map + stacked[:, vj]
+        jt, jc, jl = rows[:6], rows[6:9], rows[9:12]
         torso = data.oMf[self.torso_fid]
         if double:
-            js = constrained(j_oth)  # second sole relative to the reference sole
             sole_rel = ref_sole.inverse() * data.oMf[self.sole_fid[other]]
             rot_s = ref_sole.rotation
-            js = _rotate_rows(rot_s.T, js)
+            js = _rotate_rows(rot_s.T, rows[12:])
             swing_pose = sole_rel
         else:
             rt = torso.rotation  # swing sole relative to the torso, torso axes
