@@ -87,9 +87,12 @@ def limit_compensation(
     x: np.ndarray, lo: np.ndarray, hi: np.ndarray, k: float, eps: float
 ) -> np.ndarray:
     """L(x, K, ε) of Eq. 2: push back linearly inside the ε-neighbourhood of either limit."""
-    return np.where(
-        x > hi - eps, -k * (x - hi + eps), np.where(x < lo + eps, k * (lo + eps - x), 0.0)
-    )
+    return _compensation(x, hi - eps, lo + eps, hi, eps, -k, k)
+
+
+def _compensation(x, hi_in, lo_in, hi, eps, neg_k, k) -> np.ndarray:
+    """`limit_compensation` with its constant terms given (hi − ε, lo + ε, −K made once)."""
+    return np.where(x > hi_in, neg_k * (x - hi + eps), np.where(x < lo_in, k * (lo_in - x), 0.0))
 
 
 @dataclass(frozen=True)
@@ -109,29 +112,27 @@ class JointLimits:
         )
 
     @cached_property
-    def _made(self) -> dict[str, dict]:  # the per-level constants below, made once
-        return {"compensation": {}, "near": {}}
+    def _made(self) -> dict:  # the per-level constants below, made once (key: gains or ε)
+        return {}
 
     def compensation_rows(self, g: LevelGains) -> tuple[np.ndarray, ...]:
         """`limit_compensation`'s constant terms for one level's gains, made once:
         (hi − ε, lo + ε, hi, ε, −K, K) of the stacked bounds (36,)."""
-        made = self._made["compensation"]
-        held = made.get(id(g))
-        if held is None or held[0] is not g:  # (g is kept: its id is not reused)
+        held = self._made.get(g)
+        if held is None:
             lo, hi = self.stacked
             k, eps = g.joint_rows
-            held = made[id(g)] = (g, (hi - eps, lo + eps, hi, eps, -k, k))
-        return held[1]
+            held = self._made[g] = (hi - eps, lo + eps, hi, eps, -k, k)
+        return held
 
     def near_thresholds(self, eps: tuple[float, float, float]) -> tuple[np.ndarray, ...]:
         """`joints_near_limits`' bounds for one ε triple, made once:
         (upper − ε1, lower + ε1, vmax − ε2, amax − ε3)."""
-        made = self._made["near"]
         key = tuple(eps)
-        held = made.get(key)
+        held = self._made.get(key)
         if held is None:
             e1, e2, e3 = key
-            held = made[key] = (
+            held = self._made[key] = (
                 self.upper - e1,
                 self.lower + e1,
                 self.vmax - e2,
@@ -180,10 +181,8 @@ def adjustments(
     q = np.zeros(N_ACTIONS)
     # Eq. 1–2: single-joint actions, an increment on the current joint acceleration; the three
     # compensations (position, velocity, acceleration) in one call, summed in that order.
-    # (limit_compensation's formula, its constant terms made once per level)
-    hi_in, lo_in, hi, eps, neg_k, k = limits.compensation_rows(g)
     x = np.concatenate([theta, dtheta, ddtheta])
-    comp = np.where(x > hi_in, neg_k * (x - hi + eps), np.where(x < lo_in, k * (lo_in - x), 0.0))
+    comp = _compensation(x, *limits.compensation_rows(g))  # its constant terms once per level
     q[JOINT] = ddtheta + comp[:12] + comp[12:24] + comp[24:]
     # Eq. 3–4: torso (relative to the stance foot) and swing foot track the motion sample. The
     # sample's torso attitude is read in world axes (upright means upright in the world, as a

@@ -25,7 +25,7 @@ class Solution:
 
 def mutual_influence(b: np.ndarray) -> np.ndarray:
     """c_ij = |b_i·b_j| / (‖b_i‖ ‖b_j‖) (Eq. 15) for all pairs of rows of b."""
-    norms = np.linalg.norm(b, axis=1)
+    norms = np.sqrt(np.add.reduce(b * b, axis=1))  # np.linalg.norm's sum, without its wrapper
     norms = np.where(norms > 0, norms, 1.0)
     unit = b / norms[:, None]
     return np.abs(unit @ unit.T)

@@ -260,11 +260,7 @@ class GlobalStabilizer(BalanceController):
         """
         rows = _FAMILY_SELECTED[family]
         vv = [u if math.isfinite(u) else -UNSUPPORTED for u in v[rows, level - 1].tolist()]
-        br = b[rows]
-        gram = br @ br.T  # c_ij = |b_i·b_j| / (‖b_i‖ ‖b_j‖), Eq. 15, summed over the 12 × 12
-        norms = np.sqrt(gram.diagonal())
-        inv = 1.0 / np.where(norms > 0, norms, 1.0)
-        c = float(inv @ np.abs(gram) @ inv)
+        c = float(mutual_influence(b[rows]).sum())  # sᵀCs over the selection's 12 × 12
         bound = 1e-9 * (sum(map(abs, vv)) + abs(self.omega) * c)
         return sum(vv) - self.omega * c, bound
 
