@@ -1,0 +1,168 @@
+"""How early a controller's learned value warns of its own falls (docs/design.md#fall-warning).
+
+A switcher that leaves the best controller only where that controller's value predicts a fall
+(the `home=` rule) can act no earlier than the value warns, and another controller can rescue
+a fall only from states one to three seconds before it (docs/design.md#headroom). This study
+fits the option values (gss.learning.options) on the training episodes of recordings of one
+controller, then on the held-out episodes reports per floor (a fraction of the standing return):
+the standing episodes in which the value went below it (false alarms: the seeds such a switcher
+puts at risk), the falls it warned of at least `--lead` seconds ahead, and the warnings' lead
+times. Values where the data gives no support (largest affiliation below the model's minimum)
+count as no warning: extrapolated values there are zero, which would read as a certain fall.
+
+Run: python -m gss.studies.fall_warning RECORDINGS... [--controller TC1] [--split 70]
+         [--groups platform,flip,...] [--features 3] [--width 1.0] [--horizon 6]
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gss.catalog import CONTROL_DT, CONTROLLER_NAMES
+from gss.data.transitions import Transitions
+from gss.learning.options import OptionValues
+
+DEFAULT_FLOORS = (0.1, 0.2, 0.3, 0.4, 0.5)
+_SEED = re.compile(r"episode_(\d+)$")
+
+
+@dataclass
+class EpisodeValue:
+    """One held-out episode: whether it fell, when it ended, and the value (a fraction of the
+    standing return; +inf where unsupported) at the sampled times."""
+
+    fell: bool
+    end: float
+    t: np.ndarray
+    value: np.ndarray
+
+
+def warning_table(
+    episodes: list[EpisodeValue], floors: tuple[float, ...] = DEFAULT_FLOORS, lead: float = 1.0
+) -> list[dict]:
+    """Per floor: false alarms (standing episodes whose value went below it) and their share of
+    the sampled standing times, warned falls (below it at least `lead` s before the fall), and
+    the lead times of the first warning of every fall that had one."""
+    stood = [e for e in episodes if not e.fell]
+    fell = [e for e in episodes if e.fell]
+    rows = []
+    for f in floors:
+        alarms = sum(bool((e.value < f).any()) for e in stood)
+        samples = sum(len(e.value) for e in stood)
+        below = sum(int((e.value < f).sum()) for e in stood)
+        leads = []
+        for e in fell:
+            hit = np.flatnonzero(e.value < f)
+            if hit.size:
+                leads.append(float(e.end - e.t[hit[0]]))
+        rows.append(
+            {
+                "floor": f,
+                "stood": len(stood),
+                "false_alarms": alarms,
+                "alarm_time_share": below / samples if samples else 0.0,
+                "fell": len(fell),
+                "warned": sum(x >= lead for x in leads),
+                "leads": sorted(leads),
+            }
+        )
+    return rows
+
+
+def held_out_values(
+    tr: Transitions, options: OptionValues, controller: int, min_support: float, stride: int
+) -> list[EpisodeValue]:
+    """EpisodeValue of every episode in `tr` under `options`' value of `controller`."""
+    if controller not in options.controllers:
+        raise ValueError(f"the training episodes hold no ticks of {CONTROLLER_NAMES[controller]}")
+    stand = 1.0 / (1.0 - options.gamma)
+    out = []
+    for e in range(tr.n_episodes):
+        rows = np.flatnonzero(tr.episode == e)
+        picked = rows[::stride]
+        v = np.empty(len(picked))
+        for k, i in enumerate(picked):  # one state at a time, as the stabilizer evaluates it
+            vals, ok = options.values(tr.x[i], min_support)
+            v[k] = vals[controller] / stand if ok[controller] else np.inf
+        fell = bool(tr.terminal[rows].any())
+        end = float(tr.tick[rows[-1]] + 1) * CONTROL_DT
+        out.append(EpisodeValue(fell, end, tr.tick[picked] * CONTROL_DT, v))
+    return out
+
+
+def _seed(path: Path) -> int:
+    m = _SEED.search(path.stem)
+    if m is None:
+        raise ValueError(f"{path}: not an episode_<seed> recording")
+    return int(m.group(1))
+
+
+def main(argv: list[str] | None = None) -> int:
+    from gss.data.recordings import recording_files
+    from gss.data.sources import load_transitions
+    from gss.estimation.system_variables import VARIABLE_NAMES
+    from gss.learning.train import TrainConfig, option_values_for, weighted_reward
+
+    d = TrainConfig()
+    ap = argparse.ArgumentParser(prog="python -m gss.studies.fall_warning")
+    ap.add_argument("inputs", nargs="+", type=Path, help="recordings or folders of them")
+    ap.add_argument("--controller", default="TC1", choices=CONTROLLER_NAMES)
+    ap.add_argument("--split", type=int, default=70, help="seeds below it train, the rest test")
+    ap.add_argument(
+        "--groups",
+        default="platform,dplatform,flip,dflip,zmp,torso,dtorso,com,dcom",
+        help="variable groups the value chooses from",
+    )
+    ap.add_argument("--features", type=int, default=d.option_features)
+    ap.add_argument("--width", type=float, default=1.0, help="fraction of a variable's spread")
+    ap.add_argument("--horizon", type=float, default=d.option_horizon, help="seconds")
+    ap.add_argument("--lead", type=float, default=1.0, help="seconds a warning must come ahead")
+    ap.add_argument("--stride", type=int, default=4, help="ticks between evaluated states")
+    args = ap.parse_args(argv)
+    files = recording_files(args.inputs)
+    train_files = [f for f in files if _seed(f) < args.split]
+    test_files = [f for f in files if _seed(f) >= args.split]
+    if not train_files or not test_files:
+        ap.error(f"--split {args.split} leaves no training or no held-out recordings")
+    cfg = TrainConfig(
+        option_groups=tuple(args.groups.split(",")),
+        option_features=args.features,
+        option_width=args.width,
+        option_horizon=args.horizon,
+    )
+    cfg.validate()
+    tr = load_transitions(train_files)
+    options, chosen = option_values_for(
+        tr,
+        weighted_reward(tr.reward, tr.terminal, cfg.tracking_weight),
+        cfg,
+        np.random.default_rng(cfg.seed),
+    )
+    if options is None:
+        ap.error("no controller had enough ticks in the training recordings")
+    c = CONTROLLER_NAMES.index(args.controller)
+    names = [VARIABLE_NAMES[i] for i in chosen.get(args.controller, [])]
+    print(f"{args.controller}'s value over {', '.join(names)} ({len(tr)} training transitions)")
+    episodes = held_out_values(
+        load_transitions(test_files), options, c, cfg.min_support, args.stride
+    )
+    head = f"{'floor':>5}  {'false alarms':>14}  {'time below':>10}  warned ≥ {args.lead:g} s"
+    print(f"{head}  leads (s)")
+    for row in warning_table(episodes, lead=args.lead):
+        leads = np.round(row["leads"], 1)
+        q = f"median {np.median(leads):.2f}, max {leads.max():.1f}" if len(leads) else "none"
+        print(
+            f"{row['floor']:5.2f}  {row['false_alarms']:5d} of {row['stood']:<5d}  "
+            f"{row['alarm_time_share']:10.2%}  {row['warned']:5d} of {row['fell']:<5d}  {q}"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
