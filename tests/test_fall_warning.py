@@ -5,10 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_learning_options import _episodes as option_episodes
 
 from gss.catalog import CONTROL_DT, CONTROLLER_NAMES
-from gss.control.actions import N_ACTIONS
-from gss.control.controllers import selection
 from gss.data.transitions import Transitions
 from gss.estimation.system_variables import VARIABLE_NAMES
 from gss.learning.train import TrainConfig, option_values_for
@@ -39,35 +38,14 @@ def test_warning_table_counts_alarms_warnings_and_leads_as_by_hand():
 
 
 def _episodes(falls: list[bool], n: int, rng: np.random.Generator) -> Transitions:
-    """TC1 episodes of n ticks: a falling one's platform.z counts the ticks to its fall (in
-    0.1 mm), a standing one's stays beyond that range; every tick 0.9, a fall −100."""
-    parts: dict[str, list] = {k: [] for k in Transitions.__dataclass_fields__}
-    for e, fall in enumerate(falls):
+    """TC1 episodes of n ticks (test_learning_options' builder): a falling one's platform.z
+    counts the ticks to its fall (in 0.1 mm), a standing one's stays beyond that range."""
+    runs = []
+    for fall in falls:
         x = np.zeros((n + 1, len(VARIABLE_NAMES)))
-        if fall:
-            x[:, PZ] = (n - np.arange(n + 1)) * 1e-4
-        else:
-            x[:, PZ] = rng.uniform(0.025, 0.035, n + 1)
-        active = np.zeros((n, N_ACTIONS), np.int8)
-        active[:, selection("TC")] = 1
-        reward, terminal = np.full(n, 0.9), np.zeros(n, bool)
-        if fall:
-            reward[-1], terminal[-1] = -100.0, True
-        for key, val in dict(
-            x=x[:-1],
-            x_next=x[1:],
-            active=active,
-            level=active.copy(),
-            ddtheta=np.zeros((n, 12)),
-            q=np.zeros((n, N_ACTIONS)),
-            stance=np.zeros(n, np.int8),
-            reward=reward,
-            terminal=terminal,
-            episode=np.full(n, e),
-            tick=np.arange(n),
-        ).items():
-            parts[key].append(val)
-    return Transitions(**{k: np.concatenate(v) for k, v in parts.items()})
+        x[:, PZ] = (n - np.arange(n + 1)) * 1e-4 if fall else rng.uniform(0.025, 0.035, n + 1)
+        runs.append(("TC1", x, fall))
+    return option_episodes(runs)
 
 
 def test_a_value_learned_where_the_falls_approach_is_known_warns_when_it_should():
