@@ -88,10 +88,13 @@ def test_the_study_runs_on_recordings_split_by_seed(tmp_path, capsys):
                 "table9-row1", "--episodes", "2", "--switching", "0", "--duration", "1",
                 "--seed", "0", "--workers", "1", "--out", str(out)]) == 0  # fmt: skip
     capsys.readouterr()
-    assert main([str(out), "--split", "1", "--stride", "20"]) == 0
+    png = tmp_path / "warning.png"
+    assert main([str(out), "--split", "1", "--stride", "20", "--plot", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith("TC1's value over ") and "training transitions" in lines[0]
-    rows = [line.split() for line in lines[2:]]
+    assert lines[-1] == f"wrote {png}"
+    rows = [line.split() for line in lines[2:-1]]
     assert [r[0] for r in rows] == ["0.10", "0.20", "0.30", "0.40", "0.50"]
     assert all(r[1:4] == ["0", "of", "1"] for r in rows)  # the held-out episode stands
     with pytest.raises(SystemExit):

@@ -12,6 +12,7 @@ count as no warning: extrapolated values there are zero, which would read as a c
 
 Run: python -m gss.studies.fall_warning RECORDINGS... [--controller TC1] [--split 70]
          [--groups platform,flip,...] [--features 3] [--width 1.0] [--horizon 6]
+         [--plot fall_warning.png]
 """
 
 from __future__ import annotations
@@ -96,6 +97,41 @@ def held_out_values(
     return out
 
 
+def plot_warnings(episodes: list[EpisodeValue], rows: list[dict], lead: float, path: Path) -> Path:
+    """The value against the time left to each held-out episode's end (falls in colour,
+    standing episodes grey) beside false alarms and warned falls per floor, as a PNG."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10, 4), dpi=100, layout="constrained")
+    ax, bx = fig.subplots(1, 2)
+    for e in episodes:
+        v = np.where(np.isfinite(e.value), e.value, np.nan)  # unsupported: a gap
+        left = e.end - e.t
+        if e.fell:
+            ax.plot(left, v, lw=1.2)
+        else:
+            ax.plot(left, v, color="0.75", lw=0.6, zorder=0)
+    ax.set_xlim(5.0, 0.0)
+    ax.set_xlabel("time to the episode's end (s); coloured: falls")
+    ax.set_ylabel("value / standing return")
+    floors = [r["floor"] for r in rows]
+    bx.plot(
+        floors, [r["false_alarms"] / max(r["stood"], 1) for r in rows], "o-", label="false alarms"
+    )
+    bx.plot(
+        floors,
+        [r["warned"] / max(r["fell"], 1) for r in rows],
+        "s-",
+        label=f"falls warned ≥ {lead:g} s ahead",
+    )
+    bx.set_xlabel("floor")
+    bx.set_ylabel("share of standing / falling episodes")
+    bx.set_ylim(-0.02, 1.02)
+    bx.legend()
+    fig.savefig(path)
+    return path
+
+
 def _seed(path: Path) -> int:
     m = _SEED.search(path.stem)
     if m is None:
@@ -124,6 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--horizon", type=float, default=d.option_horizon, help="seconds")
     ap.add_argument("--lead", type=float, default=1.0, help="seconds a warning must come ahead")
     ap.add_argument("--stride", type=int, default=4, help="ticks between evaluated states")
+    ap.add_argument("--plot", type=Path, help="write the value traces and the table as a PNG")
     args = ap.parse_args(argv)
     files = recording_files(args.inputs)
     train_files = [f for f in files if _seed(f) < args.split]
@@ -154,13 +191,16 @@ def main(argv: list[str] | None = None) -> int:
     )
     head = f"{'floor':>5}  {'false alarms':>14}  {'time below':>10}  warned ≥ {args.lead:g} s"
     print(f"{head}  leads (s)")
-    for row in warning_table(episodes, lead=args.lead):
+    rows = warning_table(episodes, lead=args.lead)
+    for row in rows:
         leads = np.round(row["leads"], 1)
         q = f"median {np.median(leads):.2f}, max {leads.max():.1f}" if len(leads) else "none"
         print(
             f"{row['floor']:5.2f}  {row['false_alarms']:5d} of {row['stood']:<5d}  "
             f"{row['alarm_time_share']:10.2%}  {row['warned']:5d} of {row['fell']:<5d}  {q}"
         )
+    if args.plot is not None:
+        print(f"wrote {plot_warnings(episodes, rows, args.lead, args.plot)}")
     return 0
 
 
