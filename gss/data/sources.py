@@ -90,7 +90,13 @@ def episode_seeds(paths: Iterable[str | Path]) -> list[int]:
             seeds.update(int(s) for s in table.column("seed").to_pylist() if s is not None)
     others = [p for p in paths if not is_dataset(p)]
     for f in recording_files(others) if others else []:
-        m = _SEED.search(f.stem)
-        if m:
-            seeds.add(int(m.group(1)))
+        seed = recording_seed(f)
+        if seed is not None:
+            seeds.add(seed)
     return sorted(seeds)
+
+
+def recording_seed(path: str | Path) -> int | None:
+    """The seed in a recording's file name (`episode_<seed>.rrd`), None if it names none."""
+    m = _SEED.search(Path(path).stem)
+    return int(m.group(1)) if m else None

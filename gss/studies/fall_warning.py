@@ -18,7 +18,6 @@ Run: python -m gss.studies.fall_warning RECORDINGS... [--controller TC1] [--spli
 from __future__ import annotations
 
 import argparse
-import re
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,7 +29,6 @@ from gss.data.transitions import Transitions
 from gss.learning.options import OptionValues
 
 DEFAULT_FLOORS = (0.1, 0.2, 0.3, 0.4, 0.5)
-_SEED = re.compile(r"episode_(\d+)$")
 
 
 @dataclass
@@ -133,10 +131,12 @@ def plot_warnings(episodes: list[EpisodeValue], rows: list[dict], lead: float, p
 
 
 def _seed(path: Path) -> int:
-    m = _SEED.search(path.stem)
-    if m is None:
+    from gss.data.sources import recording_seed
+
+    seed = recording_seed(path)
+    if seed is None:
         raise ValueError(f"{path}: not an episode_<seed> recording")
-    return int(m.group(1))
+    return seed
 
 
 def main(argv: list[str] | None = None) -> int:
