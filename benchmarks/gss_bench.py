@@ -38,7 +38,6 @@ def _timed_episode(spec: EpisodeSpec, short_cut: bool) -> dict:
     parts: dict[str, list[float]] = {
         k: [] for k in ("estimator", "tick", "values", "scores", "selection", "keep", "kept")
     }
-    est_update = Estimator.update
 
     def wrap(fn, key):
         def timed(*a, **k):
@@ -51,24 +50,29 @@ def _timed_episode(spec: EpisodeSpec, short_cut: bool) -> dict:
 
         return timed
 
-    keep = st.GlobalStabilizer._keep_current if short_cut else (lambda self, *a: None)
-    patches = [
-        (GssModel, "action_values", wrap(GssModel.action_values, "values")),
-        (GssModel, "level_values", wrap(GssModel.level_values, "values")),
-        (st.GlobalStabilizer, "_scores", wrap(st.GlobalStabilizer._scores, "scores")),  # Eq. 16
-        # the rules on top of the scores (margin, dwell, floor)
-        (
-            st.GlobalStabilizer,
-            "_best_controller",
-            wrap(st.GlobalStabilizer._best_controller, "selection"),
-        ),
-        (st.GlobalStabilizer, "command", wrap(st.GlobalStabilizer.command, "tick")),
-        (st.GlobalStabilizer, "_keep_current", wrap(keep, "keep")),
-        (Estimator, "update", wrap(est_update, "estimator")),
+    def none(self, *a):
+        return None
+
+    g = st.GlobalStabilizer
+    # (part, key, replacement): the short cuts of the two one-level modes ("controllers",
+    # "options") are switched off without `short_cut`
+    parts_timed = [
+        (GssModel, "action_values", "values", None),
+        (GssModel, "level_values", "values", None),
+        (GssModel, "controller_values", "values", None),
+        (GssModel, "controller_value", "values", None),
+        (g, "_scores", "scores", None),  # Eq. 16
+        (g, "_best_controller", "selection", None),  # the rules on top (margin, dwell, floor)
+        (g, "command", "tick", None),
+        (g, "_keep_current", "keep", None if short_cut else none),
+        (g, "_kept_option", "keep", None if short_cut else none),
+        (Estimator, "update", "estimator", None),
     ]
-    saved = [(obj, name, getattr(obj, name)) for obj, name, _ in patches]
-    for obj, name, fn in patches:
-        setattr(obj, name, fn)
+    # (a checkout timed with `--against` may lack some of these parts)
+    present = [p for p in parts_timed if hasattr(p[0], p[1])]
+    saved = [(obj, name, getattr(obj, name)) for obj, name, _, _ in present]
+    for (obj, name, key, repl), (_, _, orig) in zip(present, saved, strict=True):
+        setattr(obj, name, wrap(repl or orig, key))
     try:
         run_episode(spec)
     finally:
@@ -78,13 +82,19 @@ def _timed_episode(spec: EpisodeSpec, short_cut: bool) -> dict:
     return parts
 
 
+def _controller_name(model_path: str | None, selection: str | None) -> str:
+    """The stabilizer's name; without a selection, the model runs as its defaults say."""
+    name = f"gss:{model_path}" if model_path else "gss"
+    return name if selection is None else f"{name}?selection={selection}"
+
+
 def bench_tick(
-    model_path: str | None, duration: float, selection: str, preset: str, motion: str
+    model_path: str | None, duration: float, selection: str | None, preset: str, motion: str
 ) -> None:
     """The stabilizer's tick with the short cut (only the kept controller's values) and
     without it (every value function each tick), the same episode, side by side."""
     model = GssModel.load(model_path)
-    name = (f"gss:{model_path}" if model_path else "gss") + f"?selection={selection}"
+    name = _controller_name(model_path, selection)
     spec = EpisodeSpec(preset, 1001, duration, controller=name, motion=motion)
     print(
         f"model {model_path or '(embedded)'}: {len(model.pairs)} value functions, "
@@ -155,9 +165,9 @@ def bench_against(other: str, args: argparse.Namespace) -> None:
         args.preset,
         "--motion",
         args.motion,
-        "--selection",
-        args.selection,
-    ] + (["--model", args.model] if args.model else [])
+    ]
+    child += ["--selection", args.selection] if args.selection else []
+    child += ["--model", args.model] if args.model else []
     runs: dict[str, list[dict]] = {k: [] for k in roots}
     for i in range(args.pairs):
         for label, root in roots.items():
@@ -209,7 +219,9 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--model", default=None)
     ap.add_argument("--duration", type=float, default=10.0)
-    ap.add_argument("--selection", default="controllers", choices=st.SELECTIONS)
+    ap.add_argument(
+        "--selection", default=None, choices=st.SELECTIONS, help="default: the model's own"
+    )
     ap.add_argument("--preset", default="table9-row1")
     ap.add_argument("--motion", default="double")
     ap.add_argument("--data", default=None, help="recordings to time training on")
@@ -220,7 +232,7 @@ def main() -> None:
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:  # one side of --against: this process's checkout, figures as JSON
-        name = (f"gss:{args.model}" if args.model else "gss") + f"?selection={args.selection}"
+        name = _controller_name(args.model, args.selection)
         spec = EpisodeSpec(args.preset, 1001, args.duration, controller=name, motion=args.motion)
         print(json.dumps(best_of_runs(spec, args.reps)))
         return

@@ -35,6 +35,32 @@ def _drive(plant: PybulletPlant, sub: int) -> None:
         plant._drive_platform(poses[i], quats[i], vels[i, :3], omegas[i])
 
 
+class _TimedPlant(PybulletPlant):
+    """The plant with its ticks and its own stepSimulation calls timed, inside a real episode
+    (a moving platform and changing contacts cost pybullet more than a still world does)."""
+
+    def __init__(self, *a, **k) -> None:
+        self.step_s = self.physics_s = 0.0
+        super().__init__(*a, **k)
+
+    def _build_world(self) -> None:
+        super()._build_world()
+        bare = self._pb_step
+
+        def timed() -> None:
+            t = time.perf_counter()
+            bare()
+            self.physics_s += time.perf_counter() - t
+
+        self._pb_step = timed
+
+    def step(self, *a, **k):
+        t = time.perf_counter()
+        out = super().step(*a, **k)
+        self.step_s += time.perf_counter() - t
+        return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per run")
@@ -46,6 +72,13 @@ def main() -> None:
     episode_per_s = res.wall_time / (res.ticks * 0.005)
     res_x = run_episode(EpisodeSpec("table9-row1", seed=0, duration=sim_s), estimate=True)
     with_estimator_per_s = res_x.wall_time / (res_x.ticks * 0.005)
+
+    timed = _TimedPlant(PlantConfig())
+    res_t = run_episode(
+        EpisodeSpec("sim-tilt", seed=1000, duration=sim_s, motion="single", controller="TC1"),
+        plant=timed,
+    )
+    timed.close()
 
     # 2. Bare pybullet stepping of the same world with the same physics step and solver.
     plant = PybulletPlant()
@@ -92,6 +125,12 @@ def main() -> None:
     print(f"{'ratio plant / bare':38s}{episode_per_s / bare_per_s:16.2f}")
     print(f"{'episode with the 113-variable estimator':38s}{with_estimator_per_s:16.3f}")
     print(f"\nreal-time factor of the plant: {1 / episode_per_s:.1f}x")
+    n = res_t.ticks
+    print(
+        f"TC1 on one leg on sim-tilt: plant.step {timed.step_s / n * 1e6:.0f} µs, its own "
+        f"stepSimulation calls {timed.physics_s / n * 1e6:.0f} µs per tick → "
+        f"{timed.step_s / timed.physics_s:.2f}x"
+    )
     print(f"\n{'part of one 5 ms control tick':38s}{'µs':>10s}")
     for name, sec in parts.items():
         print(f"{name:38s}{sec * 1e6:10.1f}")

@@ -177,6 +177,21 @@ def test_train_names_an_unknown_variable_group_before_reading_any_data(tmp_path)
     assert not (tmp_path / "m.npz").exists()
 
 
+@pytest.mark.parametrize(
+    "option, needle",
+    [
+        (["--home", "TX9"], "TX9"),
+        (["--floor", "1.5"], "--floor"),
+        (["--selection", "options", "--no-options"], "--no-options"),
+    ],
+)
+def test_train_refuses_bad_run_defaults_before_reading_any_data(tmp_path, option, needle):
+    proc = gss("train", str(tmp_path / "nothing"), *option, "--out", str(tmp_path / "m.npz"),
+               cwd=tmp_path)  # fmt: skip
+    one_error_line(proc, "train", needle)
+    assert not (tmp_path / "m.npz").exists()
+
+
 @pytest.mark.parametrize("command", ["run", "launch", "evaluate"])
 def test_a_negative_seed_names_the_option(tmp_path, command):
     proc = gss(command, "--seed", "-5", "--out", str(tmp_path / "r"), cwd=tmp_path)

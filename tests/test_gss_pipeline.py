@@ -179,6 +179,12 @@ def test_train_cli_and_gss_controller_name(data_dir, tmp_path, capsys):
                 "2",
                 "--tracking-weight",
                 "0.5",
+                "--selection",
+                "options",
+                "--home",
+                "TC2",
+                "--floor",
+                "0.3",
             ]
         )
         == 0
@@ -196,8 +202,15 @@ def test_train_cli_and_gss_controller_name(data_dir, tmp_path, capsys):
     assert meta["episodes"] == 6 and json.dumps(meta)
     assert meta["config"]["map_features"] == 2 and meta["config"]["tracking_weight"] == 0.5
     assert all(len(f) == 2 for m in meta["mapping_features"].values() for f in m.values())
+    # the run-time defaults written with the model, and the options that override them
+    assert (meta["selection"], meta["home"], meta["floor"]) == ("options", "TC2", 0.3)
+    assert f"runs as gss:{out}?selection=options&home=TC2&floor=0.3 unless" in text
     c = make_controller(f"gss:{out}", motion=motion_targets("double", duration=1.0))
     assert isinstance(c, GlobalStabilizer)
+    assert (c.selection_kind, c.home) == ("options", ("TC", 2))
+    assert c.floor_value == pytest.approx(0.3 / (1 - c.learned.options.gamma))
+    told = make_controller(f"gss:{out}?selection=controllers&home=none&floor=0")
+    assert (told.selection_kind, told.home, told.floor_value) == ("controllers", None, None)
     with pytest.raises(ValueError, match="needs the system variables"):
         c.command(np.zeros(6), np.zeros(6), np.zeros(6))
 

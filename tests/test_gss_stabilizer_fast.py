@@ -12,6 +12,9 @@ from gss.episode.spec import EpisodeSpec
 from gss.learning.model import GssModel
 from gss.learning.stabilizer import GlobalStabilizer
 
+# Eq. 16 over the Table 5 controllers' action values, at its own floor and without a home
+PAPER = "gss?selection=controllers&home=none&floor=0.6"
+
 
 @pytest.fixture(scope="module")
 def embedded() -> GssModel:
@@ -52,7 +55,7 @@ def test_level_values_are_the_full_evaluation_at_those_entries(embedded):
     "motion, preset, seed", [("single", "sim-tilt", 1002), ("double", "sim-tilt", 1004)]
 )
 def test_short_cut_changes_nothing(monkeypatch, motion, preset, seed):
-    spec = EpisodeSpec(preset=preset, seed=seed, duration=3.0, controller="gss", motion=motion)
+    spec = EpisodeSpec(preset=preset, seed=seed, duration=3.0, controller=PAPER, motion=motion)
     taken = []
     keep = GlobalStabilizer._keep_current
 
@@ -98,7 +101,11 @@ def test_a_score_near_the_floor_is_decided_by_the_full_rules_sum(monkeypatch):
     The one-controller score is replaced by one that says "above the floor" but too close to
     call; the episode (where the full rule leaves TC1 once) must still be the full rule's."""
     spec = EpisodeSpec(
-        preset="sim-tilt", seed=1002, duration=2.0, controller="gss?floor=0.8", motion="single"
+        preset="sim-tilt",
+        seed=1002,
+        duration=2.0,
+        controller="gss?selection=controllers&home=none&floor=0.95",
+        motion="single",
     )
     full = GlobalStabilizer.controller_scores
     asked, chosen = [], []
@@ -127,3 +134,109 @@ def test_a_score_near_the_floor_is_decided_by_the_full_rules_sum(monkeypatch):
     assert len(set(chosen)) > 1  # the full rule switched: trusting the close call would not
     for key in ref.signals:
         np.testing.assert_array_equal(fast.signals[key], ref.signals[key], err_msg=key)
+
+
+@pytest.mark.parametrize(
+    "controller, motion",
+    [
+        ("gss?selection=options&home=TC2&floor=0.8", "single"),  # leaves home and comes back
+        ("gss?selection=options&home=none&floor=0.3", "single"),
+        ("gss?selection=options&home=TC1&floor=0.3", "double"),
+    ],
+)
+def test_options_short_cut_changes_nothing(monkeypatch, embedded, controller, motion):
+    """In "options" mode a tick that keeps its controller evaluates only the home's and the
+    current controller's values; the episode, every choice, its score and the dwell count are
+    the full rule's."""
+    assert embedded.options is not None, "the embedded model has controller values"
+    spec = EpisodeSpec(
+        preset="sim-tilt", seed=1002, duration=3.0, controller=controller, motion=motion,
+        impact="platform",
+    )  # fmt: skip
+    taken: list[bool] = []
+    kept = GlobalStabilizer._kept_option
+    choose = GlobalStabilizer._option_choice
+
+    def counting(self, *a):
+        out = kept(self, *a)
+        taken.append(out is not None)
+        return out
+
+    def run(log: list) -> object:
+        def recording(self, *a):
+            choice, level = choose(self, *a)
+            log.append((self.current, level, self._held, choice.objective))
+            return choice, level
+
+        monkeypatch.setattr(GlobalStabilizer, "_option_choice", recording)
+        return run_episode(spec)
+
+    fast_log: list = []
+    full_log: list = []
+    monkeypatch.setattr(GlobalStabilizer, "_kept_option", counting)
+    fast = run(fast_log)
+    monkeypatch.setattr(GlobalStabilizer, "_kept_option", lambda self, *a: None)
+    full = run(full_log)
+    assert fast.ticks == full.ticks and fast.success == full.success
+    for key in full.signals:
+        np.testing.assert_array_equal(fast.signals[key], full.signals[key], err_msg=key)
+    assert fast_log == full_log
+    if "home=TC2" in controller:  # the rule left the home and came back
+        away = [c != ("TC", 2) for c, *_ in full_log]
+        assert any(away) and not away[-1]
+        assert any(taken) and not all(taken)  # some ticks took the short cut, some needed all
+    else:
+        assert np.mean(taken) > 0.5  # the short cut is what most ticks took
+
+
+def test_options_short_cut_is_the_full_rule_in_every_branch(monkeypatch, embedded):
+    """Random states of the rule (home, floor, current controller, dwell count, usable
+    families) and random scores: the short cut's choice, score and bookkeeping are the full
+    rule's wherever it decides, and it decides in each of its branches."""
+    from gss.catalog import CONTROLLER_NAMES, parse_controller
+    from gss.learning.stabilizer import UNSUPPORTED
+
+    st = GlobalStabilizer(embedded, selection="options")
+    rng = np.random.default_rng(11)
+    names = [parse_controller(n) for n in CONTROLLER_NAMES]
+    table: dict = {}
+    monkeypatch.setattr(GlobalStabilizer, "_option_score", lambda self, x, c: table[c])
+    decided = set()
+    for _ in range(4000):
+        fams = ("TC", "TE", "TB", "FC", "FE", "FB") if rng.random() < 0.5 else ("TC", "TE", "TB")
+        scores = rng.normal(1000.0, 60.0, size=(len(fams), 3))
+        scores[rng.random(scores.shape) < 0.1] = -UNSUPPORTED
+        table.clear()
+        table.update({(f, lv + 1): scores[i, lv] for i, f in enumerate(fams) for lv in range(3)})
+        pick = [None, *names]
+        home, cur = pick[rng.integers(len(pick))], pick[rng.integers(len(pick))]
+        floor = None if rng.random() < 0.3 else float(rng.normal(1000.0, 60.0))
+        held = int(rng.integers(0, 2 * st.dwell_ticks))
+        st.home, st.floor_value = home, floor
+        st.current, st._held = cur, held
+        kept = st._kept_option(None, fams)
+        if kept is None:
+            continue
+        st.current, st._held = cur, held
+        fast, fast_level = st._option_choice(None, fams)
+        after = (st.current, st._held)
+        st.current, st._held = cur, held
+        full, full_level = st._best_controller(scores, None, fams)
+        assert (fast_level, fast.objective, after) == (
+            full_level,
+            full.objective,
+            (st.current, st._held),
+        )
+        np.testing.assert_array_equal(fast.selected, full.selected)
+        home_in = home is not None and home[0] in fams
+        decided.add((home_in, cur is None, cur == home, kept[0] == cur, held >= st.dwell_ticks))
+    # home kept before the dwell, home trusted, back home, away kept, no home: current kept
+    branches = {
+        (True, True, False, False, False),
+        (True, False, True, True, True),
+        (True, False, False, False, True),
+        (True, False, False, True, True),
+        (False, False, False, True, True),
+        (False, False, False, True, False),
+    }
+    assert branches <= decided

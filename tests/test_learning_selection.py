@@ -268,10 +268,19 @@ def test_a_home_is_a_table_5_controller_or_none():
 def test_the_floor_is_a_fraction_of_the_standing_return():
     from gss.learning.stabilizer import GlobalStabilizer
 
-    g = GlobalStabilizer(floor=0.7)
+    # the standing return of the values the selection scores by: the action values' horizon
+    # for "controllers", the controller values' for "options"
+    g = GlobalStabilizer(floor=0.7, selection="controllers")
     assert g.floor_value == pytest.approx(0.7 / (1.0 - g.learned.meta["gamma"]))
+    o = GlobalStabilizer(floor=0.7, selection="options")
+    assert o.floor_value == pytest.approx(0.7 / (1.0 - o.learned.options.gamma))
     assert GlobalStabilizer(floor=0).floor_value is None  # off
-    assert GlobalStabilizer().floor_value == pytest.approx(0.6 / (1.0 - g.learned.meta["gamma"]))
+    # without a floor or selection, the model's own (`gss train --floor/--selection`)
+    d = GlobalStabilizer()
+    meta = d.learned.meta
+    gamma = o.learned.options.gamma if d.selection_kind == "options" else meta["gamma"]
+    assert d.selection_kind == meta.get("selection", "controllers")
+    assert d.floor_value == pytest.approx(meta.get("floor", 0.6) / (1.0 - gamma))
     for bad in (1.0, 70.0, -0.5):
         with pytest.raises(ValueError, match="floor is a fraction"):
             GlobalStabilizer(floor=bad)

@@ -10,6 +10,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from gss.data.sources import episode_seeds, load_transitions
+from gss.learning.stabilizer import SELECTIONS, check_home
 from gss.learning.train import TrainConfig, table7, train
 
 
@@ -83,7 +84,30 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="controller-value basis width as a fraction of each variable's spread",
     )
     p.add_argument("--seed", type=int, default=d.seed)
+    run = p.add_argument_group(
+        "how the stabilizer runs on this model by default (`gss?…` options override them)"
+    )
+    run.add_argument("--selection", choices=SELECTIONS, help="controllers, options, …")
+    run.add_argument("--home", help="home controller, e.g. TC1 (none: off)")
+    run.add_argument("--floor", type=float, help="floor as a fraction of the standing return")
     p.set_defaults(func=_run)
+
+
+def run_defaults(args: argparse.Namespace) -> dict:
+    """The model's run-time defaults from the command line, checked before any training."""
+    defaults: dict = {}
+    if args.selection is not None:
+        if args.selection == "options" and not args.options:
+            raise ValueError("--selection options needs the controller values (drop --no-options)")
+        defaults["selection"] = args.selection
+    if args.home is not None:
+        check_home(args.home)
+        defaults["home"] = args.home
+    if args.floor is not None:
+        if not 0.0 <= args.floor < 1.0:
+            raise ValueError(f"--floor is a fraction in [0, 1) (0: off); got {args.floor}")
+        defaults["floor"] = args.floor
+    return defaults
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -104,6 +128,7 @@ def _run(args: argparse.Namespace) -> int:
         seed=args.seed,
     )
     cfg.validate()
+    defaults = run_defaults(args)
     tracemalloc.start()
     t0 = time.perf_counter()
     tr = load_transitions(args.inputs)
@@ -124,6 +149,7 @@ def _run(args: argparse.Namespace) -> int:
     tracemalloc.stop()
     model.meta["source"] = [str(p) for p in args.inputs]
     model.meta["training_seeds"] = episode_seeds(args.inputs)  # `gss verify` avoids them
+    model.meta.update(defaults)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     model.save(args.out)
     print(table7(model))
@@ -137,5 +163,8 @@ def _run(args: argparse.Namespace) -> int:
         print(f"controller values ({cfg.option_horizon:g} s ahead; selection=options):")
         for name, feats in model.meta["option_features"].items():
             print(f"  {name:<4} {', '.join(feats)}  | {sizes[name]} bases")
+    if defaults:
+        shown = "&".join(f"{k}={v}" for k, v in defaults.items())
+        print(f"runs as gss:{args.out}?{shown} unless told otherwise")
     print(f"trained in {t2 - t1:.1f} s, peak memory {peak / 2**20:.0f} MiB; wrote {args.out}")
     return 0

@@ -104,6 +104,15 @@ class GssModel:
             )
         return self.options.values(x, float(self.meta.get("min_support", 0.05)))
 
+    def controller_value(self, x: np.ndarray, controller: int) -> tuple[float, bool]:
+        """One controller's `controller_values` entry (index into CONTROLLER_NAMES) and its
+        support, from its own bases alone."""
+        if self.options is None:
+            raise ValueError(
+                "this model has no controller (option) values; train it again with options on"
+            )
+        return self.options.value_of(x, controller, float(self.meta.get("min_support", 0.05)))
+
     def mapping(self, stance: int, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Learned b_i(x) (35, 12), biases (35,) and which actions have a network (Eq. 24).
 

@@ -17,7 +17,7 @@ This module is what run time needs; gss.learning.train_options fits them.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -70,6 +70,8 @@ class OptionValues:
     q: np.ndarray  # (total,) per-basis value
     mass: np.ndarray  # (total,) data mass per basis
     gamma: float
+    # controller → (its own bank, q) for `value_of`, built on first use
+    _single: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def values(self, x: np.ndarray, min_support: float) -> tuple[np.ndarray, np.ndarray]:
         """(18,) V_c(x) (−inf: no function) and (18,) support (largest raw affiliation)."""
@@ -78,6 +80,26 @@ class OptionValues:
         v[self.controllers], near = self.bank.mean_at(x, self.q)
         ok[self.controllers] = near >= min_support
         return v, ok
+
+    def value_of(self, x: np.ndarray, controller: int, min_support: float) -> tuple[float, bool]:
+        """V_c(x) of one controller (index into CONTROLLER_NAMES) and its support: bit for bit
+        its entry of `values`, from its own bases only (a tick that keeps its controller)."""
+        part = self._single.get(controller)
+        if part is None:
+            at = np.flatnonzero(self.controllers == controller)
+            if not len(at):
+                part = self._single[controller] = (None, None)
+            else:
+                g = int(at[0])
+                part = self._single[controller] = (
+                    self.bank.subset([g]),
+                    self.q[self.bank.rows([g])],
+                )
+        bank, q = part
+        if bank is None:
+            return -np.inf, False
+        v, near = bank.mean_at(x, q)
+        return float(v[0]), bool(near[0] >= min_support)
 
     def check(self, n_vars: int) -> None:
         total = int(self.bank.offsets[-1])

@@ -70,6 +70,14 @@ _FAMILY_ROWS: dict[tuple[str, ...], np.ndarray] = {}
 _FAMILY_SELECTED = {f: np.flatnonzero(row) for f, row in zip(FAMILIES, _FAMILY_MASK, strict=True)}
 
 
+_CONTROLLER_INDEX = {parse_controller(name): i for i, name in enumerate(CONTROLLER_NAMES)}
+# what "options" ticks log as action values: none is evaluated in that mode
+_NO_VALUES = np.full((N_ACTIONS, N_LEVELS), -np.inf)
+_NO_VALUES.flags.writeable = False
+_NO_SUPPORT = np.zeros((N_ACTIONS, N_LEVELS), dtype=bool)
+_NO_SUPPORT.flags.writeable = False
+
+
 def _family_rows(families: tuple[str, ...]) -> np.ndarray:
     """(k, 35) 0/1 selection rows of the given families (a tick asks for one of a few sets)."""
     rows = _FAMILY_ROWS.get(families)
@@ -106,17 +114,21 @@ class GlobalStabilizer(BalanceController):
         margin: float = DEFAULT_MARGIN,
         dwell: float = DEFAULT_DWELL,
         support: bool = False,
-        floor: float = DEFAULT_FLOOR,
-        home: str | None = DEFAULT_HOME,
+        floor: float | None = None,
+        home: str | None = None,
     ) -> None:
         if mapping not in MAPPINGS:
             raise ValueError(f"mapping must be one of {MAPPINGS}, got {mapping!r}")
         self.learned = model if isinstance(model, GssModel) else GssModel.load(model)
         self.mapping_kind = mapping
         self.omega = float(self.learned.meta.get("omega", 0.1) if omega is None else omega)
-        self.selection_kind = selection or self.learned.meta.get("selection", "controllers")
+        # selection, floor and home not given: the model's own (`gss train --selection …`)
+        meta = self.learned.meta
+        self.selection_kind = selection or meta.get("selection", "controllers")
         self.margin = float(margin)
         self.require_support = bool(support)
+        if floor is None:
+            floor = float(meta.get("floor", DEFAULT_FLOOR))
         if not 0.0 <= float(floor) < 1.0:
             raise ValueError(
                 f"floor is a fraction of the standing return in [0, 1) (0: off); got {floor}"
@@ -136,7 +148,7 @@ class GlobalStabilizer(BalanceController):
         self.dwell_ticks = max(1, int(round(float(dwell) / dt)))
         self._held = 0
         self.current: tuple[str, int] | None = None  # (family, level) in "controllers" mode
-        self.home = check_home(home)
+        self.home = check_home(meta.get("home", DEFAULT_HOME) if home is None else home)
         if self.selection_kind not in SELECTIONS:
             raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
         self.level_gains = [gains(level) for level in range(1, N_LEVELS + 1)]
@@ -169,7 +181,11 @@ class GlobalStabilizer(BalanceController):
             b, offset, avail = state.B, state.offset, None  # every action has its row
         double = len(target.stance) == 2
         families = usable_families(target)  # no foot family without a free swing foot
-        kept = self._keep_current(x, b, families)
+        if self.selection_kind == "options":  # the controller values alone choose
+            choice, level = self._option_choice(x, families)
+            kept = choice, level, _NO_VALUES, _NO_SUPPORT  # no action value is needed
+        else:
+            kept = self._keep_current(x, b, families)
         if kept is None:
             v, sup = self.learned.action_values(x)
         else:  # only the current controller's values were needed (or none)
@@ -247,6 +263,57 @@ class GlobalStabilizer(BalanceController):
                 return None
         self._held += 1
         return Choice(selection(cur[0]), score, 1.0, True), cur[1], v, sup
+
+    def _option_choice(self, x: np.ndarray, families: tuple[str, ...]) -> tuple[Choice, int]:
+        """The "options" rule's choice (`_best_controller` over the controller values),
+        evaluating only the values that decide it.
+
+        Where the rule keeps a controller whatever the others score (the home while its value
+        is at the floor or within the dwell, the current one within the dwell or at the floor)
+        only the home's and the current controller's own values are evaluated; the choice, its
+        score and the dwell count are then the full rule's (tests/test_gss_stabilizer_fast.py).
+        """
+        kept = None if self.require_support else self._kept_option(x, families)
+        if kept is not None:
+            best, score = kept
+            self._held = self._held + 1 if best == self.current else 1
+            self.current = best
+            return Choice(selection(best[0]), score, 1.0, True), best[1]
+        scores, ok = self._scores(x, _NO_VALUES, _NO_SUPPORT, None, families)
+        return self._best_controller(scores, ok, families)
+
+    def _kept_option(
+        self, x: np.ndarray, families: tuple[str, ...]
+    ) -> tuple[tuple[str, int], float] | None:
+        """(controller, score) where `_best_controller` keeps one without looking at the
+        others (the branches there, in their order); None where the others are needed."""
+        cur, floor = self.current, self.floor_value
+        if cur is not None and cur[0] not in families:
+            return None
+        settled = cur is not None and self._held >= self.dwell_ticks
+        home = self.home if self.home is not None and self.home[0] in families else None
+        if home is not None:
+            if cur is None or cur == home or settled:
+                h = self._option_score(x, home)
+                if not settled or (floor is not None and h >= floor):
+                    return home, h  # not yet free to leave it, its value trusted, or back home
+                if cur == home:
+                    return None
+            c = self._option_score(x, cur)  # away from home, the current rule below applies
+            if not settled or (floor is not None and c >= floor):
+                return cur, c
+            return None
+        if cur is None:
+            return None
+        c = self._option_score(x, cur)
+        if not settled or (floor is not None and c >= floor):
+            return cur, c
+        return None
+
+    def _option_score(self, x: np.ndarray, controller: tuple[str, int]) -> float:
+        """One controller's score as `_scores` gives it (an unsupported value: −UNSUPPORTED)."""
+        v, _ = self.learned.controller_value(x, _CONTROLLER_INDEX[controller])
+        return v if math.isfinite(v) else -UNSUPPORTED
 
     def controller_score(
         self, v: np.ndarray, b: np.ndarray, family: str, level: int
