@@ -61,6 +61,8 @@ DEFAULT_FLOOR = 0.6
 # A home controller ("home=TC1"; "none": off) is where an episode starts, and left only where its
 # own score is below the floor (its value predicts a fall) and another's is higher by the margin;
 # the stabilizer goes back once the home's score is at the floor again (after the dwell).
+# A model may carry its own selection, floor and home (`gss train --selection/--floor/--home`);
+# these defaults apply to one that does not.
 DEFAULT_HOME = None
 UNSUPPORTED = 1e3  # value of a pair with no data support at x (never preferred)
 # 0/1 selection rows of the Table 5 families (the "controllers" selection scores them at once)
