@@ -136,6 +136,16 @@ def test_a_score_near_the_floor_is_decided_by_the_full_rules_sum(monkeypatch):
         np.testing.assert_array_equal(fast.signals[key], ref.signals[key], err_msg=key)
 
 
+def test_one_controllers_option_value_is_its_entry_of_all(embedded):
+    opts = embedded.options
+    rng = np.random.default_rng(6)
+    for _ in range(20):
+        x = rng.normal(size=embedded.values.n_vars) * 0.3
+        v, ok = opts.values(x, 0.05)
+        for c in range(len(v)):
+            assert opts.value_of(x, c, 0.05) == (v[c], ok[c])
+
+
 @pytest.mark.parametrize(
     "controller, motion",
     [

@@ -10,7 +10,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from gss.data.sources import episode_seeds, load_transitions
-from gss.learning.stabilizer import SELECTIONS, check_home
+from gss.learning.stabilizer import SELECTIONS, check_floor, check_home
 from gss.learning.train import TrainConfig, table7, train
 
 
@@ -104,9 +104,7 @@ def run_defaults(args: argparse.Namespace) -> dict:
         check_home(args.home)
         defaults["home"] = args.home
     if args.floor is not None:
-        if not 0.0 <= args.floor < 1.0:
-            raise ValueError(f"--floor is a fraction in [0, 1) (0: off); got {args.floor}")
-        defaults["floor"] = args.floor
+        defaults["floor"] = check_floor(args.floor, "--floor")
     return defaults
 
 

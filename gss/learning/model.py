@@ -98,20 +98,20 @@ class GssModel:
     def controller_values(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """V_c(x) of the 18 Table 5 controllers (CONTROLLER_NAMES order; −inf: none) and their
         support, from the option values (gss.learning.options)."""
-        if self.options is None:
-            raise ValueError(
-                "this model has no controller (option) values; train it again with options on"
-            )
-        return self.options.values(x, float(self.meta.get("min_support", 0.05)))
+        return self._option_values().values(x, float(self.meta.get("min_support", 0.05)))
 
     def controller_value(self, x: np.ndarray, controller: int) -> tuple[float, bool]:
         """One controller's `controller_values` entry (index into CONTROLLER_NAMES) and its
         support, from its own bases alone."""
+        options = self._option_values()
+        return options.value_of(x, controller, float(self.meta.get("min_support", 0.05)))
+
+    def _option_values(self) -> OptionValues:
         if self.options is None:
             raise ValueError(
                 "this model has no controller (option) values; train it again with options on"
             )
-        return self.options.value_of(x, controller, float(self.meta.get("min_support", 0.05)))
+        return self.options
 
     def mapping(self, stance: int, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Learned b_i(x) (35, 12), biases (35,) and which actions have a network (Eq. 24).

@@ -129,12 +129,7 @@ class GlobalStabilizer(BalanceController):
         self.selection_kind = selection or meta.get("selection", "controllers")
         self.margin = float(margin)
         self.require_support = bool(support)
-        if floor is None:
-            floor = float(meta.get("floor", DEFAULT_FLOOR))
-        if not 0.0 <= float(floor) < 1.0:
-            raise ValueError(
-                f"floor is a fraction of the standing return in [0, 1) (0: off); got {floor}"
-            )
+        floor = check_floor(float(meta.get("floor", DEFAULT_FLOOR)) if floor is None else floor)
         if self.selection_kind == "options" and self.learned.options is None:
             raise ValueError(
                 "selection=options needs a model with controller values (train it again)"
@@ -443,6 +438,15 @@ def best_family(va: np.ndarray, b: np.ndarray, omega: float, families: tuple[str
     return best
 
 
+def check_floor(floor: float, name: str = "floor") -> float:
+    """The floor as a float; a ValueError naming `name` outside [0, 1) (0: off)."""
+    if not 0.0 <= float(floor) < 1.0:
+        raise ValueError(
+            f"{name} is a fraction of the standing return in [0, 1) (0: off); got {floor}"
+        )
+    return float(floor)
+
+
 def check_home(home: str | None) -> tuple[str, int] | None:
     """'TC1' → ('TC', 1); None or 'none' → None; a ValueError for anything else."""
     if home is None or home == "none":
@@ -500,8 +504,7 @@ def check_learned(name: str) -> None:
         raise ValueError(f"mapping must be one of {MAPPINGS}, got {options['mapping']!r}")
     if options.get("selection", SELECTIONS[0]) not in SELECTIONS:
         raise ValueError(f"selection must be one of {SELECTIONS}, got {options['selection']!r}")
-    if not 0.0 <= options.get("floor", 0.0) < 1.0:
-        raise ValueError(f"floor is a fraction in [0, 1) (0: off); got {options['floor']}")
+    check_floor(options.get("floor", 0.0))
     check_home(options.get("home"))
     if path is not None:
         GssModel.load(path)

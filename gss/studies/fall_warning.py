@@ -87,8 +87,8 @@ def held_out_values(
         picked = rows[::stride]
         v = np.empty(len(picked))
         for k, i in enumerate(picked):  # one state at a time, as the stabilizer evaluates it
-            vals, ok = options.values(tr.x[i], min_support)
-            v[k] = vals[controller] / stand if ok[controller] else np.inf
+            val, ok = options.value_of(tr.x[i], controller, min_support)
+            v[k] = val / stand if ok else np.inf
         fell = bool(tr.terminal[rows].any())
         end = float(tr.tick[rows[-1]] + 1) * CONTROL_DT
         out.append(EpisodeValue(fell, end, tr.tick[picked] * CONTROL_DT, v))
