@@ -495,6 +495,42 @@ def test_lipm_filter_recovers_velocity_on_a_synthetic_pendulum():
     assert pos_err < 1e-3  # below the 1 mm measurement noise
 
 
+def test_lipm_filter_y_axis_is_filterpys_arithmetic_bit_for_bit():
+    """The y axis reuses the x axis's transition and gain; swapping the axes' inputs must swap
+    the outputs exactly, in full and fixed-gain steps, through weight and ω² changes, shift and
+    reset (the x axis is filterpy's own predict/update)."""
+    rng = np.random.default_rng(11)
+    for steady in (True, False):
+        a = LipmFilter(DT, steady_state=steady, settle_ticks=5)
+        b = LipmFilter(DT, steady_state=steady, settle_ticks=5)
+        com0, zmp0 = rng.normal(0, 0.02, 2), rng.normal(0, 0.02, 2)
+        a.reset(com0, zmp0)
+        b.reset(com0[::-1], zmp0[::-1])
+        full = fixed = 0
+        for k in range(300):
+            c, p, u = rng.normal(0, 0.02, 2), rng.normal(0, 0.02, 2), rng.normal(0, 0.5, 2)
+            w_zmp, w_model = (1.0, 1.0) if k % 60 > 20 else (rng.uniform(0.2, 1), rng.uniform(0, 1))
+            omega2 = 9.81 / (0.45 + (0.05 if k > 150 else 0.0))
+            counted = a._countdown > 0 or not steady
+            full, fixed = full + counted, fixed + (not counted)
+            a.step(c, p, omega2, u, w_zmp, w_model)
+            b.step(c[::-1], p[::-1], omega2, u[::-1], w_zmp, w_model)
+            if k == 100:
+                d = rng.normal(0, 0.01, 2)
+                a.shift(d)
+                b.shift(d[::-1])
+            if k == 200:
+                a.reset(c, p, u)
+                b.reset(c[::-1], p[::-1], u[::-1])
+            xa, ya = a.states
+            xb, yb = b.states
+            assert np.array_equal(xa, yb) and np.array_equal(ya, xb), k
+        assert full > 50 and (fixed > 50 if steady else fixed == 0)
+        np.testing.assert_array_equal(a.position, b.position[::-1])
+        np.testing.assert_array_equal(a.velocity, b.velocity[::-1])
+        np.testing.assert_array_equal(a.zmp, b.zmp[::-1])
+
+
 def test_small_inverse_matches_numpy():
     rng = np.random.default_rng(3)
     for n in (1, 2, 3):

@@ -140,7 +140,7 @@ class AttitudeFilter:
             kf.update_steadystate(r)
         else:
             self._countdown -= 1
-            kf.update(r, R=self._R0 / weight)
+            kf.update(r, R=self._R0 / weight, H=kf.H)  # (H given: z is used as it is)
         dx = kf.x
         self.rotation = self.rotation @ pin.exp3(dx[:3])
         self.bias = self.bias + dx[3:]

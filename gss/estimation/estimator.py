@@ -444,7 +444,7 @@ class Estimator:
         else:
             _, rate, accel = self.diff.update(z)
 
-        (cx, vx, px), (cy, vy, py) = self.lipm.filters[0].x, self.lipm.filters[1].x
+        (cx, vx, px), (cy, vy, py) = self.lipm.states
         com = np.array([cx, cy, com_kin[2]])
         com_vel = np.array([vx, vy, rate[_CZ]])
         # The ZMP row is the measurement itself: the F/T ZMP matched the contact ZMP to 0.2 mm
