@@ -1,5 +1,6 @@
 """Co-simulation cost: lock-step ticks/s over Zenoh (4 processes) and in-process, and the
-late-command fraction of a real-time run at 200 Hz, side by side with bare plant stepping.
+late-command fraction of a real-time run at 200 Hz, side by side with bare plant stepping, and
+each process's CPU per tick (the sum over the cores bounds the lock-step rate).
 
 Run: python benchmarks/cosim_bench.py [--duration 10] [--realtime 60] [--seed 0] [--controller gss].
 Prints figures; asserts nothing. Targets (docs/timing.md): at most 0.5 % late commands in real
@@ -10,12 +11,14 @@ in-process compute.
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from gss.commands.launch_cmd import cpu_line
 from gss.cosim.launch import LaunchResult, launch
 from gss.run_config import RunConfig
 from robot_io.pybullet_plant import PybulletPlant
@@ -97,6 +100,17 @@ def main() -> None:
             print(f"  {label:24s} median {r.compute_ms[0]:6.3f}   p99 {r.compute_ms[1]:6.3f}")
     if local.compute_ms and zenoh.compute_ms:
         print(f"  node / in-process median ratio {zenoh.compute_ms[0] / local.compute_ms[0]:.2f}")
+    print("CPU per tick, every thread of each process (ms):")
+    for label, r in (("in-process", local), ("Zenoh lock-step", zenoh), ("real time", rt)):
+        if r.cpu_ms:
+            print(f"  {label:24s} {cpu_line(r.cpu_ms)}")
+    if zenoh.cpu_ms:
+        cores = len(os.sched_getaffinity(0))
+        bound = 1e3 * cores / sum(zenoh.cpu_ms.values())
+        print(
+            f"  Zenoh lock-step: at most {bound:.0f} ticks/s while the processes share "
+            f"{cores} cores ({bound / bare:.2f}x the bare plant; measured {zenoh.ticks_per_s:.0f})"
+        )
     print(f"Zenoh lock-step / bare plant ticks/s {zenoh.ticks_per_s / bare:.2f}")
     print(
         f"real-time {args.realtime:g} s: {late} late commands of {ticks} ticks "

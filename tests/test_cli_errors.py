@@ -271,3 +271,34 @@ def test_the_summary_never_names_a_recording_that_is_not_there(tmp_path, capsys)
     out = capsys.readouterr().out
     assert "recording none (no file was written)" in out and str(missing) not in out
     assert "ABORTED (recorder died (killed by SIGKILL))" in out and "gss view" not in out
+
+
+def test_the_summary_gives_each_process_cpu_per_tick_and_the_cores(tmp_path, capsys):
+    from gss.commands.launch_cmd import cpu_line, print_report
+    from gss.cosim.launch import LaunchResult
+
+    cpu = {"plant": 2.5, "stabilizer": 1.75, "recorder": 0.5, "platform": 0.25, "launcher": 0.0625}
+    print_report(LaunchResult(tmp_path / "e.rrd", {"success": True}, 0, 2.0, 1.0, 200, cpu_ms=cpu))
+    out = capsys.readouterr().out
+    cores = len(os.sched_getaffinity(0))
+    line = cpu_line(cpu)
+    assert f"cpu       {line}\n" in out
+    assert line.startswith("ms per tick plant 2.50, stabilizer 1.75, recorder 0.50, platform 0.25")
+    assert line.endswith(f"launcher 0.06; 5.06 ms on {cores} core{'s' if cores != 1 else ''}")
+    print_report(LaunchResult(tmp_path / "e.rrd", {"success": True}, 0, 2.0, 1.0, 200))
+    assert "cpu " not in capsys.readouterr().out  # nothing measured, nothing said
+
+
+def test_a_nodes_loop_cpu_is_read_back_from_its_exit_line(capsys):
+    """The node writes it (gss.commands.node_cmd), the launcher reads it from the node's log."""
+    from types import SimpleNamespace
+
+    from gss.commands.node_cmd import _report
+    from gss.cosim.launch import _loop_cpu
+
+    node = SimpleNamespace(name="plant", tick=500, run_wall=1.5, exit_code=0, reason="", rejected=0)
+    _report(node, 3.1, 1.2345)
+    line = capsys.readouterr().err
+    assert "loop cpu 1.234 s" in line or "loop cpu 1.235 s" in line
+    assert _loop_cpu("an earlier line\n" + line) == pytest.approx(1.2345, abs=1e-3)
+    assert _loop_cpu("plant: exit 3 (start-up timed out), rejected 0, 30.0 s wall") is None

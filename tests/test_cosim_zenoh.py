@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -200,6 +201,16 @@ def test_same_seed_is_bit_identical_in_process_and_over_zenoh(launcher, tmp_path
     assert summary["bus"] == "zenoh" and summary["success"] is True and summary["ticks"] == 500
     out = zenoh_run.stdout
     assert "recording" in out and "stood" in out and "ticks/s" in out and "late" in out
+    # each process's CPU per tick over the run, from the nodes' own exit lines
+    cpu = re.search(
+        r"cpu +ms per tick plant ([\d.]+), stabilizer ([\d.]+), recorder ([\d.]+), "
+        r"platform ([\d.]+), launcher ([\d.]+); ([\d.]+) ms on \d+ cores?\n",
+        out,
+    )
+    assert cpu is not None, out
+    parts = [float(v) for v in cpu.groups()]
+    assert all(v > 0 for v in parts[:4]) and parts[5] == pytest.approx(sum(parts[:5]), abs=0.035)
+    assert set(local.cpu_ms) == {"in-process"} and local.cpu_ms["in-process"] > 0
 
 
 def test_killing_the_stabilizer_stops_the_plant_within_a_second(launcher):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -153,6 +154,15 @@ def _run(args: argparse.Namespace) -> int:
     return result.exit_code
 
 
+def cpu_line(cpu_ms: dict[str, float]) -> str:
+    """CPU per tick by process, their sum and the cores there are for it: when the sum over
+    the cores exceeds the period, the processes wait for each other's CPU (docs/timing.md)."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    parts = ", ".join(f"{name} {ms:.2f}" for name, ms in cpu_ms.items())
+    total = sum(cpu_ms.values())
+    return f"ms per tick {parts}; {total:.2f} ms on {cores} core{'s' if cores != 1 else ''}"
+
+
 def print_report(r: LaunchResult) -> None:
     """The recording's path and a short summary; problems go to stderr as well."""
     s = r.summary
@@ -183,5 +193,7 @@ def print_report(r: LaunchResult) -> None:
         "rejected  "
         + (", ".join(f"{k} {v}" for k, v in rejected.items()) if rejected else "none counted")
     )
+    if r.cpu_ms:
+        print(f"cpu       {cpu_line(r.cpu_ms)}")
     if exists:
         print(f"view      gss view {r.recording}")

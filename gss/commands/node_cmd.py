@@ -95,7 +95,7 @@ def serve(
         peers = Peers(bus, on_lost)
         node.start()
         freeze_heap()
-        t0 = time.monotonic()
+        t0, cpu0 = time.monotonic(), time.process_time()
         try:
             while not node.done.is_set():
                 node.poll(POLL_S)
@@ -106,7 +106,7 @@ def serve(
         finally:
             node.close()
             peers.undeclare()
-    _report(node, time.monotonic() - t0)
+    _report(node, time.monotonic() - t0, time.process_time() - cpu0)
     _leave_reason(cfg, name, node.reason)
     return node.exit_code
 
@@ -125,8 +125,10 @@ def _started(node: Node, peers: Peers) -> bool:
     return node.name == "plant" or peers.up("plant") or peers.was_lost("plant")
 
 
-def _report(node: Node, wall: float) -> None:
-    """One line on stderr (the node's log) saying how it ended."""
+def _report(node: Node, wall: float, loop_cpu: float) -> None:
+    """One line on stderr (the node's log) saying how it ended. `loop_cpu`: the process's CPU
+    seconds (every thread, Zenoh's included) since its start-up ended; the launcher's summary
+    gives it per tick (gss.cosim.launch.LaunchResult.cpu_ms)."""
     extra = ""
     run_wall = getattr(node, "run_wall", 0.0)
     if run_wall > 0:
@@ -134,6 +136,7 @@ def _report(node: Node, wall: float) -> None:
     compute = getattr(node, "compute_ms", None)
     if compute is not None:
         extra += ", compute median {:.3f} ms p99 {:.3f} ms".format(*compute())
+    extra += f", loop cpu {loop_cpu:.3f} s"
     why = f" ({node.reason})" if node.reason else ""
     usage = resource.getrusage(resource.RUSAGE_SELF)
     print(

@@ -53,6 +53,7 @@ END_GRACE_S = 3.0  # s the others get to finish after the plant ended the episod
 # s without a status from a running plant after which it counts as hung (its liveliness token
 # can outlive a blocked main thread); it sends one at least every run.status_interval
 STALL_S = 10.0
+MIN_CPU_TICKS = 20  # fewer ticks say more about the start-up than about a tick's CPU
 EXIT_INTERRUPTED = 130
 
 Progress = Callable[[int, int], None]
@@ -73,6 +74,10 @@ class LaunchResult:
     dead_node: str | None = None
     # the stabilizer's compute per tick, ms (median, p99): its node's own figure
     compute_ms: tuple[float, float] | None = None
+    # CPU ms per tick of each process over the run, every thread counted (Zenoh runs: one entry
+    # per node and the launcher; in-process: one for the whole process). On a machine with
+    # fewer free cores than their sum needs, the sum over the cores bounds the lock-step rate.
+    cpu_ms: dict[str, float] = field(default_factory=dict)
 
     @property
     def ticks_per_s(self) -> float:
@@ -154,6 +159,7 @@ class _Watch:
         self._said: str | None = None
         self.tick = 0
         self.first: tuple[int, float] | None = None
+        self.first_cpu = 0.0  # this process's CPU seconds when the first tick was heard
         self.last: tuple[int, float] | None = None
         self.final: Message | None = None
         self.heard_at: float | None = None  # when the plant's last status arrived
@@ -167,7 +173,7 @@ class _Watch:
         now = time.monotonic()
         self.heard_at = now
         if msg.tick > 0 and self.first is None:
-            self.first = (msg.tick, now)
+            self.first, self.first_cpu = (msg.tick, now), time.process_time()
         if msg.tick > 0:
             self.last = (msg.tick, now)
         self.tick = max(self.tick, msg.tick)
@@ -200,6 +206,12 @@ class _Watch:
             return False
         return time.monotonic() - self.heard_at > limit
 
+    def cpu_ms_per_tick(self) -> float | None:
+        """This process's CPU ms per tick since the first tick it heard of."""
+        if self.first is None or self.last is None or self.last[0] == self.first[0]:
+            return None
+        return 1e3 * (time.process_time() - self.first_cpu) / (self.last[0] - self.first[0])
+
     def run_s(self) -> tuple[int, float]:
         if self.first is None or self.last is None or self.last[0] == self.first[0]:
             return self.tick, 0.0
@@ -218,7 +230,7 @@ def run_inprocess(cfg: RunConfig, progress: Progress | None = None) -> LaunchRes
     """The same four nodes on the synchronous in-process bus, in this thread."""
     from gss.transport.inprocess import InProcessBus
 
-    t0 = time.monotonic()
+    t0, cpu0 = time.monotonic(), 0.0
     bus = InProcessBus()
     nodes: dict[str, Any] = {}
     code, messages = EXIT_OK, []
@@ -229,6 +241,7 @@ def run_inprocess(cfg: RunConfig, progress: Progress | None = None) -> LaunchRes
         for name in START_ORDER:
             nodes[name].start()
         plant, recorder = nodes["plant"], nodes["recorder"]
+        cpu0 = time.process_time()
         try:
             while not all(node.done.is_set() for node in nodes.values()):
                 for node in nodes.values():
@@ -247,6 +260,9 @@ def run_inprocess(cfg: RunConfig, progress: Progress | None = None) -> LaunchRes
             code = EXIT_FAILED
             messages.append(f"plant aborted the episode: {plant.reason}")
         run_s, ticks = plant.run_wall, plant.tick
+        cpu = {}
+        if ticks >= MIN_CPU_TICKS:
+            cpu = {"in-process": 1e3 * (time.process_time() - cpu0) / ticks}
     finally:
         for node in reversed(list(nodes.values())):
             node.close()
@@ -263,6 +279,7 @@ def run_inprocess(cfg: RunConfig, progress: Progress | None = None) -> LaunchRes
         ticks,
         messages,
         compute_ms=nodes["stabilizer"].compute_ms(),
+        cpu_ms=cpu,
     )
 
 
@@ -417,8 +434,14 @@ def run_processes(
         code = EXIT_FAILED
     rec = episode_file(out, cfg.episode.seed)
     compute = _compute_ms(sup.log_tail("stabilizer", 2))
+    named = ("plant", "stabilizer", "recorder", "platform")  # (START_ORDER's names)
+    cpu: dict[str, float] = {}
+    if ticks >= MIN_CPU_TICKS:
+        cpu = {n: 1e3 * s / ticks for n in named if (s := _loop_cpu(sup.log_tail(n, 2)))}
+        if (own := watch.cpu_ms_per_tick()) is not None:
+            cpu[LAUNCHER] = own
     return LaunchResult(
-        rec, summary, code, time.monotonic() - t0, run_s, ticks, messages, dead, compute
+        rec, summary, code, time.monotonic() - t0, run_s, ticks, messages, dead, compute, cpu
     )
 
 
@@ -426,6 +449,12 @@ def _compute_ms(log: str) -> tuple[float, float] | None:
     """The stabilizer's "compute median X ms p99 Y ms" from its last log line."""
     found = re.search(r"compute median ([\d.na]+) ms p99 ([\d.na]+) ms", log)
     return (float(found[1]), float(found[2])) if found else None
+
+
+def _loop_cpu(log: str) -> float | None:
+    """A node's "loop cpu X s" (its exit line, gss.commands.node_cmd) from its log."""
+    found = re.search(r"loop cpu ([\d.]+) s", log)
+    return float(found[1]) if found else None
 
 
 def _supervise(sup: Supervisor, watch: _Watch, messages: list[str]) -> tuple[int, str | None]:
