@@ -230,7 +230,7 @@ def run_inprocess(cfg: RunConfig, progress: Progress | None = None) -> LaunchRes
     """The same four nodes on the synchronous in-process bus, in this thread."""
     from gss.transport.inprocess import InProcessBus
 
-    t0, cpu0 = time.monotonic(), 0.0
+    t0 = time.monotonic()
     bus = InProcessBus()
     nodes: dict[str, Any] = {}
     code, messages = EXIT_OK, []
