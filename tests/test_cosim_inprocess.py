@@ -17,7 +17,7 @@ from gss.data.recordings import load_recording
 from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec
 from gss.episode.steps import StabilizerStep
-from gss.nodes import EXIT_ABORTED, EXIT_OK
+from gss.nodes import EXIT_ABORTED, EXIT_OK, PLATFORM_LEAD
 from gss.nodes.plant_node import PlantNode
 from gss.nodes.platform_node import PlatformNode
 from gss.nodes.recorder_node import RecorderNode
@@ -162,6 +162,56 @@ def _run(nodes, timeout=60.0) -> None:
     finally:
         for n in reversed(list(nodes.values())):
             n.close()
+
+
+def test_the_platform_answers_sensors_ahead_each_state_once(tmp_path):
+    """sensors(k) gets platform(k+1 .. k+1+PLATFORM_LEAD): the state the plant's next step needs
+    is in before the step; each state goes out once, a repeated sensors(k) gets its answers
+    again (the handshake), and nothing past the episode's last tick + 1 is sent."""
+    bus = InProcessBus()
+    cfg = _cfg(tmp_path, episode__duration=0.05)  # 10 ticks
+    node = PlatformNode(bus, cfg)
+    got: list[int] = []
+    bus.subscribe(PLATFORM.key, lambda key, payload: got.append(decode(payload, PLATFORM).tick))
+    node.start()
+    assert got == [0] and PLATFORM_LEAD >= 1
+
+    def sensors(k: int) -> None:
+        bus.publish(SENSORS.key, encode(SENSORS, k, k * 0.005, SENSORS.zeros()))
+
+    sensors(0)
+    assert got == [0, *range(1, 2 + PLATFORM_LEAD)]
+    got.clear()
+    sensors(0)  # the handshake's repeat
+    assert got == list(range(1, 2 + PLATFORM_LEAD))
+    got.clear()
+    sensors(1)
+    assert got == [2 + PLATFORM_LEAD]
+    got.clear()
+    for k in range(2, 11):
+        sensors(k)
+    assert got == list(range(3 + PLATFORM_LEAD, 12)) and max(got) == 11
+    rows = node._rows
+    assert len(rows) == 11  # ticks 0..10: platform(11) holds the last sample
+    node.close()
+
+
+def test_the_plant_keeps_platform_states_that_came_ahead(tmp_path):
+    """States published ahead wait in the plant in tick order: the step k -> k+1 moves towards
+    platform(k+1), whatever came after it (test_same_physics_as_the_one_process_runner runs
+    the whole protocol with the lead)."""
+    plant = PlantNode(InProcessBus(), _cfg(tmp_path))
+    msgs = {
+        k: decode(encode(PLATFORM, k, k * 0.005, np.full(PLATFORM.size, float(k))), PLATFORM)
+        for k in range(5)
+    }
+    for k in (0, 1, 3, 2, 4):  # in any order
+        plant._take(msgs[k], -1 if k == 0 else 0)
+    plant._prev_plat = plant._plats.pop(0)
+    assert plant._platform_for(0).tick == 1 and plant._platform_for(2).tick == 3
+    del plant._plats[3]
+    assert plant._platform_for(2).tick == 2  # (real time: not in, the newest earlier one)
+    plant.close()
 
 
 def test_a_missing_peer_aborts_the_start(tmp_path):

@@ -34,7 +34,14 @@ FINAL_KEY = "sim/status/final"
 # Every node stamps tick k with sim_time k * CONTROL_DT (gss.catalog), as the plant does; the
 # plant node checks its plant ticks at that period.
 TICK_BEHIND = 400  # ticks (2 s) a message may trail the expected tick (late or repeated)
-LOCKSTEP_AHEAD = 2  # ticks a lock-step message may lead it: the reply to tick k is k or k + 1
+# The platform node answers sensors(k) with platform(k+1) and the PLATFORM_LEAD states after it,
+# so the plant finds platform(k+1) already in when its step to k ends (its trajectory is a
+# table drawn at start-up): the platform's round trip is off the plant's critical path
+# (docs/timing.md, "The platform answers ahead").
+PLATFORM_LEAD = 2
+# ticks a lock-step message may lead the one expected: the reply to tick k is k or k + 1, and
+# the platform's lead on top
+LOCKSTEP_AHEAD = 2 + PLATFORM_LEAD
 
 EXIT_OK = 0
 EXIT_FAILED = 1  # the node itself failed (e.g. the recorder could not write its file)

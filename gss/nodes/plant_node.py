@@ -3,7 +3,8 @@
 Each tick k it publishes sensors(k) and truth(k) (truth on its own key, for the recorder only).
 Commands act one tick after their sensors (``episode.command_delay``, docs/timing.md): the step
 k -> k+1 applies command(k - delay). Lock-step: it steps only once that command and platform(k+1)
-have both arrived, and aborts on a time-out or a lost peer. Real-time: it steps every control dt
+have both arrived (the platform node sends its states a few ticks ahead, and they wait here in
+tick order), and aborts on a time-out or a lost peer. Real-time: it steps every control dt
 of wall-clock time with the newest command and platform state. A command not there by its
 deadline is late: the plant holds the previous one (a servo keeps its last set-point), publishes
 ``robot/late`` for that tick and counts it; once commands have been late longer in a row than
@@ -95,7 +96,7 @@ class PlantNode(Node):
         self._inbox: queue.SimpleQueue[Message | _Event] = queue.SimpleQueue()
         self.delay = ep.command_delay  # command(k) drives the step k+delay -> k+delay+1
         self._cmds: dict[int, Message] = {}  # commands received and not yet superseded
-        self._plat: Message | None = None  # newest platform state
+        self._plats: dict[int, Message] = {}  # platform states received and not yet used
         self._prev_plat: Message | None = None  # platform(k): its push acts during tick k
         self._started = False
         self._t_created = time.monotonic()
@@ -141,20 +142,20 @@ class PlantNode(Node):
         while (item := self._next(deadline)) is not None:
             if not self._take(item, -1):
                 return
-        if self.peers.up(*PEERS) and self._plat is not None and self._plat.tick == 0:
+        if self.peers.up(*PEERS) and 0 in self._plats:
             self._begin()
         elif time.monotonic() - self._t_created > self.cfg.run.start_timeout:
-            missing = self.peers.missing(*PEERS) + ([] if self._plat else ["platform(0)"])
+            missing = self.peers.missing(*PEERS) + ([] if 0 in self._plats else ["platform(0)"])
             self._end(EXIT_ABORTED, f"start-up timed out waiting for {', '.join(missing)}")
 
     def _begin(self) -> None:
-        assert self._plat is not None
+        plat = self._plats.pop(0)
         try:
-            reading = self.plant_step.reset(self._rng, self._plat["pose"])
+            reading = self.plant_step.reset(self._rng, plat["pose"])
         except SerialPlantError as err:  # the robot on the serial link refused or is gone
             self._end(EXIT_ABORTED, str(err))
             return
-        self._prev_plat = self._plat
+        self._prev_plat = plat
         self._started = True
         self._t_run = time.monotonic()
         self._publish_tick(reading)
@@ -178,8 +179,7 @@ class PlantNode(Node):
                     return
             if not self.bus.threaded:
                 time.sleep(max(0.0, deadline - time.monotonic()))
-            assert self._plat is not None
-            self.late_platform += self._plat.tick != k + 1
+            self.late_platform += self._platform_for(k).tick != k + 1
             applied = self._applied(k)
             if applied is not None and applied.tick == k - self.delay:
                 self.late_streak = 0
@@ -207,12 +207,11 @@ class PlantNode(Node):
 
     def _advance(self) -> None:
         truth = self._truth()
-        assert self._plat is not None
         if self.tick >= self.n or (truth.failed and self.cfg.episode.stop_on_failure):
             self._end(EXIT_OK, "")
             return
         assert self._prev_plat is not None
-        plat = self._plat
+        plat = self._platform_for(self.tick)
         try:
             reading = self.plant_step.step(
                 self._command_now(), plat["pose"], plat["vel"], plat["acc"], self._prev_plat["push"]
@@ -221,6 +220,8 @@ class PlantNode(Node):
             self._end(EXIT_ABORTED, str(err))
             return
         self._prev_plat = plat
+        for old in [t for t in self._plats if t <= plat.tick]:
+            del self._plats[old]
         self.tick = self.plant.tick
         self._publish_tick(reading)
         if self.tick % STATUS_EVERY == 0 or time.monotonic() >= self._next_status:
@@ -257,6 +258,16 @@ class PlantNode(Node):
                 self._resend_at = now + RESEND_S
         return True
 
+    def _platform_for(self, k: int) -> Message:
+        """The platform state the step k -> k+1 moves towards: platform(k+1), or in real time,
+        when that is not in by the deadline, the newest earlier one (held, as a late command)."""
+        plat = self._plats.get(k + 1)
+        if plat is None:
+            due = [t for t in self._plats if t <= k + 1]
+            plat = self._plats[max(due)] if due else self._prev_plat
+        assert plat is not None
+        return plat
+
     def _applied(self, k: int) -> Message | None:
         """The newest command that may drive the step k -> k+1 (tick <= k - delay)."""
         due = [t for t in self._cmds if t <= k - self.delay]
@@ -283,13 +294,13 @@ class PlantNode(Node):
         return k if k == 0 or last else k - self.delay
 
     def _replied(self, k: int, needed: int) -> bool:
-        return needed in self._cmds and self._plat is not None and self._plat.tick == k + 1
+        return needed in self._cmds and k + 1 in self._plats
 
     def _awaited(self, k: int, needed: int) -> list[str]:
         out = []
         if needed not in self._cmds:
             out.append(f"command({needed})")
-        if self._plat is None or self._plat.tick != k + 1:
+        if k + 1 not in self._plats:
             out.append(f"platform({k + 1})")
         return out
 
@@ -309,7 +320,8 @@ class PlantNode(Node):
                     return None
 
     def _take(self, item: Message | _Event, k: int) -> bool:
-        """Keep the newest reply of each kind (never one from the future); False = ended."""
+        """Keep the replies: commands up to tick k (never one from the future), platform states
+        newer than the one in use (they come ahead, in tick order); False = ended."""
         if isinstance(item, _Event):
             if item.kind == "stop":
                 self._end(EXIT_STOPPED, item.detail)
@@ -322,8 +334,8 @@ class PlantNode(Node):
         if item.spec is COMMAND:
             if item.tick <= max(k, 0) and item.tick not in self._cmds:
                 self._cmds[item.tick] = item
-        elif (self._plat is None or item.tick > self._plat.tick) and item.tick <= k + 1:
-            self._plat = item
+        elif item.tick > (-1 if self._prev_plat is None else self._prev_plat.tick):
+            self._plats.setdefault(item.tick, item)
         return True
 
     def _truth(self) -> GroundTruth:

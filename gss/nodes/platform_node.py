@@ -1,9 +1,13 @@
-"""The platform node: answers the plant's sensors(k) with the platform state of tick k+1.
+"""The platform node: answers the plant's sensors(k) with the platform states of ticks k+1 to
+k+1+PLATFORM_LEAD.
 
 The whole seeded trajectory is generated at start-up (gss.episode.spec.platform_trajectory at the
 control dt), so answering is a table look-up and the motion is the same on every bus and in a
-one-process episode. Before the first sensors message it repeats platform(0) (the plant resets
-the robot on that pose), so a route that is still forming at start-up loses nothing.
+one-process episode. Answering ahead means the state the plant's next step needs is in before
+that step is due, instead of one Zenoh round trip after each tick's sensors; the lead is bounded
+by the plant's own progress, and nothing past the episode's last tick + 1 is sent. Before the
+first sensors message it repeats platform(0) (the plant resets the robot on that pose), so a
+route that is still forming at start-up loses nothing.
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ import numpy as np
 
 from gss.catalog import CONTROL_DT
 from gss.episode.spec import platform_trajectory
-from gss.nodes import FINAL_KEY, Node
+from gss.nodes import FINAL_KEY, PLATFORM_LEAD, Node
 from gss.run_config import RunConfig
 from gss.schema import PLATFORM, SENSORS, Message, encode
 from gss.transport.bus import Bus
@@ -36,7 +40,8 @@ def make_trajectory(cfg: RunConfig) -> PlatformTrajectory:
 
 
 class PlatformNode(Node):
-    """Publishes platform(k+1) for each sensors(k); after the last sample it holds that sample."""
+    """Publishes platform(k+1..k+1+PLATFORM_LEAD) for each sensors(k), each state once (a
+    repeated sensors(k) gets its answers again); after the last sample it holds that sample."""
 
     name = "platform"
 
@@ -45,6 +50,8 @@ class PlatformNode(Node):
         self.trajectory = make_trajectory(cfg)
         self._rows = platform_rows(self.trajectory)
         self._last = -1  # last sensors tick answered
+        self._sent = 0  # newest platform tick published (platform(0) goes out at start)
+        self._end = cfg.episode.ticks + 1  # the newest state any sensors(k) is answered with
         self._next_repeat = 0.0
 
     def start(self) -> None:
@@ -60,10 +67,15 @@ class PlatformNode(Node):
     def _on_sensors(self, msg: Message) -> None:
         if msg.tick < self._last or self.done.is_set():
             return  # a stale repeat
+        first = msg.tick + 1
         if msg.tick > self._last:
             self._last = self.tick = msg.tick
             self.handled += 1
-        self._publish_state(msg.tick + 1)  # a repeated sensors(k) gets the same answer again
+            first = max(first, self._sent + 1)  # (a repeat gets all its answers again)
+        last = min(msg.tick + 1 + PLATFORM_LEAD, self._end)
+        for k in range(first, last + 1):
+            self._publish_state(k)
+        self._sent = max(self._sent, last)
 
     def _on_final(self, msg: Message) -> None:
         self.finish()
