@@ -2,7 +2,8 @@
 late-command fraction of a real-time run at 200 Hz, side by side with bare plant stepping, and
 each process's CPU per tick (the sum over the cores bounds the lock-step rate).
 
-Run: python benchmarks/cosim_bench.py [--duration 10] [--realtime 60] [--seed 0] [--controller gss].
+Run: python benchmarks/cosim_bench.py [--duration 10] [--realtime 60] [--seed 0] [--controller gss]
+[--no-pin-cores].
 Prints figures; asserts nothing. Targets (docs/timing.md): at most 0.5 % late commands in real
 time, Zenoh lock-step at least 0.6x the bare plant, the stabilizer in its node at most 1.3x its
 in-process compute.
@@ -61,11 +62,17 @@ def main() -> None:
         default=0.0,
         help="run.watchdog of the real-time run (default 0: off, so every late tick is counted)",
     )
+    ap.add_argument(
+        "--no-pin-cores",
+        action="store_true",
+        help="run.pin_cores = false: the plant and the stabilizer left to the OS",
+    )
     args = ap.parse_args()
     episode = {
         "episode__seed": args.seed,
         "episode__preset": args.preset,
         "episode__controller": args.controller,
+        "run__pin_cores": not args.no_pin_cores,
     }
 
     with tempfile.TemporaryDirectory(prefix="cosim-bench-") as tmp:
@@ -84,7 +91,8 @@ def main() -> None:
     ticks = rt.summary["ticks"]
     print(
         f"co-simulation, {args.duration:g} s simulated lock-step, preset {args.preset}, "
-        f"controller {args.controller}"
+        f"controller {args.controller}, "
+        f"{'cores left to the OS' if args.no_pin_cores else 'plant and stabilizer on a core each'}"
     )
     print(f"{'':34s}{'ticks/s':>10s}{'wall s':>9s}{'start-up s':>12s}")
     print(f"{'bare plant stepping (no bus)':34s}{bare:10.0f}")

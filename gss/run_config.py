@@ -37,6 +37,9 @@ class RunOptions:
     start_timeout: float = 30.0  # s for every node to come up
     status_interval: float = 0.2  # s between status messages of the waiting nodes
     flush_interval: float = 1.0  # s between incremental writes of the recording
+    # The plant and the stabilizer nodes each keep a core of their own (CPU affinity) when the
+    # process may use two or more; false leaves them to the OS (several runs side by side).
+    pin_cores: bool = True
 
 
 @dataclass(frozen=True)

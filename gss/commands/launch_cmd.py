@@ -46,6 +46,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="real time: s of consecutive late commands that stop the run (default 0.02; 0: off)",
     )
+    p.add_argument(
+        "--no-pin-cores",
+        dest="pin_cores",
+        action="store_const",
+        const=False,
+        default=None,
+        help="leave the plant and the stabilizer to the OS instead of a core each (for several "
+        "runs side by side)",
+    )
     add_command_delay(p, None)
     p.add_argument(
         "--plant",
@@ -115,6 +124,7 @@ def _run(args: argparse.Namespace) -> int:
         episode__command_delay=args.command_delay,
         run__mode=args.mode,
         run__watchdog=args.watchdog,
+        run__pin_cores=args.pin_cores,
         run__bus=args.bus,
         run__plant=args.plant,
         run__out=None if args.out is None else str(args.out),

@@ -4,10 +4,11 @@ On two cores the plant (pybullet, most of a core) and the stabilizer share the m
 recorder, the platform and the launcher. The recorder is never on the control path (its queue
 absorbs any delay) but writes the recording in bursts once per flush interval; at equal priority
 those bursts took a core from the plant or the stabilizer and made commands late in clusters,
-one per second (docs/timing.md). So the recorder runs at a lower priority. In real time the plant
-and the stabilizer also each keep a core of their own when there are two or more, so neither
-waits for the other to be scheduled. Every hint is best effort: where the OS refuses one, the
-node runs without it and says so once in its log.
+one per second (docs/timing.md). So the recorder runs at a lower priority. The plant and the
+stabilizer also each keep a core of their own when there are two or more (`run.pin_cores`, in
+real time and in lock-step alike), so neither waits for the other to be scheduled and the
+plant's step is not moved or cut into by the smaller processes. Every hint is best effort: where
+the OS refuses one, the node runs without it and says so once in its log.
 """
 
 from __future__ import annotations
@@ -27,8 +28,9 @@ CORE_OF = {"plant": 0, "stabilizer": 1}  # index into the cores this process may
 SWITCH_INTERVAL_S = {"recorder": 0.0002}
 
 
-def apply_hints(name: str, realtime: bool) -> list[str]:
-    """Apply the hints for node `name`; returns what was applied, for its log."""
+def apply_hints(name: str, pin_cores: bool) -> list[str]:
+    """Apply the hints for node `name` (`pin_cores`: the plant's and the stabilizer's core of
+    their own); returns what was applied, for its log."""
     done: list[str] = []
     if name in SWITCH_INTERVAL_S:
         sys.setswitchinterval(SWITCH_INTERVAL_S[name])
@@ -42,7 +44,7 @@ def apply_hints(name: str, realtime: bool) -> list[str]:
             log.info("%s: priority left as it is (%s)", name, err)
         if _autogroup_nice(nice):
             done.append(f"autogroup nice +{nice}")
-    if realtime and name in CORE_OF and hasattr(os, "sched_getaffinity"):
+    if pin_cores and name in CORE_OF and hasattr(os, "sched_getaffinity"):
         cores = sorted(os.sched_getaffinity(0))
         if len(cores) >= 2:
             core = cores[CORE_OF[name] % len(cores)]
