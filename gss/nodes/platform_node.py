@@ -51,7 +51,7 @@ class PlatformNode(Node):
         self._rows = platform_rows(self.trajectory)
         self._last = -1  # last sensors tick answered
         self._sent = 0  # newest platform tick published (platform(0) goes out at start)
-        self._end = cfg.episode.ticks + 1  # the newest state any sensors(k) is answered with
+        self._newest = cfg.episode.ticks + 1  # the newest state any sensors(k) is answered with
         self._next_repeat = 0.0
 
     def start(self) -> None:
@@ -72,7 +72,7 @@ class PlatformNode(Node):
             self._last = self.tick = msg.tick
             self.handled += 1
             first = max(first, self._sent + 1)  # (a repeat gets all its answers again)
-        last = min(msg.tick + 1 + PLATFORM_LEAD, self._end)
+        last = min(msg.tick + 1 + PLATFORM_LEAD, self._newest)
         for k in range(first, last + 1):
             self._publish_state(k)
         self._sent = max(self._sent, last)
