@@ -98,7 +98,7 @@ def test_recording_has_every_tick_with_schema_columns(tmp_path):
         (SENSORS, np.arange(n + 1)),
         (TRUTH, np.arange(n + 1)),
         (COMMAND, np.arange(n + 1)),
-        (PLATFORM, np.arange(n + 2)),  # platform(k+1) answers sensors(k), also for k = n
+        (PLATFORM, np.arange(n + 2)),  # up to platform(n+1): the last tick + 1
     ):
         stream = rec[spec.key]
         assert stream.columns == spec.names()
