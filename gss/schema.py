@@ -11,6 +11,11 @@ Payload (little-endian): a 24-byte header then ``spec.size`` float64 values::
 The header is 24 bytes so the float64 data stays 8-byte aligned for ``np.frombuffer``. Nothing is
 ever pickled: a payload off the network is only ever read as this header and float64 numbers.
 To add a message, add one row to ``_TABLE`` with a new, never reused type id.
+
+A spec with ``rows`` > 1 may carry 1 to ``rows`` consecutive ticks in one payload, the header
+naming the first (``rows_of`` splits it into one message per tick): the platform node sends its
+table ahead that way, so the bus carries one platform message per block of ticks instead of one
+per tick (docs/timing.md). Recordings hold one row per tick whatever the message carried.
 """
 
 from __future__ import annotations
@@ -27,7 +32,7 @@ from gss.estimation.system_variables import VARIABLE_NAMES
 from robot_io.frames import AXIS_NAMES as POSE
 from robot_io.robot_model import JOINT_NAMES
 
-SCHEMA_VERSION = 5
+SCHEMA_VERSION = 6
 MAGIC = b"GS"
 HEADER = struct.Struct("<2sHHHQd")
 HEADER_SIZE = HEADER.size
@@ -102,6 +107,7 @@ class MessageSpec:
     fields: tuple[Field, ...]
     finite_required: bool
     doc: str = ""
+    rows: int = 1  # > 1: a payload holds 1..rows consecutive ticks, each `size` values
     size: int = field(init=False)
     slices: Mapping[str, slice] = field(init=False, repr=False)
     coded: tuple[Field, ...] = field(init=False, repr=False)  # the fields of integer codes
@@ -118,10 +124,12 @@ class MessageSpec:
         object.__setattr__(self, "size", start)
         object.__setattr__(self, "slices", slices)
         object.__setattr__(self, "coded", tuple(f for f in self.fields if f.codes))
+        if self.rows < 1:
+            raise ValueError(f"{self.key}: rows must be >= 1")
 
     @property
     def payload_size(self) -> int:
-        """Bytes of a valid payload of this type."""
+        """Bytes of a valid payload of this type (of one row, for a spec of several)."""
         return HEADER_SIZE + 8 * self.size
 
     def names(self) -> list[str]:
@@ -181,7 +189,10 @@ _TABLE: tuple[MessageSpec, ...] = (
             Field("push", 3),
         ),
         finite_required=True,
-        doc="Platform pose (m, Euler 3-2-1 rad) and its rates; impact flag; torso push (N).",
+        rows=64,
+        doc="Platform pose (m, Euler 3-2-1 rad) and its rates; impact flag; torso push (N). One "
+        "message carries 1 to 64 consecutive ticks from the header's on: the platform node "
+        "sends its seeded table ahead in blocks.",
     ),
     MessageSpec(
         4,
@@ -254,6 +265,8 @@ def _index(table: tuple[MessageSpec, ...]) -> tuple[dict[str, MessageSpec], dict
     for spec in table:
         if spec.key in by_key or spec.type_id in by_id or not 0 < spec.type_id < 2**16:
             raise ValueError(f"duplicate or invalid key/type id in schema: {spec.key}")
+        if spec.rows > 1 and spec.coded:
+            raise ValueError(f"{spec.key}: a spec of several rows cannot have coded fields")
         by_key[spec.key] = spec
         by_id[spec.type_id] = spec
     return by_key, by_id
@@ -294,6 +307,7 @@ class Message:
         self.data = data
 
     def __getitem__(self, name: str) -> np.ndarray:
+        """A field's values (of the first tick, in a message of several: see ``rows_of``)."""
         return self.data[self.spec.slices[name]]
 
     def as_dict(self) -> dict[str, np.ndarray]:
@@ -312,7 +326,8 @@ def _check_header(tick: int, sim_time: float) -> None:
 
 
 def _non_finite_fields(spec: MessageSpec, data: np.ndarray) -> list[str]:
-    return [n for n, s in spec.slices.items() if not np.isfinite(data[s]).all()]
+    rows = data.reshape(-1, spec.size)  # (every tick of a message of several)
+    return [n for n, s in spec.slices.items() if not np.isfinite(rows[:, s]).all()]
 
 
 def encode(
@@ -345,7 +360,13 @@ def encode(
             data[s] = part
     else:
         data = np.asarray(values, dtype=_F8)
-        if data.shape != (spec.size,):
+        if spec.rows > 1 and data.ndim == 2 and data.shape[1] == spec.size:
+            if not 1 <= len(data) <= spec.rows:
+                raise SchemaError(
+                    "bad_values", f"{spec.key}: {len(data)} rows, expected 1..{spec.rows}"
+                )
+            data = data.reshape(-1)
+        elif data.shape != (spec.size,):
             raise SchemaError(
                 "bad_values", f"{spec.key}: shape {data.shape}, expected ({spec.size},)"
             )
@@ -388,25 +409,47 @@ def decode(
             raise SchemaError(
                 "wrong_type", f"got {spec.key} (id {type_id}), expected {expected_spec.key}"
             )
-    if n != spec.payload_size:
+    if spec.rows == 1 and n != spec.payload_size:
         raise SchemaError("bad_length", f"{spec.key}: {n} bytes, expected {spec.payload_size}")
+    count = (n - HEADER_SIZE) // (8 * spec.size)
+    if spec.rows > 1 and not (n == HEADER_SIZE + 8 * spec.size * count and 1 <= count <= spec.rows):
+        raise SchemaError(
+            "bad_length",
+            f"{spec.key}: {n} bytes, expected {HEADER_SIZE} + 1..{spec.rows} rows of "
+            f"{8 * spec.size}",
+        )
     if reserved != 0:
         raise SchemaError("bad_header", f"reserved header field is {reserved}, expected 0")
+    if tick + count - 1 > _MAX_TICK:
+        raise SchemaError("bad_header", f"ticks {tick}.. of {count} rows outside uint64")
     if not (math.isfinite(sim_time) and sim_time >= 0.0):
         raise SchemaError("bad_header", f"sim_time {sim_time!r} is not finite and >= 0")
-    data = np.frombuffer(payload, dtype=_F8, count=spec.size, offset=HEADER_SIZE)
+    data = np.frombuffer(payload, dtype=_F8, count=spec.size * count, offset=HEADER_SIZE)
     if data.flags.writeable:  # a bytearray payload: keep the message immutable through us
         data.flags.writeable = False
     if spec.finite_required and not np.isfinite(data).all():
         bad = _non_finite_fields(spec, data)
         raise SchemaError("non_finite", f"{spec.key}: non-finite values in {bad}")
-    for f in spec.coded:
+    for f in spec.coded:  # (a spec of several rows has no coded fields: see _index)
         v = data[spec.slices[f.name]]
         if not (np.all(v == np.round(v)) and np.all((v >= 0) & (v < f.codes))):
             raise SchemaError(
                 "bad_values", f"{spec.key}.{f.name}: {v} is not a code 0..{f.codes - 1}"
             )
     return Message(spec, tick, sim_time, data)
+
+
+def rows_of(msg: Message, dt: float) -> list[Message]:
+    """One message per tick a message carries: row i is tick ``msg.tick + i`` at
+    ``(msg.tick + i) * dt`` (how every node stamps a tick), its data a view; a message of one
+    tick comes back as it is."""
+    spec, size = msg.spec, msg.spec.size
+    if len(msg.data) == size:
+        return [msg]
+    return [
+        Message(spec, msg.tick + i, (msg.tick + i) * dt, msg.data[i * size : (i + 1) * size])
+        for i in range(len(msg.data) // size)
+    ]
 
 
 def check_tick(msg: Message, window: tuple[int, int]) -> None:

@@ -17,13 +17,30 @@ from gss.data.recordings import load_recording
 from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec
 from gss.episode.steps import StabilizerStep
-from gss.nodes import EXIT_ABORTED, EXIT_OK, PLATFORM_LEAD
+from gss.nodes import (
+    EXIT_ABORTED,
+    EXIT_OK,
+    PLANT_STATUS_KEY,
+    PLATFORM_BLOCK,
+    PLATFORM_LEAD,
+)
 from gss.nodes.plant_node import PlantNode
 from gss.nodes.platform_node import PlatformNode
 from gss.nodes.recorder_node import RecorderNode
 from gss.nodes.stabilizer_node import StabilizerNode
 from gss.run_config import RunConfig
-from gss.schema import COMMAND, HEADER, PLATFORM, SENSORS, STABILIZER, STATUS, TRUTH, decode, encode
+from gss.schema import (
+    COMMAND,
+    HEADER,
+    PLATFORM,
+    SENSORS,
+    STABILIZER,
+    STATUS,
+    TRUTH,
+    decode,
+    encode,
+    rows_of,
+)
 from gss.timeline import COMMAND_DELAY
 from gss.transport.inprocess import InProcessBus
 from robot_io.kinematics import RobotKinematics, standing_posture
@@ -164,53 +181,75 @@ def _run(nodes, timeout=60.0) -> None:
             n.close()
 
 
-def test_the_platform_answers_sensors_ahead_each_state_once(tmp_path):
-    """sensors(k) gets platform(k+1 .. k+1+PLATFORM_LEAD): the state the plant's next step needs
-    is in before the step; each state goes out once, a repeated sensors(k) gets its answers
-    again (the handshake), and nothing past the episode's last tick + 1 is sent."""
+def test_the_platform_sends_its_table_ahead_in_blocks_paced_by_the_plant(tmp_path):
+    """Whole tick-aligned blocks up to the plant's reported tick + 1 + PLATFORM_LEAD, each once;
+    the first blocks repeat until the plant reports a tick past 0 (the handshake); a status far
+    from the plant's pace is rejected; nothing past the episode's last tick + 1 is sent, and
+    that state holds the table's last sample."""
     bus = InProcessBus()
-    cfg = _cfg(tmp_path, episode__duration=0.05)  # 10 ticks
+    cfg = _cfg(tmp_path, episode__duration=1.0)  # 200 ticks
     node = PlatformNode(bus, cfg)
-    got: list[int] = []
-    bus.subscribe(PLATFORM.key, lambda key, payload: got.append(decode(payload, PLATFORM).tick))
+    got: list[tuple[int, int]] = []  # (first tick, rows) of each block
+
+    def on_block(key: str, payload: bytes) -> None:
+        msg = decode(payload, PLATFORM)
+        got.append((msg.tick, len(rows_of(msg, 0.005))))
+
+    bus.subscribe(PLATFORM.key, on_block)
     node.start()
-    assert got == [0] and PLATFORM_LEAD >= 1
+    first = [(0, 20), (20, 20), (40, 20)]
+    assert PLATFORM_BLOCK == 20 and PLATFORM_LEAD == 40 and got == first
 
-    def sensors(k: int) -> None:
-        bus.publish(SENSORS.key, encode(SENSORS, k, k * 0.005, SENSORS.zeros()))
+    def plant(k: int) -> None:
+        bus.publish_msg(STATUS, k, k * 0.005, STATUS.zeros(), key=PLANT_STATUS_KEY)
 
-    sensors(0)
-    assert got == [0, *range(1, 2 + PLATFORM_LEAD)]
     got.clear()
-    sensors(0)  # the handshake's repeat
-    assert got == list(range(1, 2 + PLATFORM_LEAD))
+    plant(0)  # the plant is up but has not stepped: the first blocks go out again
+    node.poll(0.0)
+    assert got == first
     got.clear()
-    sensors(1)
-    assert got == [2 + PLATFORM_LEAD]
+    plant(20)  # tick 20 + 1 + 40 = 61 is due: block 60..79
+    node.poll(0.0)  # (no repeats once the plant is past tick 0)
+    assert got == [(60, 20)]
     got.clear()
-    for k in range(2, 11):
-        sensors(k)
-    assert got == list(range(3 + PLATFORM_LEAD, 12)) and max(got) == 11
+    for k in range(21, 39):
+        plant(k)
+    assert got == []
+    plant(39)  # 39 + 1 + 40 = 80 is due
+    assert got == [(80, 20)]
+    got.clear()
+    plant(10**6)  # far from the plant's pace: rejected, nothing sent
+    assert got == [] and node.rejected == 1
+    for k in range(40, 201, 20):
+        plant(k)
+    assert got == [(100, 20), (120, 20), (140, 20), (160, 20), (180, 20), (200, 2)]
     rows = node._rows
-    assert len(rows) == 11  # ticks 0..10: platform(11) holds the last sample
+    assert len(rows) == 201  # ticks 0..200: platform(201) holds the last sample
     node.close()
 
 
 def test_the_plant_keeps_platform_states_that_came_ahead(tmp_path):
-    """States published ahead wait in the plant in tick order: the step k -> k+1 moves towards
-    platform(k+1), whatever came after it (test_same_physics_as_the_one_process_runner runs
-    the whole protocol with the lead)."""
+    """Rows of blocks published ahead wait in the plant by tick: the step k -> k+1 moves towards
+    platform(k+1), whatever came after it; rows it has used are not taken again
+    (test_same_physics_as_the_one_process_runner runs the whole protocol with the blocks)."""
     plant = PlantNode(InProcessBus(), _cfg(tmp_path))
-    msgs = {
-        k: decode(encode(PLATFORM, k, k * 0.005, np.full(PLATFORM.size, float(k))), PLATFORM)
-        for k in range(5)
-    }
-    for k in (0, 1, 3, 2, 4):  # in any order
-        plant._take(msgs[k], -1 if k == 0 else 0)
+    table = np.arange(8.0)[:, None] * np.ones(PLATFORM.size)
+
+    def block(first: int, last: int):
+        data = table[first : last + 1]
+        return decode(encode(PLATFORM, first, first * 0.005, data), PLATFORM)
+
+    plant._take(block(3, 7), -1)  # in any order
+    plant._take(block(0, 2), -1)
     plant._prev_plat = plant._plats.pop(0)
+    assert sorted(plant._plats) == [1, 2, 3, 4, 5, 6, 7]
     assert plant._platform_for(0).tick == 1 and plant._platform_for(2).tick == 3
+    assert np.array_equal(plant._platform_for(2)["pose"], np.full(6, 3.0))
     del plant._plats[3]
     assert plant._platform_for(2).tick == 2  # (real time: not in, the newest earlier one)
+    plant._prev_plat = plant._plats.pop(1)
+    plant._take(block(0, 2), 1)  # a repeated block: only the rows after the one in use
+    assert 0 not in plant._plats and 1 not in plant._plats
     plant.close()
 
 

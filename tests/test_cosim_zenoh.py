@@ -24,7 +24,7 @@ from gss import schema
 from gss.cosim.launch import launch
 from gss.data.recordings import load_recording
 from gss.learning.model import default_model_path
-from gss.nodes import NODE_NAMES
+from gss.nodes import NODE_NAMES, PLANT_STATUS_KEY
 from gss.run_config import RunConfig
 from gss.schema import COMMAND, HEADER, PLATFORM, SENSORS, STATUS, TRUTH, encode
 from gss.transport.zenoh_bus import ZenohBus, free_ports, loopback_endpoint
@@ -282,15 +282,16 @@ def test_malformed_messages_on_every_topic_are_rejected_and_counted(launcher, tm
 def test_well_formed_messages_far_from_the_expected_tick_are_rejected_and_counted(
     launcher, tmp_path
 ):
-    """Ticks 10^12 on every lock-step key, from before tick 0 to the end: without a window the
-    platform node takes sensors(10^12) as its newest tick and the lock-step stalls."""
+    """Ticks 10^12 on every lock-step key and the plant's status, from before tick 0 to the end:
+    without a window the platform node takes status(10^12) as the plant's tick."""
     (hub_port,) = free_ports(1)
     config = tmp_path / "run.toml"
     config.write_text(f"[episode]\nduration = 1.0\nseed = 4\n\n[zenoh]\nhub_port = {hub_port}\n")
     run = launcher("--config", str(config))
     far = 10**12
-    forged = [encode(s, far, far * 0.005, s.zeros()) for s in (SENSORS, COMMAND, PLATFORM, TRUTH)]
-    keys = (SENSORS.key, COMMAND.key, PLATFORM.key, TRUTH.key)
+    specs = (SENSORS, COMMAND, PLATFORM, TRUTH, STATUS)
+    forged = [encode(s, far, far * 0.005, s.zeros()) for s in specs]
+    keys = (SENSORS.key, COMMAND.key, PLATFORM.key, TRUTH.key, PLANT_STATUS_KEY)
     t0 = time.monotonic()
     with ZenohBus(connect=[loopback_endpoint(hub_port)]) as peer:
         while run.proc.poll() is None and time.monotonic() - t0 < START_TIMEOUT:
@@ -305,8 +306,8 @@ def test_well_formed_messages_far_from_the_expected_tick_are_rejected_and_counte
         assert summary["rejected"][node] > 0, node
     assert summary["rejected_by_reason"].get("tick_out_of_window", 0) > 0
     rec = run.recording()
-    for key in keys:  # every real message and nothing else (the platform answers sensors(200))
-        last = 201 if key == PLATFORM.key else 200
+    for key in (SENSORS.key, COMMAND.key, PLATFORM.key, TRUTH.key):
+        last = 201 if key == PLATFORM.key else 200  # every real row and nothing else
         assert np.array_equal(rec[key].ticks, np.arange(last + 1)), key
 
 

@@ -117,6 +117,41 @@ def test_round_trip_bit_exact(key):
     assert decode(payload).spec is spec  # no expectation: the type id alone decides
 
 
+def test_a_block_carries_consecutive_ticks_and_splits_into_their_rows():
+    """platform/state: 1..rows ticks in one payload; rows_of gives each tick's message (tick,
+    time as every node stamps it, the row's values). Other messages carry one tick."""
+    block = schema.PLATFORM
+    assert block.rows == 64
+    assert all(s.rows == 1 for s in MESSAGES.values() if s is not block)
+    data = np.arange(5 * block.size, dtype=float).reshape(5, block.size)
+    payload = encode(block, 40, 40 * 0.005, data)
+    assert len(payload) == HEADER.size + 8 * data.size
+    rows = schema.rows_of(decode(payload, block), 0.005)
+    assert [r.tick for r in rows] == [40, 41, 42, 43, 44]
+    assert [r.sim_time for r in rows] == [k * 0.005 for k in range(40, 45)]
+    assert all(r.spec is block for r in rows)
+    assert np.array_equal(rows[3]["pose"], data[3, :6]) and not rows[3].data.flags.writeable
+    msg = decode(encode(block, 7, 0.035, data[0]), block)
+    assert schema.rows_of(msg, 0.005) == [msg]  # one tick: the message itself
+    for bad in (payload[:-8], payload[: HEADER.size], payload + payload[HEADER.size :] * 13):
+        with pytest.raises(SchemaError) as err:  # part of a row, no row, 70 rows
+            decode(bad, block)
+        assert err.value.reason == "bad_length"
+    nan = data.copy()
+    nan[4, 2] = np.nan  # a non-finite value in any row rejects the block
+    with pytest.raises(SchemaError) as err:
+        decode(HEADER.pack(MAGIC, SCHEMA_VERSION, block.type_id, 0, 1, 0.005) + nan.tobytes())
+    assert err.value.reason == "non_finite" and "'pose'" in str(err.value)
+    with pytest.raises(SchemaError) as err:  # the block's last tick past uint64
+        decode(
+            HEADER.pack(MAGIC, SCHEMA_VERSION, block.type_id, 0, 2**64 - 2, 0.0) + data.tobytes()
+        )
+    assert err.value.reason == "bad_header"
+    with pytest.raises(SchemaError) as err:
+        encode(block, 0, 0.0, np.zeros((65, block.size)))
+    assert err.value.reason == "bad_values"
+
+
 def test_sensors_may_carry_nan_commands_may_not():
     data = SENSORS.zeros()
     data[SENSORS.slices["gyro"]] = [np.nan, np.inf, -np.inf]
@@ -222,3 +257,7 @@ def test_spec_definitions_are_validated():
         MessageSpec(99, "robot/*", (Field("x", 1),), True)
     with pytest.raises(ValueError):
         MessageSpec(99, "a/b", (Field("x", 1), Field("x", 2)), True)
+    with pytest.raises(ValueError):
+        MessageSpec(99, "a/b", (Field("x", 1),), True, rows=0)
+    with pytest.raises(ValueError):  # codes are checked per message, not per row
+        schema._index((MessageSpec(99, "a/b", (Field("x", 1, codes=2),), True, rows=2),))

@@ -34,14 +34,19 @@ FINAL_KEY = "sim/status/final"
 # Every node stamps tick k with sim_time k * CONTROL_DT (gss.catalog), as the plant does; the
 # plant node checks its plant ticks at that period.
 TICK_BEHIND = 400  # ticks (2 s) a message may trail the expected tick (late or repeated)
-# The platform node answers sensors(k) with platform(k+1) and the PLATFORM_LEAD states after it,
-# so the plant finds platform(k+1) already in when its step to k ends (its trajectory is a
-# table drawn at start-up): the platform's round trip is off the plant's critical path
-# (docs/timing.md, "The platform answers ahead").
-PLATFORM_LEAD = 2
-# ticks a lock-step message may lead the one expected: the reply to tick k is k or k + 1, and
-# the platform's lead on top
-LOCKSTEP_AHEAD = 2 + PLATFORM_LEAD
+# ticks a lock-step message may lead the one expected: the reply to tick k is k or k + 1
+LOCKSTEP_AHEAD = 2
+PLANT_STATUS_EVERY = 20  # ticks between the plant's status messages (0.1 s of simulated time)
+# The platform's trajectory is a table drawn at start-up, so the platform node sends it ahead in
+# blocks of PLATFORM_BLOCK ticks (one platform/state message each), paced by the plant's
+# status: it keeps PLATFORM_LEAD ticks beyond the plant's last reported tick on their way. The
+# bus then carries one platform message per 20 ticks, and the platform node hears 1 plant
+# message in 20 instead of every sensors message (docs/timing.md, "The platform sends its table
+# ahead").
+PLATFORM_BLOCK = PLANT_STATUS_EVERY
+PLATFORM_LEAD = 2 * PLATFORM_BLOCK
+# ticks a platform block's first tick may lead the platform state a node waits for
+PLATFORM_AHEAD = PLATFORM_LEAD + PLATFORM_BLOCK
 
 EXIT_OK = 0
 EXIT_FAILED = 1  # the node itself failed (e.g. the recorder could not write its file)
@@ -160,23 +165,25 @@ class Node:
         key: str,
         callback: Callable | None = None,
         expect: Callable[[], int] | None = None,
+        ahead: int = LOCKSTEP_AHEAD,
     ) -> TypedSubscriber:
         """A typed subscription; with ``expect`` (the tick this node waits for now) messages
-        outside ``tick_window`` of it are rejected and counted, not acted on."""
-        window = None if expect is None else (lambda: self.tick_window(expect()))
+        outside ``tick_window`` of it (``ahead`` ticks in lock-step) are rejected and counted,
+        not acted on."""
+        window = None if expect is None else (lambda: self.tick_window(expect(), ahead))
         sub = TypedSubscriber(self.bus, key, callback, name=self.name, window=window)
         self._subs.append(sub)
         return sub
 
-    def tick_window(self, expected: int) -> tuple[int, int]:
+    def tick_window(self, expected: int, ahead: int = LOCKSTEP_AHEAD) -> tuple[int, int]:
         """The ticks a message may carry when ``expected`` is due. Lock-step replies are never
-        more than a tick ahead; in real time a node that fell behind skips ahead, but never
-        past the episode's last tick."""
-        ahead = LOCKSTEP_AHEAD
+        more than a tick ahead (platform blocks: ``PLATFORM_AHEAD``); in real time a node that
+        fell behind skips ahead, but never past the episode's last tick."""
+        lockstep = ahead
         if self.cfg.run.mode == "realtime":
             ep = self.cfg.episode
             ahead = ep.ticks + 1 - expected
-        return max(0, expected - TICK_BEHIND), expected + max(ahead, LOCKSTEP_AHEAD)
+        return max(0, expected - TICK_BEHIND), expected + max(ahead, lockstep)
 
     @property
     def rejected(self) -> int:

@@ -3,12 +3,13 @@
 Each tick k it publishes sensors(k) and truth(k) (truth on its own key, for the recorder only).
 Commands act one tick after their sensors (``episode.command_delay``, docs/timing.md): the step
 k -> k+1 applies command(k - delay). Lock-step: it steps only once that command and platform(k+1)
-have both arrived (the platform node sends its states a few ticks ahead, and they wait here in
-tick order), and aborts on a time-out or a lost peer. Real-time: it steps every control dt
-of wall-clock time with the newest command and platform state. A command not there by its
-deadline is late: the plant holds the previous one (a servo keeps its last set-point), publishes
-``robot/late`` for that tick and counts it; once commands have been late longer in a row than
-``run.watchdog``, it stops the run with that reason, as a servo's watchdog would.
+have both arrived (the platform node sends its states ahead in blocks, paced by this node's
+status, and they wait here in tick order), and aborts on a time-out or a lost peer. Real-time:
+it steps every control dt of wall-clock time with the newest command and platform state. A
+command not there by its deadline is late: the plant holds the previous one (a servo keeps its
+last set-point), publishes ``robot/late`` for that tick and counts it; once commands have been
+late longer in a row than ``run.watchdog``, it stops the run with that reason, as a servo's
+watchdog would.
 
 Tick 0 is always a handshake: sensors(0) is repeated until both replies arrive, because a Zenoh
 route is only usable some time after the peer's token is visible. The push of platform(k) acts
@@ -31,14 +32,26 @@ from gss.nodes import (
     EXIT_OK,
     EXIT_STOPPED,
     FINAL_KEY,
+    PLANT_STATUS_EVERY,
     PLANT_STATUS_KEY,
+    PLATFORM_AHEAD,
     Node,
     Peers,
     status_key,
 )
 from gss.nodes.readings import device_truth, fill_sensors, fill_truth
 from gss.run_config import RunConfig
-from gss.schema import COMMAND, LATE, NODE_PEERS, PLATFORM, SENSORS, TRUTH, Message, encode
+from gss.schema import (
+    COMMAND,
+    LATE,
+    NODE_PEERS,
+    PLATFORM,
+    SENSORS,
+    TRUTH,
+    Message,
+    encode,
+    rows_of,
+)
 from gss.transport.bus import Bus
 from platform_sim.presets import DEVICE_PRESET, get_preset
 from robot_io.plant_types import GroundTruth, SensorReading
@@ -49,7 +62,6 @@ from robot_io.serial_plant import SerialPlantError
 log = logging.getLogger(__name__)
 
 PEERS = NODE_PEERS
-STATUS_EVERY = 20  # ticks between status messages (0.1 s of simulated time)
 RESEND_S = 0.1  # s between repeats of sensors(0) during the handshake
 LINGER_S = 1.0  # s to wait at the end for the recorder to confirm the final message
 WAIT_SLICE_S = 0.01  # s, the longest single wait for a message (the loop re-reads the clock)
@@ -110,7 +122,9 @@ class PlantNode(Node):
     # -- start-up ---------------------------------------------------------------------------
     def start(self) -> None:
         self.subscribe(COMMAND.key, self._inbox.put, expect=lambda: self.tick)
-        self.subscribe(PLATFORM.key, self._inbox.put, expect=lambda: self.tick + 1)
+        self.subscribe(
+            PLATFORM.key, self._inbox.put, expect=lambda: self.tick + 1, ahead=PLATFORM_AHEAD
+        )
         self.subscribe(status_key("recorder"), self._on_recorder_status)
         self.peers = Peers(self.bus, lambda name: self._inbox.put(_Event("lost", name)))
         self._handles.append(self.peers)
@@ -219,13 +233,15 @@ class PlantNode(Node):
         except SerialPlantError as err:  # disconnect, silence or a device fault: stop cleanly
             self._end(EXIT_ABORTED, str(err))
             return
+        for old in range(self._prev_plat.tick + 1, plat.tick + 1):  # (all kept are newer)
+            self._plats.pop(old, None)
         self._prev_plat = plat
-        for old in [t for t in self._plats if t <= plat.tick]:
-            del self._plats[old]
         self.tick = self.plant.tick
         self._publish_tick(reading)
-        if self.tick % STATUS_EVERY == 0 or time.monotonic() >= self._next_status:
-            self.publish_status()  # and at least every status interval: the launcher's heartbeat
+        if self.tick % PLANT_STATUS_EVERY == 0 or time.monotonic() >= self._next_status:
+            # the platform node's pace, and at least every status interval the launcher's
+            # heartbeat
+            self.publish_status()
 
     def _collect(self, k: int) -> bool:
         """Wait for the command tick k needs (`_needed`) and platform(k+1); False once the
@@ -321,7 +337,7 @@ class PlantNode(Node):
 
     def _take(self, item: Message | _Event, k: int) -> bool:
         """Keep the replies: commands up to tick k (never one from the future), platform states
-        newer than the one in use (they come ahead, in tick order); False = ended."""
+        newer than the one in use (they come ahead in blocks, kept by tick); False = ended."""
         if isinstance(item, _Event):
             if item.kind == "stop":
                 self._end(EXIT_STOPPED, item.detail)
@@ -334,8 +350,11 @@ class PlantNode(Node):
         if item.spec is COMMAND:
             if item.tick <= max(k, 0) and item.tick not in self._cmds:
                 self._cmds[item.tick] = item
-        elif item.tick > (-1 if self._prev_plat is None else self._prev_plat.tick):
-            self._plats.setdefault(item.tick, item)
+        else:
+            used = -1 if self._prev_plat is None else self._prev_plat.tick
+            for row in rows_of(item, self.dt):
+                if row.tick > used:
+                    self._plats.setdefault(row.tick, row)
         return True
 
     def _truth(self) -> GroundTruth:

@@ -1,30 +1,42 @@
-"""The platform node: answers the plant's sensors(k) with the platform states of ticks k+1 to
-k+1+PLATFORM_LEAD.
+"""The platform node: sends the platform's states ahead of the plant, in blocks of ticks.
 
 The whole seeded trajectory is generated at start-up (gss.episode.spec.platform_trajectory at the
-control dt), so answering is a table look-up and the motion is the same on every bus and in a
-one-process episode. Answering ahead means the state the plant's next step needs is in before
-that step is due, instead of one Zenoh round trip after each tick's sensors; the lead is bounded
-by the plant's own progress, and nothing past the episode's last tick + 1 is sent. Before the
-first sensors message it repeats platform(0) (the plant resets the robot on that pose), so a
-route that is still forming at start-up loses nothing.
+control dt), so sending is a table look-up and the motion is the same on every bus and in a
+one-process episode. The states go out in blocks of ``PLATFORM_BLOCK`` ticks, one
+``platform/state`` message each (tick-aligned: 0..19, 20..39, ...), paced by the plant's status
+(``sim/status``, every ``PLANT_STATUS_EVERY`` ticks): whenever the plant reports tick j, every
+block up to tick j + 1 + ``PLATFORM_LEAD`` is on its way. So the state the plant's next step
+needs is always in before that step is due, the bus carries one platform message per block
+instead of one per tick, and this node hears one plant message in twenty, not every sensors
+message. Nothing past the episode's last tick + 1 is sent. Until the plant reports a tick past
+0, the first blocks are repeated (the plant resets the robot on platform(0)), so a route that
+is still forming at start-up loses nothing.
 """
 
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
 
 from gss.catalog import CONTROL_DT
 from gss.episode.spec import platform_trajectory
-from gss.nodes import FINAL_KEY, PLATFORM_LEAD, Node
+from gss.nodes import (
+    FINAL_KEY,
+    LOCKSTEP_AHEAD,
+    PLANT_STATUS_EVERY,
+    PLANT_STATUS_KEY,
+    PLATFORM_BLOCK,
+    PLATFORM_LEAD,
+    Node,
+)
 from gss.run_config import RunConfig
-from gss.schema import PLATFORM, SENSORS, Message, encode
+from gss.schema import PLATFORM, Message, encode
 from gss.transport.bus import Bus
 from platform_sim.motion import PlatformTrajectory
 
-REPEAT_S = 0.05  # s between repeats of platform(0) until the plant starts
+REPEAT_S = 0.05  # s between repeats of the first blocks until the plant is past tick 0
 
 
 def platform_rows(traj: PlatformTrajectory) -> np.ndarray:
@@ -40,8 +52,8 @@ def make_trajectory(cfg: RunConfig) -> PlatformTrajectory:
 
 
 class PlatformNode(Node):
-    """Publishes platform(k+1..k+1+PLATFORM_LEAD) for each sensors(k), each state once (a
-    repeated sensors(k) gets its answers again); after the last sample it holds that sample."""
+    """Keeps the platform states up to the plant's reported tick + 1 + PLATFORM_LEAD sent, in
+    whole blocks, each once; after the last sample of the table it holds that sample."""
 
     name = "platform"
 
@@ -49,42 +61,59 @@ class PlatformNode(Node):
         super().__init__(bus, cfg)
         self.trajectory = make_trajectory(cfg)
         self._rows = platform_rows(self.trajectory)
-        self._last = -1  # last sensors tick answered
-        self._sent = 0  # newest platform tick published (platform(0) goes out at start)
-        self._newest = cfg.episode.ticks + 1  # the newest state any sensors(k) is answered with
+        self._plant = -1  # the newest tick the plant reported
+        self._sent = -1  # newest platform tick published
+        self._newest = cfg.episode.ticks + 1  # the newest state the plant's last step needs
         self._next_repeat = 0.0
+        self._lock = threading.Lock()  # the plant's status (bus thread) and poll's repeats
 
     def start(self) -> None:
-        self.subscribe(SENSORS.key, self._on_sensors, expect=lambda: self._last + 1)
+        self.subscribe(
+            PLANT_STATUS_KEY,
+            self._on_plant,
+            expect=lambda: max(self._plant, 0),
+            ahead=PLANT_STATUS_EVERY + LOCKSTEP_AHEAD,
+        )
         self.subscribe(FINAL_KEY, self._on_final)
         super().start()
-        self._publish_state(0)
+        self._send_up_to(0)
 
-    def _publish_state(self, k: int) -> None:
-        row = self._rows[min(k, len(self._rows) - 1)]
-        self.bus.publish(PLATFORM.key, encode(PLATFORM, k, k * CONTROL_DT, row))
+    def _publish_block(self, first: int) -> int:
+        """platform(first .. the block's end), clipped to the last state sent; its last tick."""
+        last = min(first + PLATFORM_BLOCK - 1, self._newest)
+        idx = np.minimum(np.arange(first, last + 1), len(self._rows) - 1)
+        self.bus.publish(PLATFORM.key, encode(PLATFORM, first, first * CONTROL_DT, self._rows[idx]))
+        return last
 
-    def _on_sensors(self, msg: Message) -> None:
-        if msg.tick < self._last or self.done.is_set():
-            return  # a stale repeat
-        first = msg.tick + 1
-        if msg.tick > self._last:
-            self._last = self.tick = msg.tick
-            self.handled += 1
-            first = max(first, self._sent + 1)  # (a repeat gets all its answers again)
-        last = min(msg.tick + 1 + PLATFORM_LEAD, self._newest)
-        for k in range(first, last + 1):
-            self._publish_state(k)
-        self._sent = max(self._sent, last)
+    def _send_up_to(self, plant_tick: int) -> None:
+        """Every block up to plant_tick + 1 + PLATFORM_LEAD not sent yet."""
+        target = min(plant_tick + 1 + PLATFORM_LEAD, self._newest)
+        with self._lock:
+            while self._sent < target:
+                self._sent = self._publish_block(self._sent + 1)
+
+    def _repeat_first_blocks(self) -> None:
+        with self._lock:
+            first = 0
+            while first <= self._sent:
+                first = self._publish_block(first) + 1
+
+    def _on_plant(self, msg: Message) -> None:
+        if msg.tick <= self._plant or self.done.is_set():
+            return  # an older or repeated status
+        self._plant = self.tick = msg.tick
+        self.handled += 1
+        self._send_up_to(msg.tick)
 
     def _on_final(self, msg: Message) -> None:
+        self.tick = max(self.tick, msg.tick)  # (the recorder waits for the final tick's status)
         self.finish()
 
     def poll(self, timeout: float) -> None:
-        if self._last < 0 and not self.done.is_set():
+        if self._plant < 1 and not self.done.is_set():
             now = time.monotonic()
             if now >= self._next_repeat:
                 self._next_repeat = now + REPEAT_S
-                self._publish_state(0)
+                self._repeat_first_blocks()
             timeout = min(timeout, REPEAT_S)
         super().poll(timeout)

@@ -38,9 +38,11 @@ from gss.schema import (
     SENSORS,
     STATUS,
     TRUTH,
+    Message,
     SchemaError,
     check_tick,
     decode,
+    rows_of,
     spec_for_key,
 )
 from gss.transport.bus import Bus, Handle
@@ -211,17 +213,35 @@ class RecorderNode(Node):
     def _handle(self, key: str, payload: bytes) -> None:
         try:
             msg = decode(payload, spec_for_key(key) or key)
+        except SchemaError as err:
+            self._reject(key, err)
+            return
+        if len(msg.data) == msg.spec.size:
+            self._record(key, msg)
+            return
+        # a block of ticks (platform/state), recorded as the ticks' rows; a repeated block is
+        # one duplicate
+        rows = rows_of(msg, CONTROL_DT)
+        last = self._last_tick.get(key, -1)
+        if rows[-1].tick <= last:
+            self.duplicates += 1
+            return
+        for row in rows:
+            if row.tick > last and not self._record(key, row):
+                return  # (the rest of a block out of the window is the same reject)
+
+    def _record(self, key: str, msg: Message) -> bool:
+        """Write one message of ``key`` (counted); False if it was rejected."""
+        try:
             if key in LOCKSTEP_KEYS:
                 check_tick(msg, self.tick_window(self._last_tick.get(key, -1) + 1))
         except SchemaError as err:
-            self.rejects[err.reason] += 1
-            if self.rejects[err.reason] == 1:
-                log.error("recorder: rejected payload on %s: %s (further ones counted)", key, err)
-            return
+            self._reject(key, err)
+            return False
         if key in LOCKSTEP_KEYS:
             if msg.tick <= self._last_tick.get(key, -1):
                 self.duplicates += 1  # a start-up repeat
-                return
+                return True
             self._last_tick[key] = msg.tick
         self.writer.write(key, msg.tick, msg.sim_time, msg.data)
         self.counts[key] += 1
@@ -240,6 +260,12 @@ class RecorderNode(Node):
         if sender is not None and sender not in self.heard:
             with self._lock:
                 self.heard.add(sender)
+        return True
+
+    def _reject(self, key: str, err: SchemaError) -> None:
+        self.rejects[err.reason] += 1
+        if self.rejects[err.reason] == 1:
+            log.error("recorder: rejected payload on %s: %s (further ones counted)", key, err)
 
     def _should_close(self, now: float) -> bool:
         if self._stop_reason is not None:

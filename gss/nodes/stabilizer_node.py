@@ -4,9 +4,10 @@ command(k).
 After each command it publishes ``gss/stabilizer`` (selected actions, formula levels, θ̈, q, θ^d,
 stance and the estimated x) so a recording of the run is also training data.
 
-It sees only ``robot/sensors`` and ``platform/state``, never ``robot/truth``. platform(k) left
-the platform before the plant could publish sensors(k), but routes differ, so a sensors message
-whose platform state has not arrived yet waits for it, and sensors are handled in tick order
+It sees only ``robot/sensors`` and ``platform/state`` (blocks of ticks, sent ahead), never
+``robot/truth``. platform(k) left the platform before the plant could publish sensors(k), but
+routes differ, so a sensors message whose platform state has not arrived yet waits for it
+(``gss replay`` sends each tick's state with its sensors), and sensors are handled in tick order
 (commands act a tick late, so the plant may send sensors(k+1) while command(k) is computed). The
 controller runs once per tick: when the plant repeats sensors(k) (it does at tick 0 while routes
 form), the cached command(k) is sent again, so the controller's state and random draws do not
@@ -21,13 +22,23 @@ import time
 
 import numpy as np
 
+from gss.catalog import CONTROL_DT
 from gss.control.targets import stance_code
 from gss.episode.spec import episode_rngs
 from gss.episode.steps import StabilizerStep, StepOutput
-from gss.nodes import FINAL_KEY, Node
+from gss.nodes import FINAL_KEY, PLATFORM_AHEAD, Node
 from gss.nodes.readings import sensor_reading
 from gss.run_config import RunConfig
-from gss.schema import COMMAND, PLATFORM, SENSORS, STABILIZER, Message, SchemaError, encode
+from gss.schema import (
+    COMMAND,
+    PLATFORM,
+    SENSORS,
+    STABILIZER,
+    Message,
+    SchemaError,
+    encode,
+    rows_of,
+)
 from gss.transport.bus import Bus
 
 log = logging.getLogger(__name__)
@@ -40,7 +51,8 @@ class StabilizerNode(Node):
         super().__init__(bus, cfg)
         # the estimator and the controller, as in the one-process runner (gss.episode.steps)
         self.step = step or StabilizerStep(cfg.episode)
-        self._platform: dict[int, Message] = {}
+        self._platform: dict[int, Message] = {}  # platform states by tick, not yet used
+        self._pruned = 0  # every platform state before this tick is gone from _platform
         self._sensors: dict[int, Message] = {}  # sensors waiting for their platform state
         self._lock = threading.Lock()
         self._compute: list[float] = []  # s per controller tick (estimator and command)
@@ -56,7 +68,12 @@ class StabilizerNode(Node):
 
     def start(self) -> None:
         self.subscribe(SENSORS.key, self._on_sensors, expect=lambda: self._last + 1)
-        self.subscribe(PLATFORM.key, self._on_platform, expect=lambda: self._last + 1)
+        self.subscribe(
+            PLATFORM.key,
+            self._on_platform,
+            expect=lambda: self._last + 1,
+            ahead=PLATFORM_AHEAD,
+        )
         self.subscribe(FINAL_KEY, self._on_final)
         super().start()
 
@@ -73,9 +90,9 @@ class StabilizerNode(Node):
 
     def _on_platform(self, msg: Message) -> None:
         with self._lock:
-            if msg.tick < self._last or msg.tick in self._platform:
-                return
-            self._platform[msg.tick] = msg
+            for row in rows_of(msg, CONTROL_DT):
+                if row.tick >= max(self._last, self._pruned):
+                    self._platform.setdefault(row.tick, row)
             self._run_ready()
 
     def _run_ready(self) -> None:
@@ -87,8 +104,9 @@ class StabilizerNode(Node):
             if platform is None:
                 return
             self._handle(self._sensors.pop(k), platform)
-            for old in [t for t in self._platform if t < k]:
-                del self._platform[old]
+            for old in range(self._pruned, k):  # (real time may skip ticks)
+                self._platform.pop(old, None)
+            self._pruned = k
 
     def _handle(self, msg: Message, platform: Message) -> None:
         self._last = self.tick = msg.tick
