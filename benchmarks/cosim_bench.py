@@ -3,7 +3,8 @@ late-command fraction of a real-time run at 200 Hz, side by side with bare plant
 each process's CPU per tick (the sum over the cores bounds the lock-step rate).
 
 Run: python benchmarks/cosim_bench.py [--duration 10] [--realtime 60] [--seed 0] [--controller gss]
-[--no-pin-cores].
+[--no-pin-cores] [--no-rt-priority] [--slower F] (F > 1: every figure on cores F times slower,
+emulated by a real-time load on each core: benchmarks/slower_cores.py).
 Prints figures; asserts nothing. Targets (docs/timing.md): at most 0.5 % late commands in real
 time, Zenoh lock-step at least 0.6x the bare plant, the stabilizer in its node at most 1.3x its
 in-process compute.
@@ -18,6 +19,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from slower_cores import LOAD_PRIORITY, SlowerCores
 
 from gss.commands.launch_cmd import cpu_line
 from gss.cosim.launch import LaunchResult, launch
@@ -67,6 +69,19 @@ def main() -> None:
         action="store_true",
         help="run.pin_cores = false: the plant and the stabilizer left to the OS",
     )
+    ap.add_argument(
+        "--no-rt-priority",
+        action="store_true",
+        help="run.rt_priority = 0: the real-time run's plant and stabilizer in the normal "
+        "scheduler",
+    )
+    ap.add_argument(
+        "--slower",
+        type=float,
+        default=1.0,
+        help="run everything on cores this many times slower (a SCHED_FIFO duty-cycle load on "
+        "each core; needs root or CAP_SYS_NICE)",
+    )
     args = ap.parse_args()
     episode = {
         "episode__seed": args.seed,
@@ -74,8 +89,12 @@ def main() -> None:
         "episode__controller": args.controller,
         "run__pin_cores": not args.no_pin_cores,
     }
+    rt_priority = 0 if args.no_rt_priority else RunConfig().run.rt_priority
+    if args.slower > 1 and rt_priority >= LOAD_PRIORITY:
+        raise SystemExit(f"--slower needs run.rt_priority below {LOAD_PRIORITY}")
 
-    with tempfile.TemporaryDirectory(prefix="cosim-bench-") as tmp:
+    slower = SlowerCores(args.slower)
+    with tempfile.TemporaryDirectory(prefix="cosim-bench-") as tmp, slower:
         out = Path(tmp)
         bare = bare_plant_ticks_per_s(min(args.duration, 5.0))
         local = run(
@@ -84,7 +103,8 @@ def main() -> None:
         zenoh = run(out, "zenoh", run__bus="zenoh", episode__duration=args.duration, **episode)
         rt = run(
             out, "realtime", run__bus="zenoh", run__mode="realtime",
-            run__watchdog=args.watchdog, episode__duration=args.realtime, **episode,
+            run__watchdog=args.watchdog, episode__duration=args.realtime,
+            run__rt_priority=rt_priority, **episode,
         )  # fmt: skip
 
     late = rt.summary["late_commands"]
@@ -93,6 +113,8 @@ def main() -> None:
         f"co-simulation, {args.duration:g} s simulated lock-step, preset {args.preset}, "
         f"controller {args.controller}, "
         f"{'cores left to the OS' if args.no_pin_cores else 'plant and stabilizer on a core each'}"
+        f"{'' if rt_priority else ', real time without a real-time priority'}"
+        f"; {slower.describe()}"
     )
     print(f"{'':34s}{'ticks/s':>10s}{'wall s':>9s}{'start-up s':>12s}")
     print(f"{'bare plant stepping (no bus)':34s}{bare:10.0f}")

@@ -40,6 +40,10 @@ class RunOptions:
     # The plant and the stabilizer nodes each keep a core of their own (CPU affinity) when the
     # process may use two or more; false leaves them to the OS (several runs side by side).
     pin_cores: bool = True
+    # Real time: the plant and the stabilizer run at this SCHED_FIFO priority where the OS allows
+    # it (root, CAP_SYS_NICE or an rtprio limit), so nothing of normal priority delays them;
+    # 0 leaves them in the normal scheduler. Lock-step runs never use it.
+    rt_priority: int = 10
 
 
 @dataclass(frozen=True)
@@ -107,6 +111,8 @@ class RunConfig:
             _check_positive(f"run.{key}", getattr(run, key))
         if not (math.isfinite(run.watchdog) and run.watchdog >= 0):
             raise ValueError(f"run.watchdog must be >= 0 s (0: off), got {run.watchdog}")
+        if not 0 <= run.rt_priority <= 99:
+            raise ValueError(f"run.rt_priority must be 0..99 (0: none), got {run.rt_priority}")
         if not 0 <= zc.hub_port < 65536:
             raise ValueError(f"zenoh.hub_port must be 0..65535, got {zc.hub_port}")
         _check_positive("zenoh.lease", zc.lease)

@@ -55,6 +55,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="leave the plant and the stabilizer to the OS instead of a core each (for several "
         "runs side by side)",
     )
+    p.add_argument(
+        "--no-rt-priority",
+        dest="rt_priority",
+        action="store_const",
+        const=0,
+        default=None,
+        help="real time: keep the plant and the stabilizer in the normal scheduler (default: "
+        "SCHED_FIFO priority run.rt_priority where the OS allows it)",
+    )
     add_command_delay(p, None)
     p.add_argument(
         "--plant",
@@ -125,6 +134,7 @@ def _run(args: argparse.Namespace) -> int:
         run__mode=args.mode,
         run__watchdog=args.watchdog,
         run__pin_cores=args.pin_cores,
+        run__rt_priority=args.rt_priority,
         run__bus=args.bus,
         run__plant=args.plant,
         run__out=None if args.out is None else str(args.out),

@@ -77,7 +77,8 @@ def serve(
     die_with_parent()
     if parent_pid is not None and os.getppid() != parent_pid:
         return EXIT_STOPPED  # the parent died before we could ask to follow it
-    hints = apply_hints(name, cfg.run.pin_cores)
+    rt = cfg.run.rt_priority if cfg.run.mode == "realtime" else 0
+    hints = apply_hints(name, cfg.run.pin_cores, rt)
     if hints:
         print(f"{name}: scheduling {', '.join(hints)}", file=sys.stderr)
     zc = cfg.zenoh

@@ -61,6 +61,7 @@ SENDERS = {
 }
 HEAR_FROM = ("plant", "platform", "stabilizer")
 END_GRACE_S = 0.5  # s to wait after the final message for the peers' last messages
+DRAIN_EVERY_S = 0.01  # s between the writer thread's passes over its queue
 
 
 # -- the file -------------------------------------------------------------------------------
@@ -182,21 +183,15 @@ class RecorderNode(Node):
         next_flush = time.monotonic() + interval
         try:
             while True:
-                try:
-                    self._handle(*self._q.get(timeout=0.02))
-                except queue.Empty:
-                    pass
+                self._handle_queued()
                 now = time.monotonic()
                 if now >= next_flush:
                     self.writer.flush(self._summary(provisional=True))
                     next_flush = now + interval
                 if self._should_close(now):
                     break
-            while True:  # whatever is queued still goes in
-                try:
-                    self._handle(*self._q.get_nowait())
-                except queue.Empty:
-                    break
+                time.sleep(DRAIN_EVERY_S)
+            self._handle_queued()  # whatever is queued still goes in
         except Exception:
             self.write_failed = True
             log.exception("recorder: writer thread failed")
@@ -209,6 +204,17 @@ class RecorderNode(Node):
                 log.exception("recorder: could not close %s", self.path)
             finally:
                 self._closed.set()
+
+    def _handle_queued(self) -> None:
+        """Every message queued now. The thread takes them in passes, DRAIN_EVERY_S apart,
+        instead of waking for each one: in real time the messages of a tick arrive spaced out,
+        and a wake-up per message cost more CPU than writing them (docs/timing.md)."""
+        while True:
+            try:
+                item = self._q.get_nowait()
+            except queue.Empty:
+                return
+            self._handle(*item)
 
     def _handle(self, key: str, payload: bytes) -> None:
         try:

@@ -7,8 +7,10 @@ those bursts took a core from the plant or the stabilizer and made commands late
 one per second (docs/timing.md). So the recorder runs at a lower priority. The plant and the
 stabilizer also each keep a core of their own when there are two or more (`run.pin_cores`, in
 real time and in lock-step alike), so neither waits for the other to be scheduled and the
-plant's step is not moved or cut into by the smaller processes. Every hint is best effort: where
-the OS refuses one, the node runs without it and says so once in its log.
+plant's step is not moved or cut into by the smaller processes. In real time the two also run
+at a real-time priority (SCHED_FIFO, `run.rt_priority`), so a loaded or slower machine's other
+work waits for them, as on a robot's computer. Every hint is best effort: where the OS refuses
+one, the node runs without it and says so once in its log.
 """
 
 from __future__ import annotations
@@ -28,9 +30,10 @@ CORE_OF = {"plant": 0, "stabilizer": 1}  # index into the cores this process may
 SWITCH_INTERVAL_S = {"recorder": 0.0002}
 
 
-def apply_hints(name: str, pin_cores: bool) -> list[str]:
+def apply_hints(name: str, pin_cores: bool, rt_priority: int = 0) -> list[str]:
     """Apply the hints for node `name` (`pin_cores`: the plant's and the stabilizer's core of
-    their own); returns what was applied, for its log."""
+    their own; `rt_priority` > 0: their SCHED_FIFO priority); returns what was applied, for its
+    log. Call it before the node starts threads: they inherit the affinity and the policy."""
     done: list[str] = []
     if name in SWITCH_INTERVAL_S:
         sys.setswitchinterval(SWITCH_INTERVAL_S[name])
@@ -53,6 +56,12 @@ def apply_hints(name: str, pin_cores: bool) -> list[str]:
                 done.append(f"core {core}")
             except OSError as err:
                 log.info("%s: not pinned to a core (%s)", name, err)
+    if rt_priority and name in CORE_OF and hasattr(os, "sched_setscheduler"):
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
+            done.append(f"SCHED_FIFO {rt_priority}")
+        except OSError as err:  # (no permission: the normal scheduler, as without the hint)
+            log.info("%s: no real-time priority (%s)", name, err)
     return done
 
 
