@@ -79,7 +79,8 @@ class PlatformNode(Node):
         self._send_up_to(0)
 
     def _publish_block(self, first: int) -> int:
-        """platform(first .. the block's end), clipped to the last state sent; its last tick."""
+        """platform(first .. the block's end), clipped to the newest state the plant's last step
+        needs; returns the block's last tick."""
         last = min(first + PLATFORM_BLOCK - 1, self._newest)
         idx = np.minimum(np.arange(first, last + 1), len(self._rows) - 1)
         self.bus.publish(PLATFORM.key, encode(PLATFORM, first, first * CONTROL_DT, self._rows[idx]))

@@ -91,7 +91,7 @@ class StabilizerNode(Node):
     def _on_platform(self, msg: Message) -> None:
         with self._lock:
             for row in rows_of(msg, CONTROL_DT):
-                if row.tick >= max(self._last, self._pruned):
+                if row.tick >= self._pruned:  # (never below the last tick handled)
                     self._platform.setdefault(row.tick, row)
             self._run_ready()
 
