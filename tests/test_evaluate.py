@@ -64,6 +64,9 @@ def test_evaluate_writes_summary_csv_and_marks_cells_that_do_not_apply(tmp_path,
     fixed = [r for r in rows if r["controller"] == "fixed"]
     # the stiff robot cannot hold a ±20° fast tilt for 4 s: a real failure, with its time
     assert any(r["success"] == "False" and float(r["failure_time"]) > 0 for r in fixed)
+    # a stance without a step has no touchdown to time, in the rows and in the cell
+    assert all(r["touchdown_delay_s"] == "" for r in rows)
+    assert by_ctrl["TB2"]["touchdown_delay_s"] is None
 
 
 def test_impact_only_runs_just_the_impact_cells(tmp_path):

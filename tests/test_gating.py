@@ -108,3 +108,59 @@ def test_in_an_episode_no_foot_lifts_while_it_carries_more_than_the_threshold(mo
     for k in lifts:
         swing = 1 if stance[k] == 2 else 0  # stance code 2: on the left, the right swings
         assert ft[k - 1, swing, 2] < GateConfig().unload * WEIGHT
+
+
+SWING_LOADED = np.array([WEIGHT - 40.0, 40.0])  # the right (swing) sole has met the platform
+
+
+def _walk(gate, start: int, stop: int, loads) -> int:
+    """Run the clock from `start` until it passes `stop`, with the same loads every tick."""
+    t = start
+    while t <= stop:
+        t = gate.advance(t, loads, _x())
+    return t
+
+
+def test_a_late_touchdown_is_timed_until_the_foot_takes_load():
+    gate = _gate()
+    t = _walk(gate, 0, TOUCH, UNLOADED)  # the right foot in the air through the plan's touchdown
+    assert t == TOUCH + 1 and gate.state.touchdowns == 0
+    t = _walk(gate, t, TOUCH + 3, UNLOADED)  # three double-support ticks still unloaded
+    gate.advance(t, SWING_LOADED, _x())
+    assert gate.state.touchdowns == 1
+    assert gate.state.touchdown_delay_s(DT) == pytest.approx(3 * DT)
+    _walk(gate, t, N - 3, SWING_LOADED)  # later loads change nothing
+    assert gate.state.touchdowns == 1
+
+
+def test_an_early_touchdown_counts_the_ticks_it_was_ahead():
+    gate = _gate()
+    t = _walk(gate, 0, TOUCH - 5, UNLOADED)
+    _walk(gate, t, N - 3, SWING_LOADED)  # the foot takes load 5 ticks before the plan's touchdown
+    assert gate.state.touchdowns == 1
+    assert gate.state.touchdown_delay_s(DT) == pytest.approx(-5 * DT)
+
+
+def test_a_foot_that_never_takes_load_is_late_until_the_next_lift_off():
+    phase = np.r_[np.full(10, DOUBLE), np.full(20, LEFT), np.full(10, DOUBLE), np.full(10, LEFT)]
+    n = len(phase)
+    soles = {leg: np.tile(pos[0], (n, 1)) for leg, pos in SOLES.items()}
+    centre = np.where((phase == DOUBLE)[:, None], 0.0, soles["L"])
+    com_plan = np.tile([0.0, 0.06, 0.4], (n, 1))
+    gate = ContactGate(phase, soles, centre, com_plan, 0.09, 0.045, WEIGHT, DT)
+    assert gate.state.touchdown_delay_s(DT) is None  # no touchdown yet
+    t = 0
+    while t < 41:
+        t = gate.advance(t, UNLOADED, _x())
+    assert gate.state.touchdowns == 1
+    assert gate.state.touchdown_delay_s(DT) == pytest.approx(10 * DT)  # ticks 30-39, then lift-off
+
+
+def test_a_brush_of_the_platform_in_mid_swing_is_no_touchdown():
+    gate = _gate()
+    t = _walk(gate, 0, TOUCH - 12, UNLOADED)
+    t = _walk(gate, t, TOUCH - 10, SWING_LOADED)  # three ticks on the platform, then off again
+    t = _walk(gate, t, TOUCH - 2, UNLOADED)
+    _walk(gate, t, N - 3, SWING_LOADED)  # down for good 2 ticks before the plan's touchdown
+    assert gate.state.touchdowns == 1
+    assert gate.state.touchdown_delay_s(DT) == pytest.approx(-2 * DT)

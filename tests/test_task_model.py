@@ -173,3 +173,50 @@ def test_point_acceleration_is_the_rigid_body_formula():
     np.testing.assert_allclose(
         pk.point_acceleration(np.array([0.5, 0.0, 0.0]), np.zeros(3)), [-2.0, 0.0, 0.0]
     )
+
+
+def _along(tm, joints, joint_vel, stance, ref_sole, t):
+    """Task state at θ + θ̇ t (θ̈ = 0): a point of the path whose accelerations are the drifts."""
+    return tm.update(
+        joints + joint_vel * t, joint_vel, stance, ref_sole, PlatformKinematics.at_rest(9.81)
+    )
+
+
+def _angular_rate(rot, t: float, d: float) -> np.ndarray:
+    """ω with Ṙ Rᵀ = [ω]×, central difference of rot(t) (in the axes rot is expressed in)."""
+    return pin.log3(rot(t + d) @ rot(t - d).T) / (2 * d)
+
+
+@pytest.mark.parametrize("stance", [("L", "R"), ("R",)])
+def test_kinematic_offsets_are_the_rows_drift(kin, stance):
+    """The torso and CoM rows' offsets, and the second sole's in double stance, are each row's
+    acceleration at θ̈ = 0 (J̇θ̇, the reference sole held still), against second differences
+    along θ + θ̇t. The single-stance swing rows keep none, on purpose: with their drift the
+    foot lands on time and the gait falls (docs/design.md#swing-drift)."""
+    tm = TaskModel(kin)
+    rng = np.random.default_rng(11)
+    ref_sole = pin.SE3(np.eye(3), np.array([0.03, -0.0625, 0.0]))
+    h, d = 1e-3, 1e-5
+    rows_checked = [(TORSO, "torso")] + ([(SWING, "swing")] if len(stance) == 2 else [])
+    for _ in range(4):
+        joints = _random_joints(kin, rng)
+        joint_vel = rng.uniform(-1.5, 1.5, 12)
+
+        def at(t, joints=joints, joint_vel=joint_vel):
+            return _along(tm, joints, joint_vel, stance, ref_sole, t)
+
+        st, sp, sm = at(0.0), at(h), at(-h)
+        for rows, name in rows_checked:
+            pos = lambda s, name=name: getattr(s, f"{name}_pos")  # noqa: E731
+            rot = lambda t, name=name: getattr(at(t), f"{name}_rot")  # noqa: E731
+            lin = (pos(sp) - 2 * pos(st) + pos(sm)) / h**2
+            ang = (_angular_rate(rot, h, d) - _angular_rate(rot, -h, d)) / (2 * h)
+            fd = np.concatenate([lin, ang])
+            got = st.offset[rows]
+            assert np.linalg.norm(got - fd) < 1e-3 * max(np.linalg.norm(fd), 1.0), (rows, got, fd)
+        fd_com = (sp.com - 2 * st.com + sm.com) / h**2
+        tol = 1e-3 * max(np.linalg.norm(fd_com), 1.0)
+        np.testing.assert_allclose(st.offset[COM], fd_com, atol=tol)
+        np.testing.assert_allclose(st.offset[FORCE], kin.total_mass * st.offset[COM])
+        if len(stance) == 1:
+            assert not st.offset[SWING].any()

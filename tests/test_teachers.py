@@ -66,3 +66,23 @@ def test_fc_keeps_its_swing_foot_off_a_platform_rolling_up_under_it():
     assert res.success, f"fell at {res.failure_time} ({res.failure_reason})"
     swing_load = res.signals["ft"][after, :, 2].min(axis=1)
     assert swing_load.max() < 15.0
+
+
+def test_touchdowns_are_timed_from_the_landing_soles_force(kin):
+    """On a still platform TC1's feet meet the platform well after the plan's touchdowns: the
+    swing rows carry no drift, so the commanded sole is ~1 mm high at the touchdown and the
+    double support's closed chain lowers it (docs/design.md#swing-drift). The summary's figure is
+    the same as the one read off the recorded stance and F/T loads."""
+    res = run_episode(
+        EpisodeSpec(preset="static", seed=1000, duration=6.0, controller="TC1", motion="stepping")
+    )
+    assert res.success
+    stance, fz = res.signals["stance"], res.signals["ft"][:, :, 2]
+    touch = 0.05 * kin.params.weight  # the gate's touchdown threshold
+    delays = []
+    for k in np.flatnonzero((stance[1:] < 2) & (stance[:-1] >= 2)) + 1:  # single → double
+        leg = 1 if stance[k - 1] == 2 else 0  # in the air: R while on L (code 2), else L
+        delays.append(int(np.argmax(fz[k:, leg] > touch)))
+    assert len(delays) == 2
+    assert res.summary()["touchdown_delay_s"] == pytest.approx(np.mean(delays) * 0.005, abs=0.006)
+    assert 0.1 < res.touchdown_delay_s < 0.25

@@ -68,6 +68,21 @@ class GateState:
     touchdown_wait: int = 0  # ticks held at late touchdowns so far
     early_touchdowns: int = 0
     landed_at: int = -1  # the plan's touchdown tick of a foot that has landed early (-1: none)
+    # When feet met the platform against the plan's touchdowns (`touchdown_delay_s`): the sum
+    # of each touchdown's delay in ticks (negative: before the plan's) and how many there were.
+    touchdowns: int = 0
+    touchdown_delay: int = 0
+    # The swing foot in this single support: "lifting" until it is unloaded, "air", then
+    # "down" while it carries load again, `early` ticks before the plan's touchdown.
+    swing: str = "lifting"
+    early: int = 0
+    landing_leg: str = ""  # the leg due down since the plan's touchdown, not yet loaded
+    landing_ticks: int = 0  # ticks since that touchdown
+
+    def touchdown_delay_s(self, dt: float) -> float | None:
+        """The mean delay of the touchdowns so far (s; negative: ahead of the plan), None
+        before the first."""
+        return round(self.touchdown_delay * dt / self.touchdowns, 4) if self.touchdowns else None
 
 
 class ContactGate:
@@ -139,6 +154,7 @@ class ContactGate:
         if loads is None or x is None or tick >= self.n - 1:
             st.held = 0
             return tick + 1
+        self._time_touchdown(k, loads)
         if self.liftoff[k]:
             if not self.may_lift(k, loads, x):
                 st.held += 1
@@ -157,8 +173,40 @@ class ContactGate:
                 if left <= self.cfg.early_window_s:
                     st.early_touchdowns += 1
                     st.landed_at = int(self.next_touchdown[k]) + 1
+            if self.touchdown[k]:  # the plan puts the foot down now
+                if st.swing == "down":  # down ahead of the plan, and it stayed down
+                    st.touchdowns += 1
+                    st.touchdown_delay -= st.early
+                else:
+                    st.landing_leg, st.landing_ticks = swing, 0
+                st.swing = "lifting"
         st.held = 0
         return tick + 1
+
+    def _time_touchdown(self, k: int, loads: np.ndarray) -> None:
+        """Time each touchdown against the plan's from the landing sole's F/T: a swing foot
+        that has left the platform and carries load again from some tick of its single support
+        on is early by the ticks from there to the plan's touchdown (a brush of the platform
+        it leaves again does not count); one still unloaded in the double support after it is
+        late until it takes load (or until the next lift-off, if it never does)."""
+        st, touch = self.state, self.cfg.touch * self.weight
+        if self.single[k]:
+            due = int(self.next_touchdown[k])
+            loaded = loads[LEGS.index(self._swing_leg(k))] > touch
+            if st.swing == "air" and loaded and due >= k:
+                st.swing = "down"
+                # (held: the clock waits at a late touchdown, late_wait_s)
+                st.early = due + 1 - k - (st.held if self.touchdown[k] else 0)
+            elif not loaded:
+                st.swing = "air"
+        elif st.landing_leg:
+            loaded = loads[LEGS.index(st.landing_leg)] > touch
+            if not loaded:
+                st.landing_ticks += 1
+            if loaded or self.liftoff[k]:
+                st.touchdowns += 1
+                st.touchdown_delay += st.landing_ticks
+                st.landing_leg = ""
 
     def landing(self, tick: int) -> int | None:
         """The plan's touchdown tick while a foot that landed early stands on it, else None."""

@@ -42,6 +42,9 @@ class EpisodeResult:
     # Seconds the contact gate held the motion at lift-offs (gss.control.gating): how long the
     # robot waited for its swing foot to unload and its balance point to reach the stance sole.
     liftoff_wait_s: float = 0.0
+    # The mean delay of the episode's touchdowns against the plan's, from the landing sole's F/T
+    # (s; negative: early; None without a touchdown): gss.control.gating, docs/motions.md.
+    touchdown_delay_s: float | None = None
 
     def summary(self) -> dict:
         s = self.signals
@@ -58,6 +61,7 @@ class EpisodeResult:
             "min_support_margin_m": float(np.nanmin(s["support_margin"])),
             "impacts": int(np.count_nonzero(np.diff(s["impact"].astype(int)) == 1)),
             "liftoff_wait_s": self.liftoff_wait_s,
+            "touchdown_delay_s": self.touchdown_delay_s,
         }
 
     def save(self, out_dir: Path, overwrite: bool = False) -> Path:
@@ -212,6 +216,7 @@ def run_episode(
         signals,
         diagnostics,
         round(controller.gate.state.liftoff_wait * dt, 3),
+        controller.gate.state.touchdown_delay_s(dt),
     )
 
 

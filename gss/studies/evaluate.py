@@ -112,6 +112,7 @@ def _run_one(job: EpisodeJob | EpisodeSpec) -> dict:
         **diagnosis,
         "torque_p99": round(torque_p99(res.diagnostics["joint_torque"]), 2),
         "liftoff_wait_s": res.liftoff_wait_s,
+        "touchdown_delay_s": "" if res.touchdown_delay_s is None else res.touchdown_delay_s,
         "wall_s": round(res.wall_time, 3),
     }
     if job.trace or job.window:
@@ -211,6 +212,7 @@ def evaluate(
                     "saturated": "",
                     "torque_p99": "",
                     "liftoff_wait_s": "",
+                    "touchdown_delay_s": "",
                     "wall_s": 0.0,
                 }
             )
@@ -244,6 +246,7 @@ def evaluate(
                 torque_p99=max(
                     (r["torque_p99"] for r in mine if r["torque_p99"] != ""), default=None
                 ),
+                touchdown_delay_s=_median(r.get("touchdown_delay_s", "") for r in mine),
                 **count_falls(mine),
             )
         else:
@@ -270,6 +273,12 @@ def evaluate(
         )
     )
     return summary
+
+
+def _median(values) -> float | None:
+    """The median of the values that are numbers (a journal row may lack the column)."""
+    got = [float(v) for v in values if v not in ("", None)]
+    return round(float(np.median(got)), 4) if got else None
 
 
 WINDOW_COLUMNS = ("controller", "motion", "preset", "impact", "seed")
