@@ -275,7 +275,7 @@ def evaluate(
     return summary
 
 
-def _median(values) -> float | None:
+def _median(values: Iterable[str | float | None]) -> float | None:
     """The median of the values that are numbers (a journal row may lack the column)."""
     got = [float(v) for v in values if v not in ("", None)]
     return round(float(np.median(got)), 4) if got else None
