@@ -4,6 +4,7 @@ posture falls (seeds and times measured with `gss evaluate`; 16-seed screen, see
 import numpy as np
 import pytest
 
+from gss.control.gating import GateConfig
 from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec, episode_motion
 from gss.motions import STANCE
@@ -78,7 +79,7 @@ def test_touchdowns_are_timed_from_the_landing_soles_force(kin):
     )
     assert res.success
     stance, fz = res.signals["stance"], res.signals["ft"][:, :, 2]
-    touch = 0.05 * kin.params.weight  # the gate's touchdown threshold
+    touch = GateConfig().touch * kin.params.weight
     delays = []
     for k in np.flatnonzero((stance[1:] < 2) & (stance[:-1] >= 2)) + 1:  # single → double
         leg = 1 if stance[k - 1] == 2 else 0  # in the air: R while on L (code 2), else L
