@@ -138,3 +138,18 @@ def test_paired_comparison_against_the_best_controller_by_hand():
     assert (o["won"], o["lost"], o["difference"]) == (1, 0, pytest.approx(1 / 6))
     assert "gss − TC1 +16.7 points" in paired_table(list(got.values()))
     assert paired_cells([_row("gss", 0, True)]) == [] and paired_table([]) == ""
+
+
+def test_a_tie_for_the_best_goes_to_the_first_controller_run_and_is_named():
+    from gss.studies.evaluate import paired_cells, paired_table
+
+    rows = [
+        _row(c, s, ok)
+        for c, v in (("TC1", [True, True]), ("TE1", [True, True]), ("TB1", [True, False]))
+        for s, ok in enumerate(v)
+    ] + [_row("gss", s, True) for s in range(2)]
+    got = {p["controller"]: p for p in paired_cells(rows)}
+    assert got["gss"]["against"] == "TC1" and got["gss"]["tied"] == ["TE1"]
+    assert paired_table([got["gss"]]).endswith("McNemar p = 1); TC1 ties with TE1")
+    untied = paired_cells([r for r in rows if r["controller"] != "TE1"])
+    assert untied[0]["tied"] == [] and "ties" not in paired_table(untied)

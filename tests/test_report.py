@@ -283,7 +283,8 @@ def test_table8_section_pairs_the_learned_stabilizer_with_the_best_controller(re
     text = report.sections["table8"]
     assert "Paired on the same seeds" in text
     row = next(line for line in text.splitlines() if line.endswith(" |") and " of 2 |" in line)
-    assert row.startswith("| single |") and "gss" in row and "| TC1 |" in row
+    assert row.startswith("| single |") and "gss" in row
+    assert "| TB2 (tied: TC1) |" in row  # both stood on both seeds; TB2 was run first
 
 
 def test_paired_and_headroom_markdown_by_hand():
@@ -304,6 +305,10 @@ def test_paired_and_headroom_markdown_by_hand():
     ]
     md = tables.paired_markdown(paired)
     assert "| +5.0 [-2.0, +12.0] | 9 / 4 of 100 | 0.267 |" in md
+    assert "| gss | TC1 | +5.0" in md  # no `tied`: an older summary
+    assert "| gss | TC1 (tied: TE1, TB1) | +5.0" in tables.paired_markdown(
+        [{**paired[0], "tied": ["TE1", "TB1"]}]
+    )
     assert tables.paired_markdown([]) == ""
     summary = {
         "settings": {

@@ -122,10 +122,16 @@ def paired_markdown(paired: list[dict]) -> str:
         lo, hi = r["ci95"]
         lines.append(
             f"| {r['motion']} | {r['preset']} | {r['impact']} | {_esc(r['controller'])} | "
-            f"{r['against']} | {100 * r['difference']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}] "
+            f"{_against(r)} | {100 * r['difference']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}] "
             f"| {r['won']} / {r['lost']} of {r['episodes']} | {r['p_value']:.3g} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def _against(r: dict) -> str:
+    """The controller compared against, with those tied with it for the best (if any)."""
+    tied = r.get("tied") or []  # summaries written before ties were named have none
+    return r["against"] + (f" (tied: {', '.join(tied)})" if tied else "")
 
 
 def headroom_markdown(summary: dict) -> str:

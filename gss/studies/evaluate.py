@@ -332,7 +332,9 @@ def paired_cells(rows: list[dict]) -> list[dict]:
     """Per motion, preset and impact: every controller that is not one of Table 5 (the learned
     stabilizer above all), and the oracle, against the best Table 5 controller on the seeds both
     ran (docs/design.md#evaluation): seeds won and lost, the difference of success rates with
-    its paired-bootstrap 95 % interval, and the exact McNemar p."""
+    its paired-bootstrap 95 % interval, and the exact McNemar p. Of controllers tied for the
+    best, the first run is the one compared against (Table 8's "best (max)" too), and the
+    others are named (`tied`)."""
     groups: dict[tuple, dict[str, dict[int, bool]]] = {}
     for r in rows:
         key = (r["motion"], r["preset"], r["impact"])
@@ -342,7 +344,9 @@ def paired_cells(rows: list[dict]) -> list[dict]:
         table5 = {c: v for c, v in by_ctrl.items() if c in CONTROLLER_NAMES}
         if not table5:
             continue
-        best = max(table5, key=lambda c: (sum(table5[c].values()) / len(table5[c]), c))
+        rate = {c: sum(v.values()) / len(v) for c, v in table5.items()}
+        best = max(table5, key=rate.__getitem__)  # a tie goes to the first run, as in Table 8
+        tied = [c for c in table5 if c != best and rate[c] == rate[best]]
         others = {c: v for c, v in by_ctrl.items() if c not in CONTROLLER_NAMES}
         if len(table5) > 1:
             seeds = set.intersection(*(set(v) for v in table5.values()))
@@ -361,6 +365,7 @@ def paired_cells(rows: list[dict]) -> list[dict]:
                     "impact": impact,
                     "controller": name,
                     "against": best,
+                    "tied": tied,
                     "episodes": cmp.n,
                     "won": cmp.a_wins,
                     "lost": cmp.b_wins,
@@ -384,6 +389,7 @@ def paired_table(paired: list[dict]) -> str:
             f"{100 * p['difference']:+.1f} points [{100 * lo:+.1f}, {100 * hi:+.1f}] "
             f"({p['won']} won, {p['lost']} lost of {p['episodes']}; McNemar p = "
             f"{p['p_value']:.3g})"
+            + (f"; {p['against']} ties with {', '.join(p['tied'])}" if p.get("tied") else "")
         )
     return "\n".join(lines)
 
