@@ -3,6 +3,8 @@ learned where the fall's approach is known (gss.studies.fall_warning)."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from test_learning_options import _episodes as option_episodes
@@ -11,7 +13,14 @@ from gss.catalog import CONTROL_DT, CONTROLLER_NAMES
 from gss.data.transitions import Transitions
 from gss.estimation.system_variables import VARIABLE_NAMES
 from gss.learning.train import TrainConfig, option_values_for
-from gss.studies.fall_warning import EpisodeValue, held_out_values, warning_table
+from gss.studies.fall_warning import (
+    EpisodeValue,
+    PolicySwitch,
+    held_out_values,
+    policy_switches,
+    values_at_switches,
+    warning_table,
+)
 
 PZ = VARIABLE_NAMES.index("platform.z")
 
@@ -35,6 +44,55 @@ def test_warning_table_counts_alarms_warnings_and_leads_as_by_hand():
         "leads": [1.0, 1.0],
     }
     assert high["false_alarms"] == 1 and high["warned"] == 1 and high["leads"] == [1.0, 2.0]
+
+
+def _journal(path, results: list[dict]) -> None:
+    """A `gss headroom --policy` journal as the runner writes it, with a half-written last line."""
+    lines = [json.dumps({"key": f"k{i}", "ok": True, "result": r}) for i, r in enumerate(results)]
+    path.write_text("\n".join(lines) + '\n{"key": "cut', encoding="utf-8")
+
+
+def _point(tick: int, chosen: str) -> dict:
+    return {"tick": tick, "base": "TC1", "chosen": chosen}
+
+
+def test_the_value_at_the_policys_switches_as_by_hand(tmp_path):
+    """Switches are read from the journal (not where the policy kept its base); the value is the
+    last sample at or before the switch, the window's minimum, and how often standing held-out
+    episodes are that low; a seed not held out is left out."""
+    journal = tmp_path / "episodes.jsonl"
+    _journal(
+        journal,
+        [
+            {"seed": 6, "success": True, "base_success": True, "points": [_point(800, "FB1")]},
+            {
+                "seed": 5,
+                "success": True,
+                "base_success": False,
+                "points": [_point(200, "TC1"), _point(1300, "TB1"), _point(1500, "")],
+            },  # fmt: skip
+            {"seed": 9, "success": False, "base_success": False, "points": [_point(100, "TE1")]},
+        ],
+    )
+    switches = policy_switches(journal)
+    assert switches == [
+        PolicySwitch(5, 1300 * CONTROL_DT, "TB1", False, True),
+        PolicySwitch(6, 800 * CONTROL_DT, "FB1", True, True),
+        PolicySwitch(9, 100 * CONTROL_DT, "TE1", False, False),
+    ]
+    t = np.arange(10.0)
+    episodes = [
+        EpisodeValue(True, 10.0, t, np.array([0.9] * 5 + [0.35, 0.4, 0.3, 0.2, 0.1]), seed=5),
+        EpisodeValue(False, 10.0, t, np.array([0.9] * 4 + [0.5] + [0.9] * 5), seed=6),
+        EpisodeValue(False, 10.0, t, np.full(10, 0.8), seed=7),
+    ]
+    fell, stood = values_at_switches(switches, episodes, window=2.0)
+    assert fell["switch"].seed == 5 and stood["switch"].seed == 6
+    assert fell["value"] == 0.4 and fell["window_min"] == 0.35  # samples at 5 and 6 s
+    assert fell["before_fall"] == pytest.approx(3.5)
+    assert fell["standing_share"] == 0.0 and fell["standing_episodes"] == 0
+    assert stood["value"] == 0.5 and stood["before_fall"] is None
+    assert stood["standing_share"] == 1 / 20 and stood["standing_episodes"] == 1
 
 
 def _episodes(falls: list[bool], n: int, rng: np.random.Generator) -> Transitions:
@@ -97,6 +155,19 @@ def test_the_study_runs_on_recordings_split_by_seed(tmp_path, capsys):
     rows = [line.split() for line in lines[2:-1]]
     assert [r[0] for r in rows] == ["0.10", "0.20", "0.30", "0.40", "0.50"]
     assert all(r[1:4] == ["0", "of", "1"] for r in rows)  # the held-out episode stands
+    journal = tmp_path / "hr"
+    journal.mkdir()
+    _journal(journal / "episodes.jsonl", [
+        {"seed": 1, "success": True, "base_success": True, "points": [_point(100, "TB1")]},
+    ])  # fmt: skip
+    assert main([str(out), "--split", "1", "--stride", "20", "--switches", str(journal)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[-2] == "the value where the policy left the base (1 switches on held-out seeds):"
+    assert lines[-1].startswith("  seed 1   0.50 s -> TB1  (base stands; policy stood): value ")
+    assert lines[-1].endswith(" standing episodes")
+    with pytest.raises(SystemExit):
+        main([str(out), "--split", "1", "--switches", str(tmp_path / "nowhere")])
+    assert "no headroom journal there" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main([str(out), "--split", "5"])
     assert "leaves no training or no held-out recordings" in capsys.readouterr().err

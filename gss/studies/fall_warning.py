@@ -10,9 +10,13 @@ puts at risk), the falls it warned of at least `--lead` seconds ahead, and the w
 times. Values where the data gives no support (largest affiliation below the model's minimum)
 count as no warning: extrapolated values there are zero, which would read as a certain fall.
 
+With `--switches JOURNAL` (a `gss headroom --policy` run's episodes.jsonl, on the held-out
+seeds) it also reads the value at each state where the improved policy left the base: a switcher
+on this value can act there only if the value there is lower than in the standing episodes.
+
 Run: python -m gss.studies.fall_warning RECORDINGS... [--controller TC1] [--split 70]
          [--groups platform,flip,...] [--features 3] [--width 1.0] [--horizon 6]
-         [--plot fall_warning.png]
+         [--plot fall_warning.png] [--switches HEADROOM_OUT/episodes.jsonl]
 """
 
 from __future__ import annotations
@@ -40,6 +44,19 @@ class EpisodeValue:
     end: float
     t: np.ndarray
     value: np.ndarray
+    seed: int | None = None
+
+
+@dataclass
+class PolicySwitch:
+    """Where a `gss headroom --policy` run left its base: the episode, the time (s), the
+    controller it switched to, and how the base and the policy ended on that seed."""
+
+    seed: int
+    t: float
+    to: str
+    base_stood: bool
+    policy_stood: bool
 
 
 def warning_table(
@@ -74,10 +91,63 @@ def warning_table(
     return rows
 
 
+def policy_switches(journal: Path) -> list[PolicySwitch]:
+    """Every switch away from the base recorded in a headroom policy journal, by seed and time."""
+    from gss.studies.runner import read_journal
+
+    out = []
+    for rec in read_journal(journal).values():
+        r = rec.get("result") or {}
+        for p in r.get("points", []):
+            if p.get("chosen") and p["chosen"] != p["base"]:
+                t = p["tick"] * CONTROL_DT
+                ends = bool(r["base_success"]), bool(r["success"])
+                out.append(PolicySwitch(int(r["seed"]), t, p["chosen"], *ends))
+    return sorted(out, key=lambda s: (s.seed, s.t))
+
+
+def values_at_switches(
+    switches: list[PolicySwitch], episodes: list[EpisodeValue], window: float = 0.5
+) -> list[dict]:
+    """Per switch on a held-out seed: the value at the last sampled state at or before it, its
+    minimum over the `window` s before, and how often the standing episodes are that low (the
+    share of their sampled states at or below it, and how many of them dip to it): the false
+    alarms a floor that flags this state would bring."""
+    by_seed = {e.seed: e for e in episodes}
+    stood = [e for e in episodes if not e.fell]
+    pooled = np.concatenate([e.value for e in stood]) if stood else np.empty(0)
+    rows = []
+    for s in switches:
+        e = by_seed.get(s.seed)
+        if e is None:
+            continue
+        i = int(np.searchsorted(e.t, s.t + 1e-9)) - 1
+        if i < 0:
+            continue
+        v = float(e.value[i])
+        rows.append(
+            {
+                "switch": s,
+                "value": v,
+                "window_min": float(e.value[(e.t > s.t - window) & (e.t <= s.t + 1e-9)].min()),
+                "before_fall": float(e.end - s.t) if e.fell else None,
+                "standing_share": float((pooled <= v).mean()) if pooled.size else 0.0,
+                "standing_episodes": sum(bool((x.value <= v).any()) for x in stood),
+            }
+        )
+    return rows
+
+
 def held_out_values(
-    tr: Transitions, options: OptionValues, controller: int, min_support: float, stride: int
+    tr: Transitions,
+    options: OptionValues,
+    controller: int,
+    min_support: float,
+    stride: int,
+    seeds: list[int] | None = None,
 ) -> list[EpisodeValue]:
-    """EpisodeValue of every episode in `tr` under `options`' value of `controller`."""
+    """EpisodeValue of every episode in `tr` under `options`' value of `controller` (episode e
+    gets `seeds[e]` if given)."""
     if controller not in options.controllers:
         raise ValueError(f"the training episodes hold no ticks of {CONTROLLER_NAMES[controller]}")
     stand = 1.0 / (1.0 - options.gamma)
@@ -91,7 +161,8 @@ def held_out_values(
             v[k] = val / stand if ok else np.inf
         fell = bool(tr.terminal[rows].any())
         end = float(tr.tick[rows[-1]] + 1) * CONTROL_DT
-        out.append(EpisodeValue(fell, end, tr.tick[picked] * CONTROL_DT, v))
+        seed = seeds[e] if seeds is not None else None
+        out.append(EpisodeValue(fell, end, tr.tick[picked] * CONTROL_DT, v, seed))
     return out
 
 
@@ -161,7 +232,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lead", type=float, default=1.0, help="seconds a warning must come ahead")
     ap.add_argument("--stride", type=int, default=4, help="ticks between evaluated states")
     ap.add_argument("--plot", type=Path, help="write the value traces and the table as a PNG")
+    ap.add_argument(
+        "--switches",
+        type=Path,
+        help="a `gss headroom --policy` journal (episodes.jsonl or its folder): the value where "
+        "that policy left the base",
+    )
     args = ap.parse_args(argv)
+    journal = args.switches
+    if journal is not None and journal.is_dir():
+        journal = journal / "episodes.jsonl"
+    if journal is not None and not journal.is_file():
+        ap.error(f"--switches {args.switches}: no headroom journal there")
     files = recording_files(args.inputs)
     train_files = [f for f in files if _seed(f) < args.split]
     test_files = [f for f in files if _seed(f) >= args.split]
@@ -187,7 +269,12 @@ def main(argv: list[str] | None = None) -> int:
     names = [VARIABLE_NAMES[i] for i in chosen.get(args.controller, [])]
     print(f"{args.controller}'s value over {', '.join(names)} ({len(tr)} training transitions)")
     episodes = held_out_values(
-        load_transitions(test_files), options, c, cfg.min_support, args.stride
+        load_transitions(test_files),
+        options,
+        c,
+        cfg.min_support,
+        args.stride,
+        seeds=[_seed(f) for f in test_files],
     )
     head = f"{'floor':>5}  {'false alarms':>14}  {'time below':>10}  warned ≥ {args.lead:g} s"
     print(f"{head}  leads (s)")
@@ -199,9 +286,25 @@ def main(argv: list[str] | None = None) -> int:
             f"{row['floor']:5.2f}  {row['false_alarms']:5d} of {row['stood']:<5d}  "
             f"{row['alarm_time_share']:10.2%}  {row['warned']:5d} of {row['fell']:<5d}  {q}"
         )
+    if journal is not None:
+        stood = sum(not e.fell for e in episodes)
+        _print_switches(values_at_switches(policy_switches(journal), episodes), stood)
     if args.plot is not None:
         print(f"wrote {plot_warnings(episodes, rows, args.lead, args.plot)}")
     return 0
+
+
+def _print_switches(rows: list[dict], stood: int) -> None:
+    print(f"the value where the policy left the base ({len(rows)} switches on held-out seeds):")
+    for r in rows:
+        s = r["switch"]
+        fate = "stands" if r["before_fall"] is None else f"falls {r['before_fall']:.2f} s later"
+        print(
+            f"  seed {s.seed} {s.t:6.2f} s -> {s.to:<4} (base {fate}; policy "
+            f"{'stood' if s.policy_stood else 'fell'}): value {r['value']:.3f}, "
+            f"min over 0.5 s before {r['window_min']:.3f}; standing states at or below it "
+            f"{r['standing_share']:.1%}, in {r['standing_episodes']} of {stood} standing episodes"
+        )
 
 
 if __name__ == "__main__":
