@@ -114,6 +114,15 @@ def test_the_study_runs_on_recordings_and_a_journal(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(argv + ["platform.nothing"])
     assert "unknown variables ['platform.nothing']" in capsys.readouterr().err
+    assert main(argv + ["all"]) == 0
+    assert (
+        capsys.readouterr()
+        .out.splitlines()[1]
+        .startswith("over all 113 variables (and their magnitudes): out-of-fold AUC")
+    )
+    with pytest.raises(SystemExit):
+        main([str(out / "nothing-here"), "--journal", str(journal)])
+    assert "nothing-here: no such recording or folder" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main([str(out), "--journal", str(tmp_path / "nowhere")])
     assert "no headroom journal there" in capsys.readouterr().err

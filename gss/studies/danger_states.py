@@ -168,8 +168,13 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         ap.error(f"unknown variables {unknown} (see gss.estimation.system_variables)")
     results = [rec.get("result") or {} for rec in read_journal(journal).values()]
-    pts = decision_points(results, _states(args.inputs))
-    futures = _futures(results)
+    try:
+        pts = decision_points(results, _states(args.inputs))
+        futures = _futures(results)
+    except (ValueError, FileNotFoundError) as err:
+        ap.error(str(err))
+    if not len(pts.seed):
+        ap.error("no decision point of the journal has a recording of its seed among the inputs")
     y = pts.stands * futures <= args.stands + 1e-9
     seeds_with = len(set(pts.seed[y].tolist()))
     print(
@@ -180,10 +185,14 @@ def main(argv: list[str] | None = None) -> int:
     if y.sum() < args.folds or (~y).sum() < args.folds:
         ap.error("too few danger or safe points for that many folds")
     z = design(pts.x, [VARIABLE_NAMES.index(n) for n in names])
-    score = out_of_fold_scores(z, y, pts.seed, args.folds, args.penalty)
+    try:
+        score = out_of_fold_scores(z, y, pts.seed, args.folds, args.penalty)
+    except ValueError as err:  # a fold's training part without danger points
+        ap.error(f"{err}: fewer folds, or more seeds")
     flagged = flagged_at_recall(score, y)
+    what = f"all {len(names)} variables" if args.variables == "all" else ", ".join(names)
     print(
-        f"over {', '.join(names)} (and their magnitudes): out-of-fold AUC "
+        f"over {what} (and their magnitudes): out-of-fold AUC "
         f"{separation_auc(-score, y):.3f}; flagging half the danger points flags {flagged} of "
         f"{int((~y).sum())} safe points"
     )
