@@ -95,6 +95,7 @@ def test_the_study_runs_on_recordings_and_a_journal(tmp_path, capsys):
             "ok": True,
             "result": {
                 "seed": s,
+                "base_success": True,
                 "points": [
                     _point(t, float(k % 2), "TB1" if (s, t) == (1, 180) else "TC1")
                     for k, t in enumerate(range(0, 200, 20))
@@ -126,3 +127,38 @@ def test_the_study_runs_on_recordings_and_a_journal(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main([str(out), "--journal", str(tmp_path / "nowhere")])
     assert "no headroom journal there" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(argv + ["all", "--switch-to", "TB1"])  # the run's settings are not there yet
+    assert "needs the headroom run's summary.json" in capsys.readouterr().err
+    settings = {"controller": "TC1", "motion": "double", "preset": "table9-row1",
+                "impact": "none", "duration": 1.0, "every": 0.1, "start": 0.1, "window": 0.05,
+                "horizon": 0.2}  # fmt: skip
+    (journal.parent / "summary.json").write_text(json.dumps({"settings": settings}))
+    switch = ["--switch-to", "TB1", "--top", "1.0", "--workers", "1"]
+    assert main(argv + ["platform.th1,com.z"] + switch) == 0
+    last = capsys.readouterr().out.splitlines()[-1]
+    assert last.startswith("switcher to TB1 at the top 100%: 2/2 against TC1's 2/2, +0.0 points")
+    assert "(0 won, 0 lost, McNemar p = 1); " in last and last.endswith(" on 2 seeds")
+    with pytest.raises(SystemExit):
+        main(argv + ["all", "--switch-to", "XX1"])
+    assert "--switch-to XX1: not a Table 5 controller" in capsys.readouterr().err
+
+
+def test_the_switcher_hands_over_at_the_decision_ticks_it_flags_and_back_after_the_window():
+    """A threshold of -inf flags every decision (every 0.1 s from 0.1 s, each with a 0.2 s
+    rollout's room before the end), +inf none, and then the episode is the base's own."""
+    from gss.episode.spec import EpisodeSpec
+    from gss.studies.danger_states import SwitcherJob, run_switcher
+    from gss.studies.headroom import HeadroomJob
+
+    spec = EpisodeSpec(preset="table9-row1", seed=3, duration=1.0, controller="TC1")
+    job = HeadroomJob(spec, (), every=0.1, start=0.1, window=0.05, horizon=0.2)
+    zeros = np.zeros(2 * 113)
+
+    def run(threshold: float) -> dict:
+        sj = SwitcherJob(job, "TB1", tuple(range(113)), zeros, zeros + 1, np.zeros(227), threshold)
+        return run_switcher(sj)
+
+    always, never = run(-np.inf), run(np.inf)
+    assert always["switches"] == pytest.approx([0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8])
+    assert never["switches"] == [] and never["success"] and always["success"]

@@ -12,8 +12,14 @@ their magnitudes: a tilt either way) is fitted and scored out of fold, the folds
 the study reports the out-of-fold AUC, how many safe points it flags when it flags half of the
 danger points, and where the policy's own switch states rank among all points.
 
+`--switch-to C` then runs the switcher such a classifier makes, cross-fitted: each seed's
+episode runs the base and, at the policy's decision ticks, hands over to C for the policy's
+window wherever the classifier fitted on the other folds scores the state in the top `--top`
+of its training points; paired with the base on the same seeds (the journal's base outcomes).
+
 Run: python -m gss.studies.danger_states RECORDINGS... --journal HEADROOM_OUT
          [--variables platform.th1,platform.th2,...] [--stands 2] [--penalty 0.01] [--folds 5]
+         [--switch-to FB1 [--top 0.05] [--workers 2]]
 """
 
 from __future__ import annotations
@@ -26,7 +32,9 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import minimize
 
+from gss.catalog import CONTROLLER_NAMES
 from gss.estimation.system_variables import VARIABLE_NAMES
+from gss.studies.headroom import HeadroomJob
 from gss.studies.ranking_report import separation_auc
 
 DEFAULT_VARIABLES = ("platform.th1", "platform.th2", "dplatform.th1", "dplatform.th2")
@@ -124,6 +132,134 @@ def flagged_at_recall(score: np.ndarray, y: np.ndarray, recall: float = 0.5) -> 
     return int(np.sum(score[~y] >= threshold))
 
 
+@dataclass(frozen=True)
+class SwitcherJob:
+    """One seed of the cross-fitted switcher (picklable): the base's episode and decision grid
+    (`job`: a headroom policy's settings), the rescuer, and its fold's classifier."""
+
+    job: HeadroomJob
+    rescuer: str
+    variables: tuple[int, ...]
+    mean: np.ndarray
+    scale: np.ndarray
+    weights: np.ndarray  # last: the intercept
+    threshold: float
+
+
+def fold_classifiers(
+    pts: DecisionPoints, y: np.ndarray, variables: list[int], folds: int, penalty: float, top: float
+) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, float]]:
+    """Per seed: (mean, scale, weights, threshold) of the classifier fitted without the seed's
+    fold (the folds of `out_of_fold_scores`), the threshold at the top `top` of its training
+    points' scores."""
+    z = design(pts.x, variables)
+    ids = np.unique(pts.seed)
+    np.random.default_rng(0).shuffle(ids)
+    out = {}
+    for part in np.array_split(ids, folds):
+        train = ~np.isin(pts.seed, part)
+        mu, sd = z[train].mean(axis=0), z[train].std(axis=0)
+        sd[sd == 0.0] = 1.0
+        w = fit_logistic((z[train] - mu) / sd, y[train], penalty)
+        scores = (z[train] - mu) / sd @ w[:-1] + w[-1]
+        threshold = float(np.quantile(scores, 1.0 - top))
+        out.update({int(seed): (mu, sd, w, threshold) for seed in part})
+    return out
+
+
+def run_switcher(sj: SwitcherJob) -> dict:
+    """The base's episode, handing over to the rescuer for the window at each decision tick
+    where the state scores at or above the threshold (while on the base)."""
+    from gss.episode.branching import EpisodeCursor
+    from gss.studies.headroom import GAMMA, branch_ticks
+    from gss.studies.ranking_check import window_ticks
+    from robot_io.pybullet_plant import PlantConfig, PybulletPlant
+
+    job = sj.job
+    plant = PybulletPlant(PlantConfig(sensor_noise=job.spec.sensor_noise))
+    try:
+        dt = plant.config.control_dt
+        cursor = EpisodeCursor(job.spec, plant, estimate=True)
+        horizon = window_ticks(GAMMA) if job.horizon is None else round(job.horizon / dt)
+        marks = set(branch_ticks(job, cursor.n, horizon, dt))
+        window, back, switches = max(1, round(job.window / dt)), -1, []
+        while not cursor.done:
+            if cursor.k == back:
+                cursor.switch(job.spec.controller)
+            if cursor.k in marks and cursor.k >= back:
+                z = (design(cursor.x[None, :], list(sj.variables))[0] - sj.mean) / sj.scale
+                if float(z @ sj.weights[:-1] + sj.weights[-1]) >= sj.threshold:
+                    cursor.switch(sj.rescuer)
+                    back = cursor.k + window
+                    switches.append(round(cursor.k * dt, 3))
+            cursor.advance()
+        return {"seed": job.spec.seed, "success": not cursor.failed, "switches": switches}
+    finally:
+        plant.close()
+
+
+def _switcher(
+    args: argparse.Namespace,
+    pts: DecisionPoints,
+    y: np.ndarray,
+    names: list[str],
+    results: list[dict],
+) -> None:
+    import json
+
+    from gss.episode.spec import EpisodeSpec
+    from gss.studies.paired import compare_success
+    from gss.studies.runner import Task, run_tasks
+
+    summary = args.journal / "summary.json"
+    if not summary.is_file():
+        raise ValueError(f"--switch-to needs the headroom run's summary.json in {args.journal}")
+    st = json.loads(summary.read_text())["settings"]
+    base = {int(r["seed"]): bool(r["base_success"]) for r in results if "seed" in r}
+    per_seed = fold_classifiers(
+        pts, y, [VARIABLE_NAMES.index(n) for n in names], args.folds, args.penalty, args.top
+    )
+    tasks = []
+    for seed, (mu, sd, w, thr) in sorted(per_seed.items()):
+        spec = EpisodeSpec(
+            preset=st["preset"],
+            seed=seed,
+            duration=float(st["duration"]),
+            impact=st["impact"],
+            controller=st["controller"],
+            motion=st["motion"],
+        )
+        job = HeadroomJob(
+            spec,
+            (),
+            every=float(st["every"]),
+            start=float(st["start"]),
+            window=float(st["window"]),
+            horizon=st["horizon"],
+        )
+        sj = SwitcherJob(
+            job, args.switch_to, tuple(VARIABLE_NAMES.index(n) for n in names), mu, sd, w, thr
+        )
+        tasks.append(Task(str(seed), sj))
+    runs = {}
+    for rec in run_tasks(tasks, run_switcher, workers=args.workers, desc="switcher"):
+        if not rec["ok"]:
+            raise ValueError(f"seed {rec['key']}: {rec['error']}")
+        runs[rec["result"]["seed"]] = rec["result"]
+    seeds = sorted(runs)
+    a = np.array([runs[s]["success"] for s in seeds])
+    b = np.array([base[s] for s in seeds])
+    cmp = compare_success(a, b)
+    n_sw = sum(len(runs[s]["switches"]) for s in seeds)
+    print(
+        f"switcher to {args.switch_to} at the top {args.top:.0%}: {int(a.sum())}/{len(seeds)} "
+        f"against {st['controller']}'s {int(b.sum())}/{len(seeds)}, {100 * cmp.difference:+.1f} "
+        f"points [{100 * cmp.low:+.1f}, {100 * cmp.high:+.1f}] ({cmp.a_wins} won, {cmp.b_wins} "
+        f"lost, McNemar p = {cmp.p_value:.3g}); {n_sw} switches on "
+        f"{sum(1 for s in seeds if runs[s]['switches'])} seeds"
+    )
+
+
 def _futures(results: list[dict]) -> int:
     """K: the journal's "fell" holds one 0/1 string per rolled-out controller, base first."""
     for r in results:
@@ -159,7 +295,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--stands", type=int, default=2, help="danger: the base stands in ≤ this")
     ap.add_argument("--penalty", type=float, default=0.01, help="L2 on the standardised weights")
     ap.add_argument("--folds", type=int, default=5)
+    ap.add_argument("--switch-to", help="run the cross-fitted switcher to this controller")
+    ap.add_argument("--top", type=float, default=0.05, help="share of states the switcher flags")
+    ap.add_argument("--workers", type=int, help="processes (default: all cores)")
     args = ap.parse_args(argv)
+    if args.switch_to is not None and args.switch_to not in CONTROLLER_NAMES:
+        ap.error(f"--switch-to {args.switch_to}: not a Table 5 controller")
+    if not 0.0 < args.top <= 1.0:
+        ap.error("--top must be in (0, 1]")
     journal = args.journal / "episodes.jsonl" if args.journal.is_dir() else args.journal
     if not journal.is_file():
         ap.error(f"--journal {args.journal}: no headroom journal there")
@@ -201,6 +344,13 @@ def main(argv: list[str] | None = None) -> int:
         for s, v in zip(pts.seed[pts.switched], score[pts.switched], strict=True)
     ]
     print("the policy's switch states, share of points scored below them: " + ", ".join(ranks))
+    if args.switch_to is not None:
+        if not args.journal.is_dir():
+            ap.error("--switch-to needs --journal to be the headroom run's folder")
+        try:
+            _switcher(args, pts, y, names, results)
+        except ValueError as err:
+            ap.error(str(err))
     return 0
 
 
