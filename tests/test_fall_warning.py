@@ -59,7 +59,8 @@ def _point(tick: int, chosen: str) -> dict:
 def test_the_value_at_the_policys_switches_as_by_hand(tmp_path):
     """Switches are read from the journal (not where the policy kept its base); the value is the
     last sample at or before the switch, the window's minimum, and how often standing held-out
-    episodes are that low; a seed not held out is left out."""
+    episodes are that low; a seed not held out is left out, and so is a seed's second switch
+    (the policy's trajectory is no longer the recorded base's)."""
     journal = tmp_path / "episodes.jsonl"
     _journal(
         journal,
@@ -69,7 +70,12 @@ def test_the_value_at_the_policys_switches_as_by_hand(tmp_path):
                 "seed": 5,
                 "success": True,
                 "base_success": False,
-                "points": [_point(200, "TC1"), _point(1300, "TB1"), _point(1500, "")],
+                "points": [
+                    _point(200, "TC1"),
+                    _point(1300, "TB1"),
+                    _point(1500, ""),
+                    _point(1700, "FC1"),
+                ],
             },  # fmt: skip
             {"seed": 9, "success": False, "base_success": False, "points": [_point(100, "TE1")]},
         ],
@@ -77,6 +83,7 @@ def test_the_value_at_the_policys_switches_as_by_hand(tmp_path):
     switches = policy_switches(journal)
     assert switches == [
         PolicySwitch(5, 1300 * CONTROL_DT, "TB1", False, True),
+        PolicySwitch(5, 1700 * CONTROL_DT, "FC1", False, True),
         PolicySwitch(6, 800 * CONTROL_DT, "FB1", True, True),
         PolicySwitch(9, 100 * CONTROL_DT, "TE1", False, False),
     ]

@@ -112,12 +112,17 @@ def values_at_switches(
     """Per switch on a held-out seed: the value at the last sampled state at or before it, its
     minimum over the `window` s before, and how often the standing episodes are that low (the
     share of their sampled states at or below it, and how many of them dip to it): the false
-    alarms a floor that flags this state would bring."""
+    alarms a floor that flags this state would bring. Only a seed's first switch is read: the
+    policy's trajectory is the base's (the recorded episode's) only up to there."""
     by_seed = {e.seed: e for e in episodes}
+    firsts: dict[int, PolicySwitch] = {}
+    for s in switches:
+        if s.seed not in firsts or s.t < firsts[s.seed].t:
+            firsts[s.seed] = s
     stood = [e for e in episodes if not e.fell]
     pooled = np.concatenate([e.value for e in stood]) if stood else np.empty(0)
     rows = []
-    for s in switches:
+    for s in sorted(firsts.values(), key=lambda s: s.seed):
         e = by_seed.get(s.seed)
         if e is None:
             continue
