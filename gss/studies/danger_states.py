@@ -2,15 +2,15 @@
 
 A switcher that beats the best controller has to leave it at the few states from which it falls
 in most platform futures and another controller does not (docs/design.md#headroom). A value
-learned from the data's own returns sees those states as ordinary (#fall-warning). This study
-asks the same of labels made by rollouts: a `gss headroom --policy` run gives every decision
-point the share of K futures in which the base stood; a point is a danger point where the base
-stands in at most `--stands` of them. The state x there is read from the base's own recordings
-of the same seeds (the policy's trajectory is the base's up to its first switch, so a seed's
-later points are left out). An L2-penalised logistic classifier over chosen variables (and
-their magnitudes: a tilt either way) is fitted and scored out of fold, the folds by seed, and
-the study reports the out-of-fold AUC, how many safe points it flags when it flags half of the
-danger points, and where the policy's own switch states rank among all points.
+learned from the data's own returns sees those states as ordinary (docs/design.md#fall-warning).
+This study asks the same of labels made by rollouts: a `gss headroom --policy` run gives
+every decision point the share of K futures in which the base stood; a point is a danger point
+where the base stands in at most `--stands` of them. The state x there is read from the base's
+own recordings of the same seeds (the policy's trajectory is the base's up to its first switch,
+so a seed's later points are left out). An L2-penalised logistic classifier over chosen
+variables (and their magnitudes: a tilt either way) is fitted and scored out of fold, the folds
+by seed, and the study reports the out-of-fold AUC, how many safe points it flags when it flags
+half of the danger points, and where the policy's own switch states rank among all points.
 
 `--switch-to C` then runs the switcher such a classifier makes, cross-fitted: each seed's
 episode runs the base and, at the policy's decision ticks, hands over to C for the policy's
