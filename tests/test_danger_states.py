@@ -19,8 +19,10 @@ from gss.studies.ranking_report import separation_auc
 
 
 def _point(tick: int, stands: float, chosen: str = "TC1") -> dict:
+    """A decision as the journal records it; "fell" with an alternative's row, as where the
+    base fell in some future (K = 8 still)."""
     return {"tick": tick, "base": "TC1", "chosen": chosen, "base_stands": stands,
-            "fell": "00000000"}  # fmt: skip
+            "fell": "00000000;11111111"}  # fmt: skip
 
 
 def test_decision_points_follow_the_base_up_to_the_first_switch():

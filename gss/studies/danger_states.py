@@ -261,11 +261,12 @@ def _switcher(
 
 
 def _futures(results: list[dict]) -> int:
-    """K: the journal's "fell" holds one 0/1 string per rolled-out controller, base first."""
+    """K: the journal's "fell" holds one 0/1 string per rolled-out controller, base first,
+    separated by ";"."""
     for r in results:
         for p in r.get("points", []):
             if p.get("fell"):
-                return len(p["fell"].split()[0])
+                return len(p["fell"].split(";")[0].strip())
     raise ValueError("the journal holds no decision points")
 
 
