@@ -332,6 +332,13 @@ def test_paired_and_headroom_markdown_by_hand():
     md = tables.headroom_markdown(summary)
     assert "40 branch points on 10 seeds" in md and "10.0 % of the states" in md
     assert "improved policy 8/10 against the base's 7/10: +10.0 points [-10.0, +30.0]" in md
+    summary["settings"]["rule"] = "rescue"
+    summary["policy_switches"] = 3
+    summary["policy_vs_base"].update(a_wins=2, b_wins=1, p_value=1.0)
+    assert (
+        "improved policy (rule rescue) 8/10 against the base's 7/10: +10.0 points [-10.0, +30.0]"
+        " (2 won, 1 lost, McNemar p = 1; 3 switches)" in tables.headroom_markdown(summary)
+    )
 
 
 def test_table8_best_is_over_table5_controllers_only():

@@ -138,7 +138,7 @@ def headroom_markdown(summary: dict) -> str:
     """The key figures of a `gss headroom` run (its summary.json)."""
     st = summary.get("settings", {})
     lines = [
-        f"`gss headroom` on {st.get('controller', '?')}, {st.get('motion', '?')} stance, "
+        f"`gss headroom` on {st.get('controller', '?')}, motion {st.get('motion', '?')}, "
         f"{st.get('preset', '?')}, impact {st.get('impact', '?')}: "
         f"{summary.get('branch_points', 0)} branch points on {summary.get('episodes', 0)} "
         f"seeds, {st.get('futures', '?')} futures each.",
@@ -151,11 +151,18 @@ def headroom_markdown(summary: dict) -> str:
     ]
     if "policy_success" in summary:
         cmp = summary["policy_vs_base"]
+        rule = f" (rule {st['rule']})" if st.get("rule") else ""
+        paired = (  # older summaries carry the interval only
+            f" ({cmp['a_wins']} won, {cmp['b_wins']} lost, McNemar p = {cmp['p_value']:.3g}; "
+            f"{summary.get('policy_switches', '?')} switches)"
+            if "p_value" in cmp
+            else ""
+        )
         lines.append(
-            f"- improved policy {summary['policy_success']}/{summary['episodes']} against the "
-            f"base's {summary['base_success']}/{summary['episodes']}: "
+            f"- improved policy{rule} {summary['policy_success']}/{summary['episodes']} against "
+            f"the base's {summary['base_success']}/{summary['episodes']}: "
             f"{100 * cmp['difference']:+.1f} points [{100 * cmp['low']:+.1f}, "
-            f"{100 * cmp['high']:+.1f}]"
+            f"{100 * cmp['high']:+.1f}]{paired}"
         )
     return "\n".join(lines) + "\n"
 
