@@ -140,7 +140,7 @@ def test_paired_comparison_against_the_best_controller_by_hand():
     assert paired_cells([_row("gss", 0, True)]) == [] and paired_table([]) == ""
 
 
-def test_a_tie_for_the_best_goes_to_the_first_controller_run_and_is_named():
+def test_a_tie_for_the_best_goes_to_the_first_controller_listed_and_is_named():
     from gss.studies.evaluate import paired_cells, paired_table
 
     rows = [
@@ -151,5 +151,7 @@ def test_a_tie_for_the_best_goes_to_the_first_controller_run_and_is_named():
     got = {p["controller"]: p for p in paired_cells(rows)}
     assert got["gss"]["against"] == "TC1" and got["gss"]["tied"] == ["TE1"]
     assert paired_table([got["gss"]]).endswith("McNemar p = 1); TC1 ties with TE1")
+    by_order = {p["controller"]: p for p in paired_cells(rows, order=["TE1", "gss", "TC1"])}
+    assert by_order["gss"]["against"] == "TE1" and by_order["gss"]["tied"] == ["TC1"]
     untied = paired_cells([r for r in rows if r["controller"] != "TE1"])
     assert untied[0]["tied"] == [] and "ties" not in paired_table(untied)

@@ -267,7 +267,7 @@ def evaluate(
                 "duration": duration,
                 "cells": summary,
                 "oracle": oracle,
-                "paired": paired_cells(rows),
+                "paired": paired_cells(rows, order=[c.controller for c in cells]),
             },
             indent=2,
         )
@@ -328,13 +328,14 @@ def oracle_cells(rows: list[dict]) -> list[dict]:
     return out
 
 
-def paired_cells(rows: list[dict]) -> list[dict]:
+def paired_cells(rows: list[dict], order: list[str] | None = None) -> list[dict]:
     """Per motion, preset and impact: every controller that is not one of Table 5 (the learned
     stabilizer above all), and the oracle, against the best Table 5 controller on the seeds both
     ran (docs/design.md#evaluation): seeds won and lost, the difference of success rates with
     its paired-bootstrap 95 % interval, and the exact McNemar p. Of controllers tied for the
-    best, the first run is the one compared against (Table 8's "best (max)" too), and the
-    others are named (`tied`)."""
+    best, the first in `order` (the run's controller list; default: as the rows list them) is
+    the one compared against, as Table 8's "best (max)" is, and the others are named
+    (`tied`)."""
     groups: dict[tuple, dict[str, dict[int, bool]]] = {}
     for r in rows:
         key = (r["motion"], r["preset"], r["impact"])
@@ -345,8 +346,10 @@ def paired_cells(rows: list[dict]) -> list[dict]:
         if not table5:
             continue
         rate = {c: sum(v.values()) / len(v) for c, v in table5.items()}
-        best = max(table5, key=rate.__getitem__)  # a tie goes to the first run, as in Table 8
-        tied = [c for c in table5 if c != best and rate[c] == rate[best]]
+        rank = {c: i for i, c in enumerate(dict.fromkeys([*(order or []), *table5]))}
+        first = sorted(table5, key=rank.__getitem__)
+        best = max(first, key=rate.__getitem__)  # max keeps the first of a tie
+        tied = [c for c in first if c != best and rate[c] == rate[best]]
         others = {c: v for c, v in by_ctrl.items() if c not in CONTROLLER_NAMES}
         if len(table5) > 1:
             seeds = set.intersection(*(set(v) for v in table5.values()))
