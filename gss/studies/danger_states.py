@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -108,20 +109,34 @@ def fit_logistic(z: np.ndarray, y: np.ndarray, penalty: float) -> np.ndarray:
     return minimize(loss, np.zeros(z1.shape[1]), jac=True, method="L-BFGS-B").x
 
 
-def out_of_fold_scores(
+def _fold_fits(
     z: np.ndarray, y: np.ndarray, groups: np.ndarray, folds: int, penalty: float, seed: int = 0
-) -> np.ndarray:
-    """Each point's danger score from a classifier fitted without its group (seed): the groups
-    shuffled and split into `folds`, standardised on the training part."""
+) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """Per fold: its groups, its rows, and the (mean, scale, weights) fitted without it — the
+    groups shuffled by `seed` and split into `folds`, standardised on the training part."""
     ids = np.unique(groups)
     np.random.default_rng(seed).shuffle(ids)
-    score = np.empty(len(y))
     for part in np.array_split(ids, folds):
         test = np.isin(groups, part)
         mu, sd = z[~test].mean(axis=0), z[~test].std(axis=0)
         sd[sd == 0.0] = 1.0
-        w = fit_logistic((z[~test] - mu) / sd, y[~test], penalty)
-        score[test] = (z[test] - mu) / sd @ w[:-1] + w[-1]
+        yield part, test, mu, sd, fit_logistic((z[~test] - mu) / sd, y[~test], penalty)
+
+
+def danger_score(
+    z: np.ndarray, mean: np.ndarray, scale: np.ndarray, weights: np.ndarray
+) -> np.ndarray:
+    """The classifier's logit of rows of `design` output (weights' last: the intercept)."""
+    return (z - mean) / scale @ weights[:-1] + weights[-1]
+
+
+def out_of_fold_scores(
+    z: np.ndarray, y: np.ndarray, groups: np.ndarray, folds: int, penalty: float, seed: int = 0
+) -> np.ndarray:
+    """Each point's danger score from a classifier fitted without its group (seed)."""
+    score = np.empty(len(y))
+    for _, test, mu, sd, w in _fold_fits(z, y, groups, folds, penalty, seed):
+        score[test] = danger_score(z[test], mu, sd, w)
     return score
 
 
@@ -153,16 +168,9 @@ def fold_classifiers(
     fold (the folds of `out_of_fold_scores`), the threshold at the top `top` of its training
     points' scores."""
     z = design(pts.x, variables)
-    ids = np.unique(pts.seed)
-    np.random.default_rng(0).shuffle(ids)
     out = {}
-    for part in np.array_split(ids, folds):
-        train = ~np.isin(pts.seed, part)
-        mu, sd = z[train].mean(axis=0), z[train].std(axis=0)
-        sd[sd == 0.0] = 1.0
-        w = fit_logistic((z[train] - mu) / sd, y[train], penalty)
-        scores = (z[train] - mu) / sd @ w[:-1] + w[-1]
-        threshold = float(np.quantile(scores, 1.0 - top))
+    for part, test, mu, sd, w in _fold_fits(z, y, pts.seed, folds, penalty):
+        threshold = float(np.quantile(danger_score(z[~test], mu, sd, w), 1.0 - top))
         out.update({int(seed): (mu, sd, w, threshold) for seed in part})
     return out
 
@@ -187,8 +195,8 @@ def run_switcher(sj: SwitcherJob) -> dict:
             if cursor.k == back:
                 cursor.switch(job.spec.controller)
             if cursor.k in marks and cursor.k >= back:
-                z = (design(cursor.x[None, :], list(sj.variables))[0] - sj.mean) / sj.scale
-                if float(z @ sj.weights[:-1] + sj.weights[-1]) >= sj.threshold:
+                z = design(cursor.x[None, :], list(sj.variables))
+                if float(danger_score(z, sj.mean, sj.scale, sj.weights)[0]) >= sj.threshold:
                     cursor.switch(sj.rescuer)
                     back = cursor.k + window
                     switches.append(round(cursor.k * dt, 3))
