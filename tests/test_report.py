@@ -175,7 +175,41 @@ def run_dir(tmp_path_factory) -> Path:
         "recorded": [str(Path("simulation") / rec)],
     }
     (root / "verify.json").write_text(json.dumps(verify_json))
+    (root / "headroom-single-impact").mkdir()
+    (root / "headroom-single-impact" / "summary.json").write_text(json.dumps(HEADROOM))
     return root
+
+
+# A `gss headroom --policy` run's summary on the fixture's learned cell (figures made up)
+HEADROOM = {
+    "settings": {
+        "controller": "TC1",
+        "motion": "single",
+        "preset": PRESET,
+        "impact": "platform",
+        "seed": 1000,
+        "futures": 8,
+        "min_gain": 1.0,
+        "rule": "rescue",
+    },
+    "branch_points": 40,
+    "episodes": 10,
+    "better_share": 0.1,
+    "better_share_corrected": 0.05,
+    "mean_gain": 12.5,
+    "risky_share": 0.3,
+    "policy_success": 8,
+    "base_success": 7,
+    "policy_vs_base": {
+        "difference": 0.1,
+        "low": 0.0,
+        "high": 0.3,
+        "a_wins": 1,
+        "b_wins": 0,
+        "p_value": 1.0,
+    },
+    "policy_switches": 2,
+}
 
 
 @pytest.fixture(scope="module")
@@ -285,6 +319,89 @@ def test_table8_section_pairs_the_learned_stabilizer_with_the_best_controller(re
     row = next(line for line in text.splitlines() if line.endswith(" |") and " of 2 |" in line)
     assert row.startswith("| single |") and "gss" in row
     assert "| TB2 (tied: TC1) |" in row  # both stood on both seeds; TB2 was run first
+
+
+def test_table8_section_compares_each_learned_cell_with_best_oracle_and_ceiling(report):
+    text = report.sections["table8"]
+    rows = report.tables["comparison"]
+    assert [(r["motion"], r["impact"], r["controller"]) for r in rows] == [
+        ("single", "platform", "gss")
+    ]
+    r = rows[0]
+    assert r["best"]["controller"] == "TB2" and r["tied"] == ["TC1"]
+    assert r["oracle"]["episodes"] == 2 and r["ceiling"]["seeds"] == [1000, 1009]
+    line = next(x for x in text.splitlines() if "against TC1 7/10" in x)
+    assert line.startswith("| single | table9-row2 | platform | `gss` ")
+    assert (
+        "| 8/10 against TC1 7/10: +10.0 [+0.0, +30.0], 1 won / 0 lost (seeds 1000–1009) |" in line
+    )
+
+
+def test_comparison_by_hand_ceiling_only_where_a_policy_run_matches_the_cell():
+    cell = {"applies": True, "episodes": 100, "ci95": [0.5, 0.7]}
+    summary = {
+        "cells": [
+            {
+                **cell,
+                "controller": c,
+                "motion": "stepping",
+                "preset": "sim-tilt",
+                "impact": "none",
+                "successes": k,
+                "success_rate": k / 100,
+            }
+            for c, k in (("gss", 81), ("TC1", 83))
+        ],
+        "oracle": [
+            {
+                **cell,
+                "motion": "stepping",
+                "preset": "sim-tilt",
+                "impact": "none",
+                "successes": 90,
+                "success_rate": 0.9,
+            }
+        ],
+        "paired": [
+            {
+                "motion": "stepping",
+                "preset": "sim-tilt",
+                "impact": "none",
+                "controller": c,
+                "against": "TC1",
+                "episodes": 100,
+                "won": w,
+                "lost": ll,
+                "difference": d,
+                "ci95": [d - 0.03, d + 0.03],
+                "p_value": 0.5,
+            }
+            for c, w, ll, d in (("gss", 0, 2, -0.02), ("oracle", 7, 0, 0.07))
+        ],
+    }
+    other = {**HEADROOM, "settings": {**HEADROOM["settings"], "motion": "double"}}
+    before = {
+        **HEADROOM,
+        "settings": {
+            **HEADROOM["settings"],
+            "motion": "stepping",
+            "preset": "sim-tilt",
+            "impact": "none",
+        },
+    }
+    assert tables.comparison_rows(summary, [other, before])[0]["ceiling"]["policy"] == [8, 10]
+    no_policy = {k: v for k, v in before.items() if k != "policy_success"}
+    rows = tables.comparison_rows(summary, [other, no_policy])
+    assert len(rows) == 1 and rows[0]["ceiling"] is None  # the oracle's pairing is not a row
+    md = tables.comparison_markdown(rows)
+    assert (
+        "| stepping | sim-tilt | none | `gss` 81/100 81.0% [50–70] | TC1 83/100 83.0% [50–70] |"
+        in md
+    )
+    assert "| 90/100 90.0% [50–70] | -2.0 [-5.0, +1.0] (0 / 2, p = 0.5) | not run |" in md
+    bigger = {**before, "episodes": 100, "policy_success": 89, "base_success": 83}
+    assert tables.comparison_rows(summary, [before, bigger])[0]["ceiling"]["policy"] == [89, 100]
+    assert tables.comparison_markdown([]) == ""
 
 
 def test_paired_and_headroom_markdown_by_hand():

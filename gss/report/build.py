@@ -91,11 +91,25 @@ class _Builder:
                 "Paired on the same seeds (paired-bootstrap interval, exact McNemar):",
                 paired,
             ]
+        headrooms = []
         for path in sorted(self.run.root.glob("headroom*/summary.json")):
             try:
-                parts.append(tables.headroom_markdown(json.loads(path.read_text())))
-            except (OSError, ValueError) as err:
+                h = json.loads(path.read_text())
+                parts.append(tables.headroom_markdown(h))
+            except (OSError, ValueError, KeyError, TypeError) as err:
                 self.run.problems.append(f"{self.run.rel(path)} unreadable ({err}) — skipped")
+            else:
+                headrooms.append(h)
+        rows = tables.comparison_rows(summ, headrooms)
+        if rows:
+            self.report.tables["comparison"] = rows
+            parts += [
+                "The comparison per cell: the learned stabilizer, the best Table 5 controller, "
+                "the oracle (seeds some Table 5 controller stood on: it knows the future) and "
+                "the ceiling of a switcher that chooses from the state (the improved policy of "
+                "a `gss headroom --policy` run on the cell, on that run's seeds):",
+                tables.comparison_markdown(rows),
+            ]
         return "\n\n".join(parts)
 
     def falls(self) -> str:

@@ -10,6 +10,7 @@ from collections import defaultdict
 from typing import Any
 
 from gss.catalog import CONTROLLER_NAMES, MOTIONS
+from gss.report.rundir import is_gss
 from gss.studies.evaluate import wilson
 
 
@@ -163,6 +164,105 @@ def headroom_markdown(summary: dict) -> str:
             f"the base's {summary['base_success']}/{summary['episodes']}: "
             f"{100 * cmp['difference']:+.1f} points [{100 * cmp['low']:+.1f}, "
             f"{100 * cmp['high']:+.1f}]{paired}"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _policy_runs(headrooms: list[dict]) -> dict[tuple, dict]:
+    """The `gss headroom --policy` runs by (motion, preset, impact); of several on one cell,
+    the one with the most seeds."""
+    out: dict[tuple, dict] = {}
+    for h in headrooms:
+        st = h.get("settings", {})
+        if "policy_success" not in h:
+            continue
+        key = (st.get("motion"), st.get("preset"), st.get("impact"))
+        if key not in out or h["episodes"] > out[key]["episodes"]:
+            out[key] = h
+    return out
+
+
+def comparison_rows(summary: dict, headrooms: list[dict]) -> list[dict]:
+    """Per cell where the learned stabilizer ran: it, the cell's
+    best Table 5 controller and the oracle (each k/n with its 95 % Wilson interval), the
+    learned stabilizer against the best on the same seeds, and the ceiling of a state-feedback
+    switcher there: a `gss headroom --policy` run on the cell (its improved policy against its
+    base on its own seeds, docs/design.md#headroom), or None where none was run."""
+    cells = {(c["controller"], c["motion"], c["preset"], c["impact"]): c for c in summary["cells"]}
+    oracle = {(o["motion"], o["preset"], o["impact"]): o for o in summary.get("oracle") or []}
+    policy = _policy_runs(headrooms)
+    rows = []
+    for p in summary.get("paired") or []:
+        if not is_gss(str(p["controller"])):
+            continue
+        key = (p["motion"], p["preset"], p["impact"])
+        h = policy.get(key)
+        ceiling = None
+        if h is not None:
+            st, cmp = h["settings"], h["policy_vs_base"]
+            first = int(st.get("seed", 0))
+            ceiling = {
+                "base": st.get("controller"),
+                "seeds": [first, first + int(h["episodes"]) - 1],
+                "policy": [h["policy_success"], h["episodes"]],
+                "base_success": [h["base_success"], h["episodes"]],
+                "difference": cmp["difference"],
+                "ci95": [cmp["low"], cmp["high"]],
+                "won": cmp.get("a_wins"),
+                "lost": cmp.get("b_wins"),
+                "p_value": cmp.get("p_value"),
+            }
+        rows.append(
+            {
+                "motion": p["motion"],
+                "preset": p["preset"],
+                "impact": p["impact"],
+                "controller": p["controller"],
+                "learned": cells.get((p["controller"], *key)),
+                "best": cells.get((p["against"], *key)),
+                "tied": p.get("tied") or [],
+                "oracle": oracle.get(key),
+                "paired": p,
+                "ceiling": ceiling,
+            }
+        )
+    return rows
+
+
+def _ceiling_text(c: dict | None) -> str:
+    if c is None:
+        return "not run"
+    lo, hi = c["ci95"]
+    wl = f", {c['won']} won / {c['lost']} lost" if c.get("won") is not None else ""
+    return (
+        f"{c['policy'][0]}/{c['policy'][1]} against {c['base']} {c['base_success'][0]}/"
+        f"{c['base_success'][1]}: {100 * c['difference']:+.1f} [{100 * lo:+.1f}, "
+        f"{100 * hi:+.1f}]{wl} (seeds {c['seeds'][0]}–{c['seeds'][1]})"
+    )
+
+
+def comparison_markdown(rows: list[dict]) -> str:
+    """The Table 8 comparison in one table per cell: learned stabilizer, best, oracle, the
+    paired difference and the state-feedback ceiling; empty without a learned stabilizer."""
+    if not rows:
+        return ""
+    lines = [
+        "| motion | preset | impact | learned | best | oracle | learned − best [95 %] "
+        "| improved policy − its base [95 %] (`gss headroom --policy`) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        p = r["paired"]
+        lo, hi = p["ci95"]
+        best = fmt_cell(r["best"], "best") if r["best"] else _esc(_against(p))
+        if r["tied"]:
+            best += f" (tied: {', '.join(r['tied'])})"
+        lines.append(
+            f"| {r['motion']} | {r['preset']} | {r['impact']} | "
+            f"`{_esc(r['controller'])}` {_esc(fmt_cell(r['learned']))} | {_esc(best)} | "
+            f"{_esc(fmt_cell(r['oracle']))} | {100 * p['difference']:+.1f} [{100 * lo:+.1f}, "
+            f"{100 * hi:+.1f}] ({p['won']} / {p['lost']}, p = {p['p_value']:.3g}) | "
+            f"{_esc(_ceiling_text(r['ceiling']))} |"
         )
     return "\n".join(lines) + "\n"
 
