@@ -427,25 +427,11 @@ def test_paired_and_headroom_markdown_by_hand():
         [{**paired[0], "tied": ["TE1", "TB1"]}]
     )
     assert tables.paired_markdown([]) == ""
-    summary = {
-        "settings": {
-            "controller": "TC1",
-            "motion": "double",
-            "preset": "sim-tilt",
-            "impact": "platform",
-            "futures": 8,
-            "min_gain": 1.0,
-        },
-        "branch_points": 40,
-        "episodes": 10,
-        "better_share": 0.1,
-        "better_share_corrected": 0.05,
-        "mean_gain": 12.5,
-        "risky_share": 0.3,
-        "policy_success": 8,
-        "base_success": 7,
-        "policy_vs_base": {"difference": 0.1, "low": -0.1, "high": 0.3},
-    }
+    # an older summary on another cell: no rule, no switch count, the interval only
+    settings = {k: v for k, v in HEADROOM["settings"].items() if k not in ("seed", "rule")}
+    summary = {k: v for k, v in HEADROOM.items() if k != "policy_switches"}
+    summary["settings"] = {**settings, "motion": "double", "preset": "sim-tilt"}
+    summary["policy_vs_base"] = {"difference": 0.1, "low": -0.1, "high": 0.3}
     md = tables.headroom_markdown(summary)
     assert "40 branch points on 10 seeds" in md and "10.0 % of the states" in md
     assert "improved policy 8/10 against the base's 7/10: +10.0 points [-10.0, +30.0]" in md
