@@ -183,11 +183,11 @@ def _policy_runs(headrooms: list[dict]) -> dict[tuple, dict]:
 
 
 def comparison_rows(summary: dict, headrooms: list[dict]) -> list[dict]:
-    """Per cell where the learned stabilizer ran: it, the cell's
-    best Table 5 controller and the oracle (each k/n with its 95 % Wilson interval), the
-    learned stabilizer against the best on the same seeds, and the ceiling of a state-feedback
-    switcher there: a `gss headroom --policy` run on the cell (its improved policy against its
-    base on its own seeds, docs/design.md#headroom), or None where none was run."""
+    """Per cell where the learned stabilizer ran: it, the cell's best Table 5 controller and the
+    oracle (each k/n with its 95 % Wilson interval), the learned stabilizer against the best on
+    the same seeds, and the ceiling of a state-feedback switcher there: a `gss headroom
+    --policy` run on the cell (its improved policy against its base on its own seeds,
+    docs/design.md#headroom), or None where none was run."""
     cells = {(c["controller"], c["motion"], c["preset"], c["impact"]): c for c in summary["cells"]}
     oracle = {(o["motion"], o["preset"], o["impact"]): o for o in summary.get("oracle") or []}
     policy = _policy_runs(headrooms)
@@ -254,7 +254,7 @@ def comparison_markdown(rows: list[dict]) -> str:
     for r in rows:
         p = r["paired"]
         lo, hi = p["ci95"]
-        best = fmt_cell(r["best"], "best") if r["best"] else _esc(_against(p))
+        best = fmt_cell(r["best"], "best") if r["best"] else p["against"]
         if r["tied"]:
             best += f" (tied: {', '.join(r['tied'])})"
         lines.append(
