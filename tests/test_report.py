@@ -380,7 +380,7 @@ def test_comparison_by_hand_ceiling_only_where_a_policy_run_matches_the_cell():
         ],
     }
     other = {**HEADROOM, "settings": {**HEADROOM["settings"], "motion": "double"}}
-    before = {
+    stepping = {
         **HEADROOM,
         "settings": {
             **HEADROOM["settings"],
@@ -389,8 +389,8 @@ def test_comparison_by_hand_ceiling_only_where_a_policy_run_matches_the_cell():
             "impact": "none",
         },
     }
-    assert tables.comparison_rows(summary, [other, before])[0]["ceiling"]["policy"] == [8, 10]
-    no_policy = {k: v for k, v in before.items() if k != "policy_success"}
+    assert tables.comparison_rows(summary, [other, stepping])[0]["ceiling"]["policy"] == [8, 10]
+    no_policy = {k: v for k, v in stepping.items() if k != "policy_success"}
     rows = tables.comparison_rows(summary, [other, no_policy])
     assert len(rows) == 1 and rows[0]["ceiling"] is None  # the oracle's pairing is not a row
     md = tables.comparison_markdown(rows)
@@ -399,8 +399,8 @@ def test_comparison_by_hand_ceiling_only_where_a_policy_run_matches_the_cell():
         in md
     )
     assert "| 90/100 90.0% [50–70] | -2.0 [-5.0, +1.0] (0 / 2, p = 0.5) | not run |" in md
-    bigger = {**before, "episodes": 100, "policy_success": 89, "base_success": 83}
-    assert tables.comparison_rows(summary, [before, bigger])[0]["ceiling"]["policy"] == [89, 100]
+    bigger = {**stepping, "episodes": 100, "policy_success": 89, "base_success": 83}
+    assert tables.comparison_rows(summary, [stepping, bigger])[0]["ceiling"]["policy"] == [89, 100]
     assert tables.comparison_markdown([]) == ""
 
 
@@ -729,6 +729,25 @@ def test_damaged_run_is_reported_not_fatal(run_dir, tmp_path):
     assert "failed" not in probs  # no section crashed
     for fig in report.figures.values():
         assert verify(fig.view).ok
+
+
+def test_a_malformed_headroom_summary_is_a_problem_and_the_others_still_count(run_dir, tmp_path):
+    from gss.report.build import _Builder
+
+    root = tmp_path / "run"
+    shutil.copytree(run_dir, root, ignore=shutil.ignore_patterns("report*"))
+    for name, text in (
+        ("headroom-cut", '{"settings": '),
+        ("headroom-partial", '{"policy_success": 3}'),
+    ):
+        (root / name).mkdir()
+        (root / name / "summary.json").write_text(text)
+    run = load_run(root)
+    text = _Builder(run, tmp_path / "out", 2).table8()
+    probs = "\n".join(run.problems)
+    assert "headroom-cut/summary.json unreadable" in probs
+    assert "headroom-partial/summary.json unreadable" in probs
+    assert "| 8/10 against TC1 7/10: +10.0 [+0.0, +30.0]" in text  # the good run still counts
 
 
 def test_traces_without_a_row_are_named_and_left_out(run_dir, tmp_path):
