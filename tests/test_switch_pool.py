@@ -67,3 +67,12 @@ def test_generate_files_pooled_episodes_under_their_own_name_and_checks_the_pool
         plan(Path("out"), ["single", "double"], [None], "sim-tilt", 0, 1, 0, 1.0, pool="FC")
     with pytest.raises(ValueError, match="neither a Table 5 family"):
         plan(Path("out"), ["single"], [None], "sim-tilt", 0, 1, 0, 1.0, pool="XY")
+
+
+def test_generate_impact_only_records_only_the_cells_with_impacts(tmp_path):
+    from gss.cli import main
+
+    args = ["generate", "--motion", "double", "--controller", "TC1", "--episodes", "1"]
+    args += ["--switching", "0", "--duration", "0.05", "--workers", "1", "--out", str(tmp_path)]
+    assert main([*args, "--impact-only"]) == 0
+    assert [p.name for p in (tmp_path / "sim-tilt" / "double").iterdir()] == ["platform"]

@@ -8,6 +8,7 @@ from collections import Counter
 from pathlib import Path
 
 from gss.catalog import CONTROLLER_NAMES, MOTIONS
+from gss.commands.evaluate_cmd import impact_cells
 from gss.studies.evaluate import expand
 from gss.studies.generate import generate, plan
 from platform_sim.presets import get_preset
@@ -19,6 +20,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--controller", default="all", help="which Table 5 controllers; list or all")
     p.add_argument("--preset", default="sim-tilt", help="platform preset")
     p.add_argument("--impact", action="store_true", help="also every cell with impacts")
+    p.add_argument("--impact-only", action="store_true", help="only the cells with impacts")
     p.add_argument("--impact-kind", choices=["platform", "push"], default="platform")
     p.add_argument("--episodes", type=int, default=4, help="episodes per controller and cell")
     p.add_argument(
@@ -58,7 +60,7 @@ def _run(args: argparse.Namespace) -> int:
     get_preset(args.preset)
     motions = expand(args.motion, MOTIONS, "motion")
     controllers = expand(args.controller, CONTROLLER_NAMES, "controller")
-    impacts = [None, args.impact_kind] if args.impact else [None]
+    impacts = impact_cells(args.impact, args.impact_only, args.impact_kind)
     jobs = plan(
         args.out,
         motions,
