@@ -70,7 +70,7 @@ def test_evaluate_writes_summary_csv_and_marks_cells_that_do_not_apply(tmp_path,
 
 
 def test_impact_only_runs_just_the_impact_cells(tmp_path):
-    from gss.commands.evaluate_cmd import impact_cells
+    from gss.studies.evaluate import impact_cells
 
     assert impact_cells(False, False, "platform") == [None]
     assert impact_cells(True, False, "push") == [None, "push"]

@@ -8,7 +8,15 @@ from pathlib import Path
 
 from gss.catalog import CONTROLLER_NAMES, MOTIONS
 from gss.commands.options import add_command_delay
-from gss.studies.evaluate import all_cells, evaluate, expand, fall_table, paired_table, table8
+from gss.studies.evaluate import (
+    all_cells,
+    evaluate,
+    expand,
+    fall_table,
+    impact_cells,
+    paired_table,
+    table8,
+)
 from platform_sim.presets import PRESETS
 
 
@@ -43,13 +51,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_command_delay(p)
     p.add_argument("--out", type=Path, default=Path("recordings/evaluate"))
     p.set_defaults(func=_run)
-
-
-def impact_cells(impact: bool, only: bool, kind: str) -> list[str | None]:
-    """The impact settings to run: none, none and `kind`, or `kind` alone."""
-    if only:
-        return [kind]
-    return [None, kind] if impact else [None]
 
 
 def _run(args: argparse.Namespace) -> int:

@@ -8,8 +8,7 @@ from collections import Counter
 from pathlib import Path
 
 from gss.catalog import CONTROLLER_NAMES, MOTIONS
-from gss.commands.evaluate_cmd import impact_cells
-from gss.studies.evaluate import expand
+from gss.studies.evaluate import expand, impact_cells
 from gss.studies.generate import generate, plan
 from platform_sim.presets import get_preset
 

@@ -123,10 +123,15 @@ def paired_markdown(paired: list[dict]) -> str:
         lo, hi = r["ci95"]
         lines.append(
             f"| {r['motion']} | {r['preset']} | {r['impact']} | {_esc(r['controller'])} | "
-            f"{_against(r)} | {100 * r['difference']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}] "
+            f"{_against(r)} | {_points(r['difference'], lo, hi)} "
             f"| {r['won']} / {r['lost']} of {r['episodes']} | {r['p_value']:.3g} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def _points(difference: float, lo: float, hi: float) -> str:
+    """A difference of rates and its interval, in points: '+6.0 [+2.0, +11.0]'."""
+    return f"{100 * difference:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}]"
 
 
 def _against(r: dict) -> str:
@@ -236,8 +241,8 @@ def _ceiling_text(c: dict | None) -> str:
     wl = f", {c['won']} won / {c['lost']} lost" if c.get("won") is not None else ""
     return (
         f"{c['policy'][0]}/{c['policy'][1]} against {c['base']} {c['base_success'][0]}/"
-        f"{c['base_success'][1]}: {100 * c['difference']:+.1f} [{100 * lo:+.1f}, "
-        f"{100 * hi:+.1f}]{wl} (seeds {c['seeds'][0]}–{c['seeds'][1]})"
+        f"{c['base_success'][1]}: {_points(c['difference'], lo, hi)}{wl} "
+        f"(seeds {c['seeds'][0]}–{c['seeds'][1]})"
     )
 
 
@@ -260,8 +265,8 @@ def comparison_markdown(rows: list[dict]) -> str:
         lines.append(
             f"| {r['motion']} | {r['preset']} | {r['impact']} | "
             f"`{_esc(r['controller'])}` {_esc(fmt_cell(r['learned']))} | {_esc(best)} | "
-            f"{_esc(fmt_cell(r['oracle']))} | {100 * p['difference']:+.1f} [{100 * lo:+.1f}, "
-            f"{100 * hi:+.1f}] ({p['won']} / {p['lost']}, p = {p['p_value']:.3g}) | "
+            f"{_esc(fmt_cell(r['oracle']))} | {_points(p['difference'], lo, hi)} "
+            f"({p['won']} / {p['lost']}, p = {p['p_value']:.3g}) | "
             f"{_esc(_ceiling_text(r['ceiling']))} |"
         )
     return "\n".join(lines) + "\n"

@@ -45,6 +45,14 @@ class Cell:
         return applies(self.controller, self.motion)
 
 
+def impact_cells(impact: bool, only: bool, kind: str) -> list[str | None]:
+    """The impact settings to run (`--impact`, `--impact-only`): none, none and `kind`, or
+    `kind` alone."""
+    if only:
+        return [kind]
+    return [None, kind] if impact else [None]
+
+
 def expand(value: str, allowed: Iterable[str], what: str) -> list[str]:
     """'all' or a comma-separated list, checked against the allowed names."""
     allowed = list(allowed)
