@@ -155,3 +155,48 @@ def test_a_tie_for_the_best_goes_to_the_first_controller_listed_and_is_named():
     assert by_order["gss"]["against"] == "TE1" and by_order["gss"]["tied"] == ["TC1"]
     untied = paired_cells([r for r in rows if r["controller"] != "TE1"])
     assert untied[0]["tied"] == [] and "ties" not in paired_table(untied)
+
+
+def test_oracle_is_known_where_some_controller_stood_or_every_one_ran():
+    from gss.studies.evaluate import oracle_cells, oracle_outcomes, paired_cells
+
+    # TC1 stood on 0 and 1; the others ran only on its falls (2, 3), as --screen runs them
+    by_ctrl = {"TC1": {0: True, 1: True, 2: False, 3: False}, "TB2": {2: True, 3: False}}
+    assert oracle_outcomes({**by_ctrl, "TE1": {2: False, 3: False}}) == {
+        0: True,
+        1: True,
+        2: True,
+        3: False,
+    }
+    assert oracle_outcomes({"TC1": by_ctrl["TC1"]}) is None  # one controller: no oracle
+    # a fall nobody else ran (3) leaves the oracle unknown, not a failure
+    assert oracle_outcomes({"TC1": by_ctrl["TC1"], "TB2": {2: True}}) is None
+    rows = [_row(c, s, ok) for c, v in by_ctrl.items() for s, ok in v.items()]
+    rows += [_row("gss", s, True) for s in range(4)]
+    (o,) = oracle_cells(rows)
+    assert (o["episodes"], o["successes"], o["controllers"]) == (4, 3, 2)
+    got = {p["controller"]: p for p in paired_cells(rows)}
+    # TB2 stood on 1 of its 2 seeds (50 %) against TC1's 2 of 4: the best is of the
+    # controllers that ran every seed, and the oracle is paired on all four
+    assert got["gss"]["against"] == "TC1" and got["gss"]["tied"] == []
+    assert (got["oracle"]["episodes"], got["oracle"]["won"], got["oracle"]["lost"]) == (4, 1, 0)
+
+
+def test_screen_runs_the_others_only_on_the_screening_controllers_falls(tmp_path, capsys):
+    out = tmp_path / "ev"
+    args = ["evaluate", "--motion", "single", "--impact-only", "--episodes", "2"]
+    args += ["--duration", "3", "--workers", "2", "--out", str(out)]
+    assert main([*args, "--controller", "TC1,TB1", "--screen", "TC1"]) == 0
+    assert "of TC1's falls" in capsys.readouterr().out
+    rows = list(csv.DictReader((out / "episodes.csv").open()))
+    fell = {r["seed"] for r in rows if r["controller"] == "TC1" and r["success"] == "False"}
+    assert fell and len(fell) < 2  # this setting has both: a seed TC1 falls on, one it stands
+    assert {r["seed"] for r in rows if r["controller"] == "TB1"} == fell
+    summary = json.loads((out / "summary.json").read_text())
+    tb1 = next(c for c in summary["cells"] if c["controller"] == "TB1")
+    assert tb1["only_falls_of"] == "TC1" and tb1["episodes"] == len(fell)
+    (o,) = summary["oracle"]
+    stood = sum(r["success"] == "True" for r in rows)
+    assert (o["episodes"], o["successes"]) == (2, stood)
+    for bad in ("gss", "TB3"):  # not a Table 5 controller; not among those evaluated
+        assert main([*args, "--controller", "TC1,TB1,gss", "--screen", bad]) == 2

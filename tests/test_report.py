@@ -809,3 +809,37 @@ def test_falls_chart_plots_the_fall_diagnosis_counts(tmp_path):
     assert fig.data["saturations"][0][SATURATIONS.index("zmp edge")] == 4
     assert imread(fig.png).shape[0] > 100
     assert verify(write_view(fig, tmp_path / "falls.rrd")).ok
+
+
+def test_a_screened_controller_is_shown_on_its_seeds_and_is_never_the_best():
+    from gss.report.tables import table8_markdown, table8_rows
+
+    def cell(ctrl, k, n, **extra):
+        rate = k / n if n else None
+        ci = list(wilson(k, n)) if n else None
+        return {
+            "controller": ctrl,
+            "motion": "single",
+            "preset": "p",
+            "impact": "none",
+            "applies": True,
+            "episodes": n,
+            "successes": k,
+            "success_rate": rate,
+            "ci95": ci,
+            **extra,
+        }
+
+    summary = {
+        "cells": [
+            cell("TC1", 3, 4),
+            cell("TB2", 1, 1, only_falls_of="TC1"),  # 100 % of one seed: not a rate
+            cell("TE1", 0, 0, only_falls_of="TC1"),
+        ]
+    }
+    rows = table8_rows(summary)
+    best = next(r for r in rows if r["kind"] == "best")
+    assert best["cells"]["none"]["controller"] == "TC1"
+    md = table8_markdown(rows)
+    assert "1/1 of TC1's falls" in md and "not run: TC1 stood" in md
+    assert "| **best (max)** | TC1 3/4" in md

@@ -47,6 +47,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="Ray cluster address (default: $RAY_ADDRESS; unset: the local pool)",
     )
+    p.add_argument(
+        "--screen",
+        metavar="CONTROLLER",
+        default=None,
+        help="run the other Table 5 controllers only on the seeds this one fell on: the same "
+        "oracle for a fraction of the episodes (their own rates are then not measured)",
+    )
     p.add_argument("--no-noise", action="store_true", help="switch sensor noise off")
     add_command_delay(p)
     p.add_argument("--out", type=Path, default=Path("recordings/evaluate"))
@@ -73,6 +80,7 @@ def _run(args: argparse.Namespace) -> int:
         not args.no_noise,
         args.address,
         command_delay=args.command_delay,
+        screen=args.screen,
     )
     written = json.loads((args.out / "summary.json").read_text())
     print(table8(summary, written["oracle"]))

@@ -34,8 +34,8 @@ def table8_chart(rows: list[dict], out_dir: Path, name: str = "table8") -> Figur
             xs, ys, err = [], [], []
             for x, r in enumerate(ctrl_rows):
                 c = r["cells"].get(imp)
-                if not c or not c.get("applies") or not c["episodes"]:
-                    continue
+                if not c or not c.get("applies") or not c["episodes"] or c.get("only_falls_of"):
+                    continue  # a --screen run's others ran on a subset: no bar
                 lo, hi = c["ci95"]
                 rate = c["success_rate"]
                 xs.append(x + (k - (len(impacts) - 1) / 2) * width)

@@ -43,7 +43,8 @@ def table8_rows(summary: dict) -> list[dict[str, Any]]:
                 by_imp = {c["impact"]: c for c in here if c["controller"] == ctrl}
                 rows.append(_row("controller", preset, motion, ctrl, by_imp, impacts))
                 for imp, c in by_imp.items():
-                    if ctrl in CONTROLLER_NAMES and c.get("applies") and c["episodes"]:
+                    full = not c.get("only_falls_of")  # a --screen run's others: not a rate
+                    if ctrl in CONTROLLER_NAMES and c.get("applies") and c["episodes"] and full:
                         b = best.get(imp)
                         if b is None or c["success_rate"] > b["success_rate"]:
                             best[imp] = c
@@ -74,7 +75,9 @@ def fmt_cell(c: dict | None, kind: str = "controller") -> str:
     if not c.get("applies", True):
         return "n/a"
     if not c["episodes"]:
-        return "no episodes"
+        return f"not run: {c['only_falls_of']} stood" if c.get("only_falls_of") else "no episodes"
+    if c.get("only_falls_of"):
+        return f"{c['successes']}/{c['episodes']} of {c['only_falls_of']}'s falls"
     lo, hi = c.get("ci95") or wilson(c["successes"], c["episodes"])
     txt = (
         f"{c['successes']}/{c['episodes']} {100 * c['success_rate']:.1f}% "

@@ -161,8 +161,14 @@ def evaluate(
     window: float | None = None,
     label: str = "evaluate",
     command_delay: int = COMMAND_DELAY,
+    screen: str | None = None,
 ) -> list[dict]:
     """Run every applicable cell; write summary.json and episodes.csv to `out`.
+
+    With `screen` (a Table 5 controller among `cells`), the other Table 5 controllers run only
+    on the seeds it fell on: the oracle is the same (a seed it stood on is an oracle success
+    whatever the others do) for a fraction of the episodes, and those controllers' cells are
+    marked `only_falls_of` (docs/design.md#evaluation).
 
     Finished episodes are journaled in `out/episodes.jsonl`: running the same command again
     after an interruption only runs the rest. With `traces`, every episode's trace goes to
@@ -170,24 +176,12 @@ def evaluate(
     stabilizer cell are also recorded in full under `out/recordings/<cell>/`; with `window`,
     each episode's stability windows go to `out/windows.csv`.
     """
+    if screen is not None and screen not in CONTROLLER_NAMES:
+        raise ValueError(f"--screen {screen}: only a Table 5 controller can screen the others")
+    if screen is not None and screen not in {c.controller for c in cells}:
+        raise ValueError(f"--screen {screen}: it must be one of the controllers evaluated")
     out.mkdir(parents=True, exist_ok=True)
-    specs = [
-        EpisodeSpec(
-            c.preset,
-            seed + i,
-            duration,
-            c.impact,
-            sensor_noise,
-            True,
-            c.controller,
-            c.motion,
-            command_delay=command_delay,
-        )
-        for c in cells
-        if c.applies
-        for i in range(episodes)
-    ]
-    by_key = {json.dumps(asdict(sp), sort_keys=True): sp for sp in specs}
+    seeds = list(range(seed, seed + episodes))
 
     def job(sp: EpisodeSpec) -> EpisodeJob:
         name = f"episode_{sp.seed:06d}"
@@ -199,31 +193,41 @@ def evaluate(
             window=window,
         )
 
-    tasks = [Task(k, job(sp)) for k, sp in by_key.items()]
-    rows: list[dict] = []
-    for rec in run_tasks(tasks, _run_one, workers, out / "episodes.jsonl", label, address=address):
-        if rec["ok"]:
-            rows.append(rec["result"])
-        else:  # raised twice: a failed episode with its error, never dropped
-            sp = by_key[rec["key"]]
-            rows.append(
-                {
-                    "controller": sp.controller,
-                    "motion": sp.motion,
-                    "preset": sp.preset,
-                    "impact": sp.impact or "none",
-                    "seed": sp.seed,
-                    "success": False,
-                    "failure_time": "",
-                    "failure_reason": f"error: {rec['error']}",
-                    "fall_phase": "",
-                    "saturated": "",
-                    "torque_p99": "",
-                    "liftoff_wait_s": "",
-                    "touchdown_delay_s": "",
-                    "wall_s": 0.0,
-                }
+    def run(todo: list[tuple[Cell, list[int]]], desc: str) -> list[dict]:
+        specs = [
+            EpisodeSpec(
+                c.preset,
+                s,
+                duration,
+                c.impact,
+                sensor_noise,
+                True,
+                c.controller,
+                c.motion,
+                command_delay=command_delay,
             )
+            for c, cell_seeds in todo
+            if c.applies
+            for s in cell_seeds
+        ]
+        by_key = {json.dumps(asdict(sp), sort_keys=True): sp for sp in specs}
+        tasks = [Task(k, job(sp)) for k, sp in by_key.items()]
+        journal = out / "episodes.jsonl"
+        return [
+            rec["result"] if rec["ok"] else _error_row(by_key[rec["key"]], rec["error"])
+            for rec in run_tasks(tasks, _run_one, workers, journal, desc, address=address)
+        ]
+
+    screened = [c for c in cells if screen is not None and _screened(c.controller, screen)]
+    rows = run([(c, seeds) for c in cells if c not in screened], label)
+    fell_on: dict[tuple, list[int]] = {}
+    for r in rows:
+        if r["controller"] == screen and not r["success"]:
+            fell_on.setdefault((r["motion"], r["preset"], r["impact"]), []).append(r["seed"])
+    rows += run(
+        [(c, sorted(fell_on.get((c.motion, c.preset, c.impact or "none"), []))) for c in screened],
+        f"{label}: on {screen}'s falls",
+    )
     rows.sort(key=lambda r: (r["controller"], r["motion"], r["preset"], r["impact"], r["seed"]))
     if window:
         _write_windows(out / "windows.csv", rows)
@@ -246,11 +250,13 @@ def evaluate(
             ]
             k = sum(r["success"] for r in mine)
             lo, hi = wilson(k, len(mine))
+            if c in screened:
+                entry["only_falls_of"] = screen
             entry.update(
                 episodes=len(mine),
                 successes=k,
-                success_rate=k / len(mine) if mine else float("nan"),
-                ci95=[lo, hi],
+                success_rate=k / len(mine) if mine else None,
+                ci95=[lo, hi] if mine else None,
                 torque_p99=max(
                     (r["torque_p99"] for r in mine if r["torque_p99"] != ""), default=None
                 ),
@@ -283,6 +289,31 @@ def evaluate(
     return summary
 
 
+def _screened(controller: str, screen: str) -> bool:
+    """Whether `--screen` runs this controller only on the screening controller's falls."""
+    return controller in CONTROLLER_NAMES and controller != screen
+
+
+def _error_row(sp: EpisodeSpec, error: str) -> dict:
+    """An episode that raised twice: a failure with its error, never dropped."""
+    return {
+        "controller": sp.controller,
+        "motion": sp.motion,
+        "preset": sp.preset,
+        "impact": sp.impact or "none",
+        "seed": sp.seed,
+        "success": False,
+        "failure_time": "",
+        "failure_reason": f"error: {error}",
+        "fall_phase": "",
+        "saturated": "",
+        "torque_p99": "",
+        "liftoff_wait_s": "",
+        "touchdown_delay_s": "",
+        "wall_s": 0.0,
+    }
+
+
 def _median(values: Iterable[str | float | None]) -> float | None:
     """The median of the values that are numbers (a journal row may lack the column)."""
     got = [float(v) for v in values if v not in ("", None)]
@@ -304,22 +335,48 @@ def _write_windows(path: Path, rows: list[dict]) -> None:
                 writer.writerow({**{k: r[k] for k in WINDOW_COLUMNS}, **w})
 
 
+def oracle_outcomes(by_ctrl: dict[str, dict[int, bool]]) -> dict[int, bool] | None:
+    """Per seed, whether some Table 5 controller stood (`by_ctrl`: controller → seed → stood).
+
+    None unless at least two controllers ran and every seed's answer is known: some controller
+    stood on it, or every one of them ran it and fell. A `--screen` run leaves the others unrun
+    only on seeds the screening controller stood on, so its oracle is exact.
+    """
+    if len(by_ctrl) < 2:
+        return None
+    out = {}
+    for s in sorted(set().union(*by_ctrl.values())):
+        ran = [v[s] for v in by_ctrl.values() if s in v]
+        if not any(ran) and len(ran) < len(by_ctrl):
+            return None
+        out[s] = any(ran)
+    return out
+
+
+def _table5_groups(rows: list[dict]) -> dict[tuple, dict[str, dict[int, bool]]]:
+    """(motion, preset, impact) → Table 5 controller → seed → stood."""
+    groups: dict[tuple, dict[str, dict[int, bool]]] = {}
+    for r in rows:
+        if r["controller"] in CONTROLLER_NAMES:
+            key = (r["motion"], r["preset"], r["impact"])
+            groups.setdefault(key, {}).setdefault(r["controller"], {})[r["seed"]] = bool(
+                r["success"]
+            )
+    return groups
+
+
 def oracle_cells(rows: list[dict]) -> list[dict]:
     """Per motion, preset and impact: seeds that *some* Table 5 controller survived.
 
     The ceiling a switcher among those controllers could reach (docs/design.md#evaluation); only
-    where at least two of them ran on the same seeds.
+    where at least two of them ran and every seed's answer is known (`oracle_outcomes`).
     """
-    groups: dict[tuple, dict[int, list[bool]]] = {}
-    for r in rows:
-        if r["controller"] in CONTROLLER_NAMES:
-            key = (r["motion"], r["preset"], r["impact"])
-            groups.setdefault(key, {}).setdefault(r["seed"], []).append(bool(r["success"]))
     out = []
-    for (motion, preset, impact), seeds in groups.items():
-        if min(len(v) for v in seeds.values()) < 2:
+    for (motion, preset, impact), by_ctrl in _table5_groups(rows).items():
+        seeds = oracle_outcomes(by_ctrl)
+        if seeds is None:
             continue
-        k = sum(any(v) for v in seeds.values())
+        k = sum(seeds.values())
         lo, hi = wilson(k, len(seeds))
         out.append(
             {
@@ -330,7 +387,7 @@ def oracle_cells(rows: list[dict]) -> list[dict]:
                 "successes": k,
                 "success_rate": k / len(seeds),
                 "ci95": [lo, hi],
-                "controllers": max(len(v) for v in seeds.values()),
+                "controllers": len(by_ctrl),
             }
         )
     return out
@@ -353,15 +410,18 @@ def paired_cells(rows: list[dict], order: list[str] | None = None) -> list[dict]
         table5 = {c: v for c, v in by_ctrl.items() if c in CONTROLLER_NAMES}
         if not table5:
             continue
-        rate = {c: sum(v.values()) / len(v) for c, v in table5.items()}
+        # the best is of the controllers that ran every seed (not those a --screen run ran
+        # only on its screening controller's falls)
+        most = max(len(v) for v in table5.values())
+        rate = {c: sum(v.values()) / len(v) for c, v in table5.items() if len(v) == most}
         rank = {c: i for i, c in enumerate(dict.fromkeys([*(order or []), *table5]))}
-        first = sorted(table5, key=rank.__getitem__)
+        first = sorted(rate, key=rank.__getitem__)
         best = max(first, key=rate.__getitem__)  # max keeps the first of a tie
         tied = [c for c in first if c != best and rate[c] == rate[best]]
         others = {c: v for c, v in by_ctrl.items() if c not in CONTROLLER_NAMES}
-        if len(table5) > 1:
-            seeds = set.intersection(*(set(v) for v in table5.values()))
-            others["oracle"] = {s: any(v[s] for v in table5.values()) for s in seeds}
+        oracle = oracle_outcomes(table5)
+        if oracle is not None:
+            others["oracle"] = oracle
         for name, outcome in others.items():
             seeds = sorted(set(outcome) & set(table5[best]))
             if not seeds:
@@ -430,7 +490,8 @@ def table8(summary: list[dict], oracle: list[dict] | None = None) -> str:
                     if imp == "none" or imp in cells:
                         e = cells.get(imp)
                         txt.append(_fmt(e))
-                        if e and e.get("success_rate") is not None and ctrl in CONTROLLER_NAMES:
+                        full = e and not e.get("only_falls_of")  # see evaluate(screen=)
+                        if full and e.get("success_rate") is not None and ctrl in CONTROLLER_NAMES:
                             if e["success_rate"] > best.get(imp, (-1.0, ""))[0]:
                                 best[imp] = (e["success_rate"], ctrl)
                 with_imp = txt[1] if len(txt) > 1 else "-"
@@ -486,6 +547,10 @@ def _fmt(e: dict | None) -> str:
         return "-"
     if not e["applies"]:
         return "n/a"
+    if not e["episodes"]:
+        return f"not run: {e['only_falls_of']} stood" if e.get("only_falls_of") else "-"
+    if e.get("only_falls_of"):
+        return f"{e['successes']}/{e['episodes']} of {e['only_falls_of']}'s falls"
     lo, hi = e["ci95"]
     rate = 100 * e["success_rate"]
     return f"{e['successes']}/{e['episodes']} {rate:.0f}% [{100 * lo:.0f}–{100 * hi:.0f}]"
