@@ -182,21 +182,50 @@ def test_oracle_is_known_where_some_controller_stood_or_every_one_ran():
     assert (got["oracle"]["episodes"], got["oracle"]["won"], got["oracle"]["lost"]) == (4, 1, 0)
 
 
-def test_screen_runs_the_others_only_on_the_screening_controllers_falls(tmp_path, capsys):
+def test_screen_runs_the_others_on_its_falls_and_completes_those_that_could_beat_it(
+    tmp_path, capsys
+):
     out = tmp_path / "ev"
     args = ["evaluate", "--motion", "single", "--impact-only", "--episodes", "2"]
     args += ["--duration", "3", "--workers", "2", "--out", str(out)]
-    assert main([*args, "--controller", "TC1,TB1", "--screen", "TC1"]) == 0
+    assert main([*args, "--controller", "TC1,FC1,TB1", "--screen", "TC1"]) == 0
     assert "of TC1's falls" in capsys.readouterr().out
     rows = list(csv.DictReader((out / "episodes.csv").open()))
-    fell = {r["seed"] for r in rows if r["controller"] == "TC1" and r["success"] == "False"}
-    assert fell and len(fell) < 2  # this setting has both: a seed TC1 falls on, one it stands
-    assert {r["seed"] for r in rows if r["controller"] == "TB1"} == fell
+    seeds = {
+        c: {r["seed"]: r["success"] == "True" for r in rows if r["controller"] == c}
+        for c in ("TC1", "FC1", "TB1")
+    }
+    fell = {s for s, ok in seeds["TC1"].items() if not ok}
+    assert len(fell) == 1  # this setting has both: a seed TC1 falls on, one it stands on
+    assert set(seeds["TB1"]) == fell and not any(seeds["TB1"].values())  # rescued nothing
+    # FC1 stood on TC1's fall, so it could beat TC1: it ran on every seed
+    assert len(seeds["FC1"]) == 2 and all(seeds["FC1"][s] for s in fell)
     summary = json.loads((out / "summary.json").read_text())
-    tb1 = next(c for c in summary["cells"] if c["controller"] == "TB1")
-    assert tb1["only_falls_of"] == "TC1" and tb1["episodes"] == len(fell)
+    cell = {c["controller"]: c for c in summary["cells"]}
+    assert cell["TB1"]["only_falls_of"] == "TC1" and cell["TB1"]["episodes"] == 1
+    assert "only_falls_of" not in cell["FC1"] and cell["FC1"]["episodes"] == 2
     (o,) = summary["oracle"]
-    stood = sum(r["success"] == "True" for r in rows)
-    assert (o["episodes"], o["successes"]) == (2, stood)
+    stood = {s for c in seeds for s, ok in seeds[c].items() if ok}
+    assert (o["episodes"], o["successes"]) == (2, len(stood))
     for bad in ("gss", "TB3"):  # not a Table 5 controller; not among those evaluated
         assert main([*args, "--controller", "TC1,TB1,gss", "--screen", bad]) == 2
+
+
+def test_screen_completes_the_controllers_that_could_beat_the_best_highest_bound_first():
+    from gss.studies.evaluate import Cell, next_contender
+
+    # TC1 stands on 0 and 1 and falls on 2, 3, 4; on those falls TB2 stands on two, TE1 on one
+    rows = [_row("TC1", s, s < 2) for s in range(5)]
+    rows += [_row("TB2", s, s in (2, 3)) for s in (2, 3, 4)]
+    rows += [_row("TE1", s, s == 2) for s in (2, 3, 4)]
+    rows += [_row("TC2", s, False) for s in (2, 3, 4)]
+    cells = [Cell(c, "double", "p", None) for c in ("TB2", "TE1", "TC2")]
+    first = next_contender(rows, "TC1", cells, [])
+    assert first == cells[0]  # at most 2 + 2 = 4 seeds: the highest bound above TC1's 2
+    # TB2 on the other seeds: 3 in all; TE1 can reach 3 at most, a tie: the best is known
+    done = rows + [_row("TB2", 0, True), _row("TB2", 1, False)]
+    assert next_contender(done, "TC1", cells, [first]) is None
+    # had TB2 stood on neither, TE1's 3 would be above the best (2) and run next
+    worse = rows + [_row("TB2", 0, False), _row("TB2", 1, False)]
+    assert next_contender(worse, "TC1", cells, [first]) == cells[1]
+    assert next_contender(rows, "TC1", [cells[2]], []) is None  # TC2 rescued nothing

@@ -220,14 +220,16 @@ def evaluate(
 
     screened = [c for c in cells if screen is not None and _screened(c.controller, screen)]
     rows = run([(c, seeds) for c in cells if c not in screened], label)
-    fell_on: dict[tuple, list[int]] = {}
-    for r in rows:
-        if r["controller"] == screen and not r["success"]:
-            fell_on.setdefault((r["motion"], r["preset"], r["impact"]), []).append(r["seed"])
-    rows += run(
-        [(c, sorted(fell_on.get((c.motion, c.preset, c.impact or "none"), []))) for c in screened],
-        f"{label}: on {screen}'s falls",
-    )
+    if screened:
+        rows += run(
+            [(c, _falls(rows, screen, c)) for c in screened], f"{label}: on {screen}'s falls"
+        )
+        completed = []
+        while (c := next_contender(rows, screen, screened, completed)) is not None:
+            rest = sorted(set(seeds) - set(_falls(rows, screen, c)))
+            rows += run([(c, rest)], f"{label}: {c.controller}, which could beat the best")
+            completed.append(c)
+        screened = [c for c in screened if c not in completed]
     rows.sort(key=lambda r: (r["controller"], r["motion"], r["preset"], r["impact"], r["seed"]))
     if window:
         _write_windows(out / "windows.csv", rows)
@@ -287,6 +289,42 @@ def evaluate(
         )
     )
     return summary
+
+
+def _cell_rows(rows: list[dict], controller: str, c: Cell) -> list[dict]:
+    key = (controller, c.motion, c.preset, c.impact or "none")
+    return [r for r in rows if (r["controller"], r["motion"], r["preset"], r["impact"]) == key]
+
+
+def _falls(rows: list[dict], screen: str, c: Cell) -> list[int]:
+    """The seeds the screening controller fell on in cell `c`'s motion, preset and impact."""
+    return sorted(r["seed"] for r in _cell_rows(rows, screen, c) if not r["success"])
+
+
+def _successes(rows: list[dict], controller: str, c: Cell) -> int:
+    return sum(bool(r["success"]) for r in _cell_rows(rows, controller, c))
+
+
+def next_contender(
+    rows: list[dict], screen: str, screened: list[Cell], completed: list[Cell]
+) -> Cell | None:
+    """The screened cell to run on every seed next, or None when the best is known.
+
+    A controller stands on at most the seeds the screen stood on plus those of the screen's
+    falls it stood on. The one with the highest such bound above its cell's best so far (the
+    screen and the controllers completed) runs next, until no bound is above the best: then
+    each cell's best is exact. One that could at most tie the best is not run (the best found
+    first stays the best).
+    """
+    best: dict[tuple, int] = {}
+    for c in screened:
+        key = (c.motion, c.preset, c.impact)
+        done = [d for d in completed if (d.motion, d.preset, d.impact) == key]
+        best[key] = max(_successes(rows, x, c) for x in [screen, *(d.controller for d in done)])
+    open_ = [c for c in screened if c not in completed]
+    bound = {c: _successes(rows, screen, c) + _successes(rows, c.controller, c) for c in open_}
+    above = [c for c in open_ if bound[c] > best[(c.motion, c.preset, c.impact)]]
+    return max(above, key=bound.__getitem__) if above else None
 
 
 def _screened(controller: str, screen: str) -> bool:
