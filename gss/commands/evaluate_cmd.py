@@ -51,8 +51,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--screen",
         metavar="CONTROLLER",
         default=None,
-        help="run the other Table 5 controllers only on the seeds this one fell on: the same "
-        "oracle for a fraction of the episodes (their own rates are then not measured)",
+        help="run the other Table 5 controllers on the seeds this one fell on, and on every "
+        "seed only those that could beat the best: the same oracle and best (max) for a "
+        "fraction of the episodes (the rest's own rates are not measured)",
     )
     p.add_argument("--no-noise", action="store_true", help="switch sensor noise off")
     add_command_delay(p)
