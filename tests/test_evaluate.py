@@ -229,3 +229,16 @@ def test_screen_completes_the_controllers_that_could_beat_the_best_highest_bound
     worse = rows + [_row("TB2", 0, False), _row("TB2", 1, False)]
     assert next_contender(worse, "TC1", cells, [first]) == cells[1]
     assert next_contender(rows, "TC1", [cells[2]], []) is None  # TC2 rescued nothing
+
+
+def test_a_screen_that_never_fell_still_gives_the_oracle():
+    from gss.studies.evaluate import oracle_cells, paired_cells
+
+    rows = [_row("TC1", s, True) for s in range(3)] + [_row("gss", s, s > 0) for s in range(3)]
+    assert oracle_cells(rows) == []  # one controller ran: no oracle
+    unrun = [("TB2", "double", "p", "none"), ("TB2", "single", "p", "none")]
+    (o,) = oracle_cells(rows, unrun)  # TB2 was to run on TC1's falls, and there were none
+    assert (o["episodes"], o["successes"], o["controllers"]) == (3, 3, 2)
+    got = {p["controller"]: p for p in paired_cells(rows, unrun=unrun)}
+    assert got["oracle"]["against"] == "TC1" and got["oracle"]["difference"] == 0
+    assert (got["gss"]["won"], got["gss"]["lost"]) == (0, 1)

@@ -274,7 +274,14 @@ def evaluate(
                 note="does not apply: the foot families need a swing foot",
             )
         summary.append(entry)
-    oracle = oracle_cells(rows)
+    # a --screen run's controllers with nothing to run (the screen never fell) are still in the
+    # oracle: it is the screen's, every seed stood
+    unrun = [
+        (c.controller, c.motion, c.preset, c.impact or "none")
+        for c in screened
+        if c.applies and not _cell_rows(rows, c.controller, c)
+    ]
+    oracle = oracle_cells(rows, unrun)
     (out / "summary.json").write_text(
         json.dumps(
             {
@@ -283,7 +290,7 @@ def evaluate(
                 "duration": duration,
                 "cells": summary,
                 "oracle": oracle,
-                "paired": paired_cells(rows, order=[c.controller for c in cells]),
+                "paired": paired_cells(rows, order=[c.controller for c in cells], unrun=unrun),
             },
             indent=2,
         )
@@ -391,26 +398,31 @@ def oracle_outcomes(by_ctrl: dict[str, dict[int, bool]]) -> dict[int, bool] | No
     return out
 
 
-def _table5_groups(rows: list[dict]) -> dict[tuple, dict[str, dict[int, bool]]]:
-    """(motion, preset, impact) → Table 5 controller → seed → stood."""
+def _groups(
+    rows: list[dict], unrun: Iterable[tuple[str, str, str, str]] = ()
+) -> dict[tuple, dict[str, dict[int, bool]]]:
+    """(motion, preset, impact) → controller → seed → stood; `unrun` (controller, motion,
+    preset, impact) are controllers a run meant to run there that had no seed to run."""
     groups: dict[tuple, dict[str, dict[int, bool]]] = {}
     for r in rows:
-        if r["controller"] in CONTROLLER_NAMES:
-            key = (r["motion"], r["preset"], r["impact"])
-            groups.setdefault(key, {}).setdefault(r["controller"], {})[r["seed"]] = bool(
-                r["success"]
-            )
+        key = (r["motion"], r["preset"], r["impact"])
+        groups.setdefault(key, {}).setdefault(r["controller"], {})[r["seed"]] = bool(r["success"])
+    for controller, *key in unrun:
+        if tuple(key) in groups:
+            groups[tuple(key)].setdefault(controller, {})
     return groups
 
 
-def oracle_cells(rows: list[dict]) -> list[dict]:
+def oracle_cells(rows: list[dict], unrun: Iterable[tuple[str, str, str, str]] = ()) -> list[dict]:
     """Per motion, preset and impact: seeds that *some* Table 5 controller survived.
 
     The ceiling a switcher among those controllers could reach (docs/design.md#evaluation); only
-    where at least two of them ran and every seed's answer is known (`oracle_outcomes`).
+    where at least two of them ran or were meant to (`unrun`, see `_groups`) and every seed's
+    answer is known (`oracle_outcomes`).
     """
     out = []
-    for (motion, preset, impact), by_ctrl in _table5_groups(rows).items():
+    for (motion, preset, impact), everyone in _groups(rows, unrun).items():
+        by_ctrl = {c: v for c, v in everyone.items() if c in CONTROLLER_NAMES}
         seeds = oracle_outcomes(by_ctrl)
         if seeds is None:
             continue
@@ -431,20 +443,20 @@ def oracle_cells(rows: list[dict]) -> list[dict]:
     return out
 
 
-def paired_cells(rows: list[dict], order: list[str] | None = None) -> list[dict]:
+def paired_cells(
+    rows: list[dict],
+    order: list[str] | None = None,
+    unrun: Iterable[tuple[str, str, str, str]] = (),
+) -> list[dict]:
     """Per motion, preset and impact: every controller that is not one of Table 5 (the learned
     stabilizer above all), and the oracle, against the best Table 5 controller on the seeds both
     ran (docs/design.md#evaluation): seeds won and lost, the difference of success rates with
     its paired-bootstrap 95 % interval, and the exact McNemar p. Of controllers tied for the
     best, the first in `order` (the run's controller list; default: as the rows list them) is
     the one compared against, as Table 8's "best (max)" is, and the others are named
-    (`tied`)."""
-    groups: dict[tuple, dict[str, dict[int, bool]]] = {}
-    for r in rows:
-        key = (r["motion"], r["preset"], r["impact"])
-        groups.setdefault(key, {}).setdefault(r["controller"], {})[r["seed"]] = bool(r["success"])
+    (`tied`); `unrun` as in `oracle_cells`."""
     out = []
-    for (motion, preset, impact), by_ctrl in groups.items():
+    for (motion, preset, impact), by_ctrl in _groups(rows, unrun).items():
         table5 = {c: v for c, v in by_ctrl.items() if c in CONTROLLER_NAMES}
         if not table5:
             continue
