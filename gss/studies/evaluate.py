@@ -165,9 +165,10 @@ def evaluate(
 ) -> list[dict]:
     """Run every applicable cell; write summary.json and episodes.csv to `out`.
 
-    With `screen` (a Table 5 controller among `cells`), the other Table 5 controllers run only
-    on the seeds it fell on: the oracle is the same (a seed it stood on is an oracle success
-    whatever the others do) for a fraction of the episodes, and those controllers' cells are
+    With `screen` (a Table 5 controller among `cells`), the other Table 5 controllers run first
+    only on the seeds it fell on (a seed it stood on is an oracle success whatever the others
+    do), then on every seed those that could still beat the cell's best (`next_contender`): the
+    oracle and the best are exact for a fraction of the episodes, and the cells of the rest are
     marked `only_falls_of` (docs/design.md#evaluation).
 
     Finished episodes are journaled in `out/episodes.jsonl`: running the same command again
