@@ -11,7 +11,7 @@ from typing import Any
 
 from gss.catalog import CONTROLLER_NAMES, MOTIONS
 from gss.report.rundir import is_gss
-from gss.studies.evaluate import wilson
+from gss.studies.evaluate import screened_text, wilson
 
 
 def _motions(names) -> list[str]:
@@ -74,10 +74,11 @@ def fmt_cell(c: dict | None, kind: str = "controller") -> str:
         return "–"
     if not c.get("applies", True):
         return "n/a"
+    screened = screened_text(c)
+    if screened is not None:
+        return screened
     if not c["episodes"]:
-        return f"not run: {c['only_falls_of']} stood" if c.get("only_falls_of") else "no episodes"
-    if c.get("only_falls_of"):
-        return f"{c['successes']}/{c['episodes']} of {c['only_falls_of']}'s falls"
+        return "no episodes"
     lo, hi = c.get("ci95") or wilson(c["successes"], c["episodes"])
     txt = (
         f"{c['successes']}/{c['episodes']} {100 * c['success_rate']:.1f}% "

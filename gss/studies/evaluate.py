@@ -593,15 +593,27 @@ def _best(entry: tuple[float, str] | None) -> str:
     return f"{name} {100 * rate:.0f}%" if rate > 0 else "none (0%)"
 
 
+def screened_text(e: dict) -> str | None:
+    """How a `--screen` run's cell that counts only the screen's falls reads in a table (None
+    for any other cell): its count there, or that the screen never fell."""
+    screen = e.get("only_falls_of")
+    if not screen:
+        return None
+    if not e["episodes"]:
+        return f"not run: {screen} stood"
+    return f"{e['successes']}/{e['episodes']} of {screen}'s falls"
+
+
 def _fmt(e: dict | None) -> str:
     if e is None:
         return "-"
     if not e["applies"]:
         return "n/a"
+    screened = screened_text(e)
+    if screened is not None:
+        return screened
     if not e["episodes"]:
-        return f"not run: {e['only_falls_of']} stood" if e.get("only_falls_of") else "-"
-    if e.get("only_falls_of"):
-        return f"{e['successes']}/{e['episodes']} of {e['only_falls_of']}'s falls"
+        return "-"
     lo, hi = e["ci95"]
     rate = 100 * e["success_rate"]
     return f"{e['successes']}/{e['episodes']} {rate:.0f}% [{100 * lo:.0f}–{100 * hi:.0f}]"
