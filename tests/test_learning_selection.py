@@ -72,6 +72,7 @@ def _selector(**state):
     base["home"] = None
     me = SimpleNamespace(**{**base, "floor_value": None, "selection_kind": "controllers", **state})
     me.controller_scores = lambda v, b, fams: GlobalStabilizer.controller_scores(me, v, b, fams)
+    me._home_in = lambda fams: GlobalStabilizer._home_in(me, fams)
     return me
 
 
@@ -256,13 +257,92 @@ def test_without_a_floor_the_home_is_only_where_the_episode_starts():
 def test_a_home_is_a_table_5_controller_or_none():
     from gss.learning.stabilizer import GlobalStabilizer, check_home, check_learned, parse_learned
 
-    assert check_home("TC1") == ("TC", 1) and check_home("FB3") == ("FB", 3)
-    assert check_home(None) is None and check_home("none") is None
+    assert check_home("TC1") == {(None, False): ("TC", 1)}
+    assert check_home("FB3") == {(None, False): ("FB", 3)}
+    assert check_home(None) == {} and check_home("none") == {}
     assert parse_learned("gss?home=TE2") == (None, {"home": "TE2"})
     assert GlobalStabilizer(home="TB2").home == ("TB", 2)
-    for bad in ("TC4", "track1", "fixed", "gss", ""):
+    for bad in ("TC4", "track1", "fixed", "gss", "", "TC1/", "single:"):
         with pytest.raises(ValueError, match="home must be a Table 5 controller"):
             check_learned(f"gss?home={bad}")
+
+
+def test_a_home_may_differ_per_motion_and_after_the_first_impact():
+    from gss.control.targets import motion_targets
+    from gss.learning.stabilizer import GlobalStabilizer, check_home, check_learned, home_for
+
+    homes = check_home("single+impacts:FC2/TC1")
+    assert homes == {("single", True): ("FC", 2), (None, False): ("TC", 1)}
+    assert home_for(homes, "single", False) == ("TC", 1)
+    assert home_for(homes, "single", True) == ("FC", 2)
+    assert home_for(homes, "stepping", True) == ("TC", 1)
+    both = check_home("stepping:TB2/impacts:TC3/double+impacts:TC2")
+    assert both == {
+        ("stepping", False): ("TB", 2),
+        (None, True): ("TC", 3),
+        ("double", True): ("TC", 2),
+    }
+    # the most specific entry: motion and impacts, impacts, motion, the default
+    assert home_for(both, "double", True) == ("TC", 2)
+    assert home_for(both, "stepping", True) == ("TC", 3)
+    assert home_for(both, "stepping", False) == ("TB", 2)
+    assert home_for(both, "single", False) is None  # no default: no home
+    for motion, home in (("single", ("FC", 2)), ("double", ("TC", 1)), ("stepping", ("TC", 1))):
+        g = GlobalStabilizer(home="single:FC2/TC1", motion=motion_targets(motion))
+        assert g.home == home
+    for bad, match in (
+        ("walk:TC1", "unknown motion 'walk'"),
+        ("double:FC2/TC1", "FC2 does not apply to double"),
+        ("TC1/TC2", "names the default twice"),
+        ("single:FC2/single:TC1", "names single twice"),
+        ("single+jolts:FC2", "only '\\+impacts' may follow"),
+        ("single+:FC2", "only '\\+impacts' may follow"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            check_learned(f"gss?home={bad}")
+
+
+def test_the_impact_home_takes_over_at_the_platforms_first_jolt_and_not_before():
+    """Along seeded Section 5.1 trajectories at the control period: with impacts the home
+    changes within a tick of the first one, without them it never does."""
+    from gss.catalog import CONTROL_DT
+    from gss.control.targets import motion_targets
+    from gss.learning.stabilizer import IMPACT_ACC, GlobalStabilizer
+    from platform_sim.impacts import ImpactConfig
+    from platform_sim.motion import generate_motion
+
+    cfg = ImpactConfig()
+    assert 2.0 * cfg.rate_step / cfg.ramp > 2.0 * IMPACT_ACC  # the ramp's peak, well above
+    g = GlobalStabilizer(home="single+impacts:FC2/TC1", motion=motion_targets("single"))
+    for seed in range(6):
+        for impacts in (None, cfg):
+            traj = generate_motion(
+                "sim-tilt", np.random.default_rng(seed), 12.0, CONTROL_DT, impacts
+            )
+            g.reset()
+            seen = None
+            for k in range(len(traj)):
+                g._see_impacts(traj.acc[k])
+                if g.impacted and seen is None:
+                    seen = traj.t[k]
+                    assert g.home == ("FC", 2)
+            if impacts is None:
+                assert seen is None and g.home == ("TC", 1)
+            else:
+                first = traj.impact_times[0]
+                assert first <= seen <= first + cfg.ramp + CONTROL_DT
+    g.reset()
+    assert (g.impacted, g.home) == (False, ("TC", 1))
+
+
+def test_a_foot_home_acts_as_its_torso_counterpart_without_a_free_swing_foot():
+    from gss.control.targets import motion_targets
+    from gss.learning.stabilizer import GlobalStabilizer
+
+    g = GlobalStabilizer(home="FE3", motion=motion_targets("single"))
+    assert g._home_in(("TC", "TE", "TB", "FC", "FE", "FB")) == ("FE", 3)
+    assert g._home_in(("TC", "TE", "TB")) == ("TE", 3)  # double support: TE3, as FE3 runs
+    assert GlobalStabilizer(home="none")._home_in(("TC", "TE", "TB")) is None
 
 
 def test_the_floor_is_a_fraction_of_the_standing_return():

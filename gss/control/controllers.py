@@ -51,7 +51,7 @@ _SELECTIONS: dict[str, np.ndarray] = {
     "TB": np.concatenate([ZMP, TORSO[2:3], TORSO_ROT, SWING]),
     "FB": np.concatenate([TORSO, ZMP, SWING[2:3], SWING_ROT]),
 }
-_TORSO_COUNTERPART = {"FC": "TC", "FE": "TE", "FB": "TB"}
+TORSO_COUNTERPART = {"FC": "TC", "FE": "TE", "FB": "TB"}  # where a foot family cannot act
 # Before a planned touchdown a foot family hands the swing foot back to its plan (it acts as its
 # torso counterpart, as in double support) so the foot lands where the step was planned; the
 # hand-back is blended (gss.control.handback). FE leaves all six swing rows free and carries F
@@ -65,6 +65,16 @@ def swing_free(family: str, target: Target) -> bool:
     """Whether a foot family may balance with the swing foot at this target: single support
     with more than its landing guard left before the next planned touchdown."""
     return len(target.stance) == 1 and target.touchdown_in > LANDING_GUARD_S[family]
+
+
+def acting_family(family: str, families: tuple[str, ...]) -> str | None:
+    """The family that acts for `family` where only `families` may (`usable_families`): itself,
+    or a foot family's torso counterpart where it has no free swing foot, as the Table 5
+    controllers do; None where neither may."""
+    if family in families:
+        return family
+    torso = TORSO_COUNTERPART.get(family)
+    return torso if torso in families else None
 
 
 def usable_families(target: Target) -> tuple[str, ...]:
@@ -274,7 +284,7 @@ class BalanceController(GatedMotionClock):
         target, platform, state = self.task_state(platform_pose, platform_vel, platform_acc)
         family = self.family
         if family in FOOT_FAMILIES and not swing_free(family, target):
-            family = _TORSO_COUNTERPART[family]
+            family = TORSO_COUNTERPART[family]
         base = selection(family)
         target = self.swing_target(target, state, base)
         q = self.adjust(state, target, platform, self.gains)

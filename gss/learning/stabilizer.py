@@ -16,10 +16,22 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gss.catalog import CONTROL_DT, CONTROLLER_NAMES, FAMILIES, parse_controller
+from gss.catalog import (
+    CONTROL_DT,
+    CONTROLLER_NAMES,
+    FAMILIES,
+    MOTIONS,
+    applies,
+    parse_controller,
+)
 from gss.control.actions import N_ACTIONS, N_LEVELS, SWING
 from gss.control.control_law import mutual_influence
-from gss.control.controllers import BalanceController, selection, usable_families
+from gss.control.controllers import (
+    BalanceController,
+    acting_family,
+    selection,
+    usable_families,
+)
 from gss.control.gains import gains
 from gss.control.targets import MotionTargets, stance_code
 from gss.learning.model import GssModel
@@ -60,10 +72,19 @@ DEFAULT_DWELL = 0.25
 DEFAULT_FLOOR = 0.6
 # A home controller ("home=TC1"; "none": off) is where an episode starts, and left only where its
 # own score is below the floor (its value predicts a fall) and another's is higher by the margin;
-# the stabilizer goes back once the home's score is at the floor again (after the dwell).
+# the stabilizer goes back once the home's score is at the floor again (after the dwell). It may
+# differ per motion and from the platform's first impact on ("home=single+impacts:FC2/TC1": FC2
+# on one leg once the platform has jolted, TC1 otherwise), since the best controller does
+# (docs/design.md#home-per-cell); a foot family's home acts as its torso counterpart where it has
+# no free swing foot, as that Table 5 controller does.
 # A model may carry its own selection, floor and home (`gss train --selection/--floor/--home`);
 # these defaults apply to one that does not.
 DEFAULT_HOME = None
+# An impact, for the home rule: the platform's roll, pitch or yaw acceleration above this (rad/s²).
+# Ten times the Section 5.1 preset's limit (60°/s²) and half the peak of a calibrated impact's
+# 20 ms ramp (2 × 12.75°/s / 20 ms ≈ 22 rad/s²; tests/test_learning_selection.py holds both).
+IMPACT_ACC = 10.0
+HomeKey = tuple[str | None, bool]  # (motion or None for every motion, after the first impact)
 UNSUPPORTED = 1e3  # value of a pair with no data support at x (never preferred)
 # 0/1 selection rows of the Table 5 families (the "controllers" selection scores them at once)
 _FAMILY_INDEX = {f: i for i, f in enumerate(FAMILIES)}
@@ -145,18 +166,30 @@ class GlobalStabilizer(BalanceController):
         self.dwell_ticks = max(1, int(round(float(dwell) / dt)))
         self._held = 0
         self.current: tuple[str, int] | None = None  # (family, level) in "controllers" mode
-        self.home = check_home(meta.get("home", DEFAULT_HOME) if home is None else home)
+        self.homes = check_home(meta.get("home", DEFAULT_HOME) if home is None else home)
+        self._watch_impacts = any(after for _, after in self.homes)
         if self.selection_kind not in SELECTIONS:
             raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
         self.level_gains = [gains(level) for level in range(1, N_LEVELS + 1)]
         super().__init__(f"TB{DEFAULT_LEVEL}", kin, motion, dt)
         self.name = "gss"
         self.gains = self.level_gains[DEFAULT_LEVEL - 1]  # joint-limit ε of the middle level
+        self.impacted = False  # whether the platform has jolted this episode (`IMPACT_ACC`)
+        self.home = home_for(self.homes, self.motion.motion.name, False)  # (family, level)|None
         self.decision = Decision()
 
     def reset(self, rng: np.random.Generator | None = None) -> None:
         super().reset(rng)
         self.current, self._held = None, 0
+        self.impacted = False
+        self.home = home_for(self.homes, self.motion.motion.name, False)
+
+    def _see_impacts(self, platform_acc: np.ndarray) -> None:
+        """From the platform's first impact on, the home of the impacts (if one is given)."""
+        if self._watch_impacts and not self.impacted:
+            if float(np.abs(np.asarray(platform_acc)[3:]).max()) > IMPACT_ACC:
+                self.impacted = True
+                self.home = home_for(self.homes, self.motion.motion.name, True)
 
     def command(
         self,
@@ -170,6 +203,7 @@ class GlobalStabilizer(BalanceController):
             raise ValueError("the global self-stabilizer needs the system variables x each tick")
         x = self.last_x = np.asarray(x, dtype=float)
         self.loads = loads
+        self._see_impacts(platform_acc)
         target, platform, state = self.task_state(platform_pose, platform_vel, platform_acc)
         code = stance_code(target.stance)
         if self.mapping_kind == "learned":
@@ -288,7 +322,7 @@ class GlobalStabilizer(BalanceController):
         if cur is not None and cur[0] not in families:
             return None
         settled = cur is not None and self._held >= self.dwell_ticks
-        home = self.home if self.home is not None and self.home[0] in families else None
+        home = self._home_in(families)
         if home is not None:
             if cur is None or cur == home or settled:
                 h = self._option_score(x, home)
@@ -306,6 +340,14 @@ class GlobalStabilizer(BalanceController):
         if not settled or (floor is not None and c >= floor):
             return cur, c
         return None
+
+    def _home_in(self, families: tuple[str, ...]) -> tuple[str, int] | None:
+        """The home as it acts where only `families` may: itself, or a foot family's torso
+        counterpart at its level (`acting_family`); None without a home."""
+        if self.home is None:
+            return None
+        family = acting_family(self.home[0], families)
+        return None if family is None else (family, self.home[1])
 
     def _option_score(self, x: np.ndarray, controller: tuple[str, int]) -> float:
         """One controller's score as `_scores` gives it (an unsupported value: −UNSUPPORTED)."""
@@ -393,7 +435,7 @@ class GlobalStabilizer(BalanceController):
         i, j = np.unravel_index(int(np.argmax(pick)), pick.shape)  # first maximum
         best = (families[i], int(j) + 1)
         cur = self.current
-        home = self.home if self.home is not None and self.home[0] in families else None
+        home = self._home_in(families)
         if home is not None:
             hi, hj = families.index(home[0]), home[1] - 1
             # without a floor nothing says the home's value predicts no fall: the plain rule
@@ -447,17 +489,58 @@ def check_floor(floor: float, name: str = "floor") -> float:
     return float(floor)
 
 
-def check_home(home: str | None) -> tuple[str, int] | None:
-    """'TC1' → ('TC', 1); None or 'none' → None; a ValueError for anything else."""
+def check_home(home: str | None) -> dict[HomeKey, tuple[str, int]]:
+    """The home per motion and impact regime, as `home_for` looks it up.
+
+    'TC1' → {(None, False): ('TC', 1)} (always TC1); 'single:FC2/TC1' → FC2 on one leg, TC1
+    otherwise; 'single+impacts:FC2/TC1' → FC2 on one leg from the platform's first impact on,
+    TC1 otherwise ('impacts:…' for every motion); None or 'none' → {} (no home). A ValueError
+    naming what is wrong for anything else."""
     if home is None or home == "none":
-        return None
-    if home not in CONTROLLER_NAMES:
-        raise ValueError(f"home must be a Table 5 controller (TC1 … FB3) or none, got {home!r}")
-    return parse_controller(home)
+        return {}
+    homes: dict[HomeKey, tuple[str, int]] = {}
+    for item in home.split("/"):
+        where, _, name = item.rpartition(":")
+        motion, plus, tag = where.partition("+")
+        if motion == "impacts" and not plus:
+            motion, tag = "", "impacts"
+        key = (motion or None, bool(tag))
+        if key[0] is not None and key[0] not in MOTIONS:
+            raise ValueError(
+                f"home {item!r}: unknown motion {motion!r}; use one of {', '.join(MOTIONS)}"
+            )
+        if tag not in ("", "impacts") or (plus and not tag):
+            raise ValueError(f"home {item!r}: only '+impacts' may follow a motion")
+        if name not in CONTROLLER_NAMES:
+            raise ValueError(
+                f"home must be a Table 5 controller (TC1 … FB3), per motion and impacts as in "
+                f"'single+impacts:FC2/TC1', or none; got {home!r}"
+            )
+        if key in homes:
+            raise ValueError(f"home {home!r} names {where or 'the default'} twice")
+        if key[0] is not None and not applies(name, key[0]):
+            raise ValueError(f"home {item!r}: {name} does not apply to {key[0]}")
+        homes[key] = parse_controller(name)
+    return homes
+
+
+def home_for(
+    homes: dict[HomeKey, tuple[str, int]], motion: str, impacted: bool
+) -> tuple[str, int] | None:
+    """The home of this motion, before or after the first impact: the most specific entry
+    (motion and impacts, impacts, motion, the default) that `check_home` gave; None if none."""
+    keys = [(motion, True), (None, True)] if impacted else []
+    for key in (*keys, (motion, False), (None, False)):
+        if key in homes:
+            return homes[key]
+    return None
 
 
 def parse_learned(name: str) -> tuple[str | None, dict]:
-    """'gss[:PATH][?selection=…&mapping=…&omega=…&margin=…&dwell=…&support=0|1&floor=f&home=C]'.
+    """'gss[:PATH][?selection=…&mapping=…&omega=…&margin=…&dwell=…&support=0|1&floor=f&home=H]'.
+
+    H is a Table 5 controller, or one per motion and impacts ('single+impacts:FC2/TC1',
+    see `check_home`).
 
     Returns the model path (None: the embedded model) and the GlobalStabilizer options.
     """
