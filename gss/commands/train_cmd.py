@@ -84,21 +84,35 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="controller-value basis width as a fraction of each variable's spread",
     )
     p.add_argument("--seed", type=int, default=d.seed)
+    add_run_defaults(p)
+    p.set_defaults(func=_run)
+
+
+RUN_DEFAULTS = ("selection", "home", "floor")  # what a model file says about how it runs
+
+
+def add_run_defaults(p: argparse.ArgumentParser) -> None:
+    """--selection, --home and --floor: how the stabilizer runs on a model by default."""
     run = p.add_argument_group(
         "how the stabilizer runs on this model by default (`gss?…` options override them)"
     )
     run.add_argument("--selection", choices=SELECTIONS, help="controllers, options, …")
-    run.add_argument("--home", help="home controller, e.g. TC1 (none: off)")
+    run.add_argument(
+        "--home",
+        help="home controller, e.g. TC1, or per motion and impacts, e.g. "
+        "single+impacts:FC2/TC1 (none: off)",
+    )
     run.add_argument("--floor", type=float, help="floor as a fraction of the standing return")
-    p.set_defaults(func=_run)
 
 
-def run_defaults(args: argparse.Namespace) -> dict:
+def run_defaults(args: argparse.Namespace, has_options: bool = True) -> dict:
     """The model's run-time defaults from the command line, checked before any training."""
     defaults: dict = {}
     if args.selection is not None:
-        if args.selection == "options" and not args.options:
-            raise ValueError("--selection options needs the controller values (drop --no-options)")
+        if args.selection == "options" and not has_options:
+            raise ValueError(
+                "--selection options needs the controller values (train without --no-options)"
+            )
         defaults["selection"] = args.selection
     if args.home is not None:
         check_home(args.home)
@@ -126,7 +140,7 @@ def _run(args: argparse.Namespace) -> int:
         seed=args.seed,
     )
     cfg.validate()
-    defaults = run_defaults(args)
+    defaults = run_defaults(args, args.options)
     tracemalloc.start()
     t0 = time.perf_counter()
     tr = load_transitions(args.inputs)
