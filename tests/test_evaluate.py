@@ -242,3 +242,32 @@ def test_a_screen_that_never_fell_still_gives_the_oracle():
     got = {p["controller"]: p for p in paired_cells(rows, unrun=unrun)}
     assert got["oracle"]["against"] == "TC1" and got["oracle"]["difference"] == 0
     assert (got["gss"]["won"], got["gss"]["lost"]) == (0, 1)
+
+
+def test_a_contender_stops_once_it_could_at_most_tie_the_best(monkeypatch, tmp_path):
+    """The --screen loop on scripted outcomes: TB2 stands on all four of TC1's falls, so it
+    could beat TC1's 36 of 40 and runs on the rest in chunks; after its first chunk (four
+    falls) it could reach 36 at most, a tie, so it stops there and is marked so."""
+    from gss.studies import evaluate as ev
+
+    tc1_falls = {0, 10, 20, 30}
+    stands = {"TC1": lambda s: s not in tc1_falls, "TB2": lambda s: s in tc1_falls or s > 8}
+    ran: list[tuple[str, int]] = []
+
+    def fake_run_tasks(tasks, fn, workers, journal, desc, address=None):
+        for t in tasks:
+            sp = t.arg.spec
+            ran.append((sp.controller, sp.seed))
+            row = {**_row(sp.controller, sp.seed, stands[sp.controller](sp.seed))}
+            row.update(motion=sp.motion, preset=sp.preset, impact=sp.impact, torque_p99="")
+            yield {"key": t.key, "ok": True, "result": row}
+
+    monkeypatch.setattr(ev, "run_tasks", fake_run_tasks)
+    cells = [ev.Cell(c, "double", "sim-tilt", None) for c in ("TC1", "TB2")]
+    summary = ev.evaluate(cells, 40, 0, 1.0, tmp_path, workers=1, screen="TC1")
+    tb2 = [s for c, s in ran if c == "TB2"]
+    assert tb2[:4] == sorted(tc1_falls) and tb2[4:] == [1, 2, 3, 4]  # falls, then one chunk
+    cell = {c["controller"]: c for c in summary}["TB2"]
+    assert (cell["only_falls_of"], cell["at_most"], cell["episodes"]) == ("TC1", 36, 8)
+    assert ev.screened_text(cell) == "at most 36 (stopped after 8)"
+    assert ev.next_contender([], "TC1", cells[1:], [], stopped=cells[1:]) is None

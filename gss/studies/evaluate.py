@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import re
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass
@@ -31,6 +32,10 @@ from gss.studies.traces import episode_trace, save_trace, windows
 from gss.timeline import COMMAND_DELAY
 from platform_sim.presets import PRESETS, get_preset
 from robot_io.robot_model import RobotParams, load_params
+
+# A --screen contender runs on the rest of the seeds in chunks of this many per worker, and stops
+# once its successes plus the seeds left could at most tie the cell's best.
+CONTENDER_CHUNK = 4
 
 
 @dataclass(frozen=True)
@@ -225,11 +230,22 @@ def evaluate(
         rows += run(
             [(c, _falls(rows, screen, c)) for c in screened], f"{label}: on {screen}'s falls"
         )
-        completed = []
-        while (c := next_contender(rows, screen, screened, completed)) is not None:
+        completed: list[Cell] = []
+        stopped: dict[Cell, int] = {}  # a contender stopped once it could at most tie: its bound
+        chunk = CONTENDER_CHUNK * (workers or os.cpu_count() or 1)
+        while (c := next_contender(rows, screen, screened, completed, stopped)) is not None:
             rest = sorted(set(seeds) - set(_falls(rows, screen, c)))
-            rows += run([(c, rest)], f"{label}: {c.controller}, which could beat the best")
-            completed.append(c)
+            best = cell_best(rows, screen, completed, c)
+            for i in range(0, len(rest), chunk):
+                part = rest[i : i + chunk]
+                desc = f"{label}: {c.controller}, which could beat the best"
+                rows += run([(c, part)], f"{desc} ({i + len(part)}/{len(rest)})")
+                bound = _successes(rows, c.controller, c) + len(rest) - i - len(part)
+                if bound <= best:  # it can no longer beat the best: the rest would not tell
+                    stopped[c] = bound
+                    break
+            else:
+                completed.append(c)
         screened = [c for c in screened if c not in completed]
     rows.sort(key=lambda r: (r["controller"], r["motion"], r["preset"], r["impact"], r["seed"]))
     if window:
@@ -255,6 +271,8 @@ def evaluate(
             lo, hi = wilson(k, len(mine))
             if c in screened:
                 entry["only_falls_of"] = screen
+                if c in stopped:  # run on more than the falls, then stopped (see above)
+                    entry["at_most"] = stopped[c]
             entry.update(
                 episodes=len(mine),
                 successes=k,
@@ -313,8 +331,20 @@ def _successes(rows: list[dict], controller: str, c: Cell) -> int:
     return sum(bool(r["success"]) for r in _cell_rows(rows, controller, c))
 
 
+def cell_best(rows: list[dict], screen: str, completed: list[Cell], c: Cell) -> int:
+    """Successes of the best so far in `c`'s motion, preset and impact: the screen's, or a
+    controller's completed on every seed."""
+    key = (c.motion, c.preset, c.impact)
+    done = [d.controller for d in completed if (d.motion, d.preset, d.impact) == key]
+    return max(_successes(rows, x, c) for x in [screen, *done])
+
+
 def next_contender(
-    rows: list[dict], screen: str, screened: list[Cell], completed: list[Cell]
+    rows: list[dict],
+    screen: str,
+    screened: list[Cell],
+    completed: list[Cell],
+    stopped: Iterable[Cell] = (),
 ) -> Cell | None:
     """The screened cell to run on every seed next, or None when the best is known.
 
@@ -322,16 +352,12 @@ def next_contender(
     falls it stood on. The one with the highest such bound above its cell's best so far (the
     screen and the controllers completed) runs next, until no bound is above the best: then
     each cell's best is exact. One that could at most tie the best is not run (the best found
-    first stays the best).
+    first stays the best), and one stopped part way (`stopped`) is not taken again.
     """
-    best: dict[tuple, int] = {}
-    for c in screened:
-        key = (c.motion, c.preset, c.impact)
-        done = [d for d in completed if (d.motion, d.preset, d.impact) == key]
-        best[key] = max(_successes(rows, x, c) for x in [screen, *(d.controller for d in done)])
-    open_ = [c for c in screened if c not in completed]
+    stopped = set(stopped)
+    open_ = [c for c in screened if c not in completed and c not in stopped]
     bound = {c: _successes(rows, screen, c) + _successes(rows, c.controller, c) for c in open_}
-    above = [c for c in open_ if bound[c] > best[(c.motion, c.preset, c.impact)]]
+    above = [c for c in open_ if bound[c] > cell_best(rows, screen, completed, c)]
     return max(above, key=bound.__getitem__) if above else None
 
 
@@ -601,6 +627,8 @@ def screened_text(e: dict) -> str | None:
         return None
     if not e["episodes"]:
         return f"not run: {screen} stood"
+    if e.get("at_most") is not None:
+        return f"at most {e['at_most']} (stopped after {e['episodes']})"
     return f"{e['successes']}/{e['episodes']} of {screen}'s falls"
 
 
