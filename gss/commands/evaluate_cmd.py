@@ -52,8 +52,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="CONTROLLER",
         default=None,
         help="run the other Table 5 controllers on the seeds this one fell on, and on every "
-        "seed only those that could beat the best: the same oracle and best (max) for a "
-        "fraction of the episodes (the rest's own rates are not measured)",
+        "seed only those that could beat the best, each stopped once it could at most tie: "
+        "the same oracle and best (max) for a fraction of the episodes (the rest's own rates "
+        "are not measured)",
     )
     p.add_argument("--no-noise", action="store_true", help="switch sensor noise off")
     add_command_delay(p)
