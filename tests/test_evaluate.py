@@ -269,5 +269,29 @@ def test_a_contender_stops_once_it_could_at_most_tie_the_best(monkeypatch, tmp_p
     assert tb2[:4] == sorted(tc1_falls) and tb2[4:] == [1, 2, 3, 4]  # falls, then one chunk
     cell = {c["controller"]: c for c in summary}["TB2"]
     assert (cell["only_falls_of"], cell["at_most"], cell["episodes"]) == ("TC1", 36, 8)
-    assert ev.screened_text(cell) == "at most 36 (stopped after 8)"
+    assert ev.screened_text(cell) == "at most 36 (stopped after 8 seeds)"
     assert ev.next_contender([], "TC1", cells[1:], [], stopped=cells[1:]) is None
+
+
+def test_a_contender_that_ties_on_its_last_seed_is_complete_not_stopped(monkeypatch, tmp_path):
+    """Run to the end, a contender that only ties is a full cell (tied, not `at_most`)."""
+    from gss.studies import evaluate as ev
+
+    stands = {"TC1": lambda s: s != 0, "TB2": lambda s: s != 11}
+    ran: list[tuple[str, int]] = []
+
+    def fake_run_tasks(tasks, fn, workers, journal, desc, address=None):
+        for t in tasks:
+            sp = t.arg.spec
+            ran.append((sp.controller, sp.seed))
+            row = {**_row(sp.controller, sp.seed, stands[sp.controller](sp.seed))}
+            row.update(motion=sp.motion, preset=sp.preset, impact=sp.impact, torque_p99="")
+            yield {"key": t.key, "ok": True, "result": row}
+
+    monkeypatch.setattr(ev, "run_tasks", fake_run_tasks)
+    cells = [ev.Cell(c, "double", "sim-tilt", None) for c in ("TC1", "TB2")]
+    summary = ev.evaluate(cells, 12, 0, 1.0, tmp_path, workers=1, screen="TC1")
+    assert sorted(s for c, s in ran if c == "TB2") == list(range(12))
+    cell = {c["controller"]: c for c in summary}["TB2"]
+    assert "only_falls_of" not in cell and "at_most" not in cell
+    assert (cell["successes"], cell["episodes"]) == (11, 12)

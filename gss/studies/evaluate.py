@@ -240,9 +240,10 @@ def evaluate(
                 part = rest[i : i + chunk]
                 desc = f"{label}: {c.controller}, which could beat the best"
                 rows += run([(c, part)], f"{desc} ({i + len(part)}/{len(rest)})")
-                bound = _successes(rows, c.controller, c) + len(rest) - i - len(part)
-                if bound <= best:  # it can no longer beat the best: the rest would not tell
-                    stopped[c] = bound
+                left = len(rest) - i - len(part)
+                if left and _successes(rows, c.controller, c) + left <= best:
+                    # it can no longer beat the best: the rest of the seeds would not tell
+                    stopped[c] = _successes(rows, c.controller, c) + left
                     break
             else:
                 completed.append(c)
@@ -628,7 +629,7 @@ def screened_text(e: dict) -> str | None:
     if not e["episodes"]:
         return f"not run: {screen} stood"
     if e.get("at_most") is not None:
-        return f"at most {e['at_most']} (stopped after {e['episodes']})"
+        return f"at most {e['at_most']} (stopped after {e['episodes']} seeds)"
     return f"{e['successes']}/{e['episodes']} of {screen}'s falls"
 
 
