@@ -244,14 +244,9 @@ def test_a_screen_that_never_fell_still_gives_the_oracle():
     assert (got["gss"]["won"], got["gss"]["lost"]) == (0, 1)
 
 
-def test_a_contender_stops_once_it_could_at_most_tie_the_best(monkeypatch, tmp_path):
-    """The --screen loop on scripted outcomes: TB2 stands on all four of TC1's falls, so it
-    could beat TC1's 36 of 40 and runs on the rest in chunks; after its first chunk (four
-    falls) it could reach 36 at most, a tie, so it stops there and is marked so."""
-    from gss.studies import evaluate as ev
-
-    tc1_falls = {0, 10, 20, 30}
-    stands = {"TC1": lambda s: s not in tc1_falls, "TB2": lambda s: s in tc1_falls or s > 8}
+def _script_outcomes(monkeypatch, ev, stands) -> list[tuple[str, int]]:
+    """Replace the episode pool with scripted outcomes (`stands[controller](seed)`); returns
+    the (controller, seed) list of the episodes asked for, in order."""
     ran: list[tuple[str, int]] = []
 
     def fake_run_tasks(tasks, fn, workers, journal, desc, address=None):
@@ -263,6 +258,18 @@ def test_a_contender_stops_once_it_could_at_most_tie_the_best(monkeypatch, tmp_p
             yield {"key": t.key, "ok": True, "result": row}
 
     monkeypatch.setattr(ev, "run_tasks", fake_run_tasks)
+    return ran
+
+
+def test_a_contender_stops_once_it_could_at_most_tie_the_best(monkeypatch, tmp_path):
+    """The --screen loop on scripted outcomes: TB2 stands on all four of TC1's falls, so it
+    could beat TC1's 36 of 40 and runs on the rest in chunks; after its first chunk (four
+    falls) it could reach 36 at most, a tie, so it stops there and is marked so."""
+    from gss.studies import evaluate as ev
+
+    tc1_falls = {0, 10, 20, 30}
+    stands = {"TC1": lambda s: s not in tc1_falls, "TB2": lambda s: s in tc1_falls or s > 8}
+    ran = _script_outcomes(monkeypatch, ev, stands)
     cells = [ev.Cell(c, "double", "sim-tilt", None) for c in ("TC1", "TB2")]
     summary = ev.evaluate(cells, 40, 0, 1.0, tmp_path, workers=1, screen="TC1")
     tb2 = [s for c, s in ran if c == "TB2"]
@@ -278,17 +285,7 @@ def test_a_contender_that_ties_on_its_last_seed_is_complete_not_stopped(monkeypa
     from gss.studies import evaluate as ev
 
     stands = {"TC1": lambda s: s != 0, "TB2": lambda s: s != 11}
-    ran: list[tuple[str, int]] = []
-
-    def fake_run_tasks(tasks, fn, workers, journal, desc, address=None):
-        for t in tasks:
-            sp = t.arg.spec
-            ran.append((sp.controller, sp.seed))
-            row = {**_row(sp.controller, sp.seed, stands[sp.controller](sp.seed))}
-            row.update(motion=sp.motion, preset=sp.preset, impact=sp.impact, torque_p99="")
-            yield {"key": t.key, "ok": True, "result": row}
-
-    monkeypatch.setattr(ev, "run_tasks", fake_run_tasks)
+    ran = _script_outcomes(monkeypatch, ev, stands)
     cells = [ev.Cell(c, "double", "sim-tilt", None) for c in ("TC1", "TB2")]
     summary = ev.evaluate(cells, 12, 0, 1.0, tmp_path, workers=1, screen="TC1")
     assert sorted(s for c, s in ran if c == "TB2") == list(range(12))
