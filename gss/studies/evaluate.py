@@ -236,14 +236,15 @@ def evaluate(
         while (c := next_contender(rows, screen, screened, completed, stopped)) is not None:
             rest = sorted(set(seeds) - set(_falls(rows, screen, c)))
             best = cell_best(rows, screen, completed, c)
+            desc = f"{label}: {c.controller}, which could beat the best"
             for i in range(0, len(rest), chunk):
                 part = rest[i : i + chunk]
-                desc = f"{label}: {c.controller}, which could beat the best"
                 rows += run([(c, part)], f"{desc} ({i + len(part)}/{len(rest)})")
                 left = len(rest) - i - len(part)
-                if left and _successes(rows, c.controller, c) + left <= best:
+                reach = _successes(rows, c.controller, c) + left
+                if left and reach <= best:
                     # it can no longer beat the best: the rest of the seeds would not tell
-                    stopped[c] = _successes(rows, c.controller, c) + left
+                    stopped[c] = reach
                     break
             else:
                 completed.append(c)
