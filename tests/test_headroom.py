@@ -111,6 +111,31 @@ def test_the_rescue_rule_takes_only_an_alternative_that_stands_in_significantly_
         HeadroomJob(EpisodeSpec("sim-tilt", 1, 1.0), ("TC2",), rule="luck")
 
 
+def test_detours_count_rescues_harms_and_falls_where_the_base_was_safe_by_hand():
+    names = ["TC1", "TC2", "FB1"]
+    returns = np.zeros((3, 8))
+    safe = np.zeros((3, 8), dtype=bool)
+    safe[2, :5] = True  # base and TC2 stand in all 8, FB1 falls in 5: 0 won, 5 lost (a harm)
+    risky = np.zeros((3, 8), dtype=bool)
+    risky[0, :6] = True  # the base falls in 6
+    risky[1, :1] = True  # TC2 in 1: 5 won, 0 lost (p = 1/32, a rescue)
+    risky[2, :6] = True  # FB1 in the same 6 as the base: neither
+    slight = np.zeros((3, 8), dtype=bool)
+    slight[2, :1] = True  # base safe, FB1 falls in 1: a fall where safe, not a harm (p = 1/2)
+    points = [BranchPoint(1, k, names, returns, f) for k, f in enumerate((safe, risky, slight))]
+    assert list(points[0].harmers()) == [2] and list(points[1].rescuers()) == [1]
+    assert points[1].harmers().size == 0 and points[2].harmers().size == 0
+    screened = BranchPoint(1, 9, ["TC1"], np.zeros((1, 8)), np.zeros((1, 8), dtype=bool))
+    d = summarize([*points, screened])["detours"]
+    tc2, fb1 = d["TC2"], d["FB1"]
+    assert (tc2["points"], tc2["rescues"], tc2["harms"], tc2["safe_points"]) == (3, 1, 0, 2)
+    assert (tc2["falls_where_safe"], tc2["futures_fallen_where_safe"]) == (0, 0)
+    assert (fb1["points"], fb1["rescues"], fb1["harms"], fb1["safe_points"]) == (3, 0, 1, 2)
+    # FB1 fell at both safe points, in 5 + 1 of their 16 futures
+    assert fb1["falls_where_safe"] == 2 and fb1["safe_futures"] == 16
+    assert fb1["futures_fallen_where_safe"] == 6
+
+
 @pytest.fixture(scope="module")
 def plant():
     p = PybulletPlant(PlantConfig(sensor_noise=True))
@@ -182,6 +207,7 @@ def test_headroom_command_writes_its_tables_and_figure(tmp_path, capsys):
             "--policy",
             "--rule",
             "rescue",
+            "--all-points",
             "--out",
             str(out),
         ]
@@ -189,6 +215,7 @@ def test_headroom_command_writes_its_tables_and_figure(tmp_path, capsys):
     assert rc == 0
     text = capsys.readouterr().out
     assert "improved policy (rule rescue): " in text and "branch points: " in text
+    assert "a detour to each alternative" in text and "  TC2: " in text
     summary = json.loads((out / "summary.json").read_text())
     assert summary["episodes"] == 1 and summary["branch_points"] >= 1
     assert summary["settings"]["rule"] == "rescue"

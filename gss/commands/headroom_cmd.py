@@ -17,6 +17,7 @@ from gss.studies.headroom import (
     RULES,
     BranchPoint,
     HeadroomJob,
+    detours,
     run_headroom,
     summarize,
 )
@@ -263,11 +264,33 @@ def write_report(out: Path, episodes: list[dict], settings: dict) -> str:
             f"  by controller: {s['better_by_controller']}",
             f"some alternative stands in significantly more futures than the base (one-sided "
             f"exact test): {100 * s['rescue_share']:.1f} % of the states",
+            *_detour_lines(s["detours"]),
         ]
         plot(points, out / "headroom.png")
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
     lines.append(f"\nwrote {out / 'headroom.csv'}, {out / 'episodes.csv'}, {out / 'summary.json'}")
     return "\n".join(lines)
+
+
+def _detour_lines(detours: dict[str, dict[str, int]]) -> list[str]:
+    """One line per alternative: what a detour to it gains and costs where it was rolled out."""
+    if not detours:
+        return []
+    lines = ["a detour to each alternative, at the points where it was rolled out:"]
+    for name, d in detours.items():
+        safe = d["safe_points"]
+        at_safe = (
+            f"; where the base stood in every future ({safe} points) it fell in some at "
+            f"{100 * d['falls_where_safe'] / safe:.0f} % of them, in "
+            f"{100 * d['futures_fallen_where_safe'] / d['safe_futures']:.1f} % of their futures"
+            if safe
+            else ""
+        )
+        lines.append(
+            f"  {name}: {d['points']} points; significantly more futures stood than the base at "
+            f"{d['rescues']}, fewer at {d['harms']}{at_safe}"
+        )
+    return lines
 
 
 def _pct(ci: tuple[float, float]) -> str:
@@ -287,7 +310,9 @@ def plot(points: list[BranchPoint], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     tried = [p for p in points if len(p.names) > 1]
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.5))
+    paid = {k: d for k, d in detours(points).items() if d["safe_points"]}
+    fig, axes = plt.subplots(1, 3 if paid else 2, figsize=(16 if paid else 11, 4.5))
+    ax, bx = axes[:2]
     tried.sort(key=lambda p: p.gains()[:, 0].max())
     for rank, p in enumerate(tried):
         g = p.gains()
@@ -300,8 +325,8 @@ def plot(points: list[BranchPoint], path: Path) -> None:
     ax.set_xlabel("branch points with alternatives, by the best one's gain")
     ax.set_ylabel("return gain over the base (95 % interval)")
     ax.set_title(
-        f"red: better by more than the minimum gain ({len(points) - len(tried)} "
-        "points where the base always stood not shown)",
+        "red: better by more than the minimum gain\n"
+        f"({len(points) - len(tried)} points where the base always stood not shown)",
         fontsize=9,
     )
     base = np.array([1 - p.fell[0].mean() for p in tried])
@@ -311,6 +336,16 @@ def plot(points: list[BranchPoint], path: Path) -> None:
     bx.plot([0, 1], [0, 1], "k", lw=0.5)
     bx.set_xlabel("base stands (share of futures)")
     bx.set_ylabel("best alternative stands")
+    if paid:  # --all-points: what a detour costs where the base was safe, beside what it rescues
+        cx, at = axes[2], np.arange(len(paid))
+        cost = [100 * d["futures_fallen_where_safe"] / d["safe_futures"] for d in paid.values()]
+        gain = [100 * d["rescues"] / d["points"] for d in paid.values()]
+        cx.bar(at - 0.2, cost, 0.4, color="tab:red", label="falls in futures the base stands in")
+        cx.bar(at + 0.2, gain, 0.4, color="tab:green", label="states it rescues")
+        cx.set_xticks(at, list(paid))
+        cx.set_ylabel("%")
+        cx.set_title("a detour's price where the base was safe, and its rescues", fontsize=9)
+        cx.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -97,17 +97,30 @@ class BranchPoint:
         ok = np.flatnonzero(g[:, 1] > self.min_gain)
         return None if ok.size == 0 else int(ok[np.argmax(g[ok, 0])]) + 1
 
-    def rescuers(self) -> np.ndarray:
-        """Indices (into names) of the alternatives that stand in more futures than the base,
-        the difference significant (one-sided exact test on the futures where exactly one of
-        the two fell)."""
+    def _significantly(self, more: bool) -> np.ndarray:
+        """Indices (into names) of the alternatives that stand in more (or fewer) futures than
+        the base, the difference significant (one-sided exact test on the futures where
+        exactly one of the two fell)."""
         base = ~self.fell[0]
-        ok = []
-        for i, alt in enumerate(~self.fell[1:], start=1):
-            wins, losses = int(np.sum(alt & ~base)), int(np.sum(~alt & base))
-            if wins > losses and mcnemar_p(wins, losses) / 2 < 0.05:
-                ok.append(i)
+        alt = ~self.fell[1:]
+        wins, losses = (alt & ~base).sum(axis=1), (~alt & base).sum(axis=1)
+        if not more:
+            wins, losses = losses, wins
+        ok = [
+            i + 1
+            for i, (w, n) in enumerate(zip(wins.tolist(), losses.tolist(), strict=True))
+            if w > n and mcnemar_p(w, n) / 2 < 0.05
+        ]
         return np.array(ok, dtype=int)
+
+    def rescuers(self) -> np.ndarray:
+        """The alternatives that stand in significantly more futures than the base."""
+        return self._significantly(more=True)
+
+    def harmers(self) -> np.ndarray:
+        """The alternatives that stand in significantly fewer futures than the base: where a
+        switch to them would lose what the base keeps."""
+        return self._significantly(more=False)
 
     def best_rescue(self) -> int | None:
         """The rescuer that stands in the most futures (then: the largest mean gain), or None."""
@@ -256,6 +269,17 @@ def _fall_tick(spec: EpisodeSpec, plant: PybulletPlant) -> int | None:
     return None if result.success else result.ticks
 
 
+DETOUR_COUNTS = (
+    "points",
+    "rescues",
+    "harms",
+    "safe_points",
+    "falls_where_safe",
+    "safe_futures",
+    "futures_fallen_where_safe",
+)
+
+
 def summarize(points: list[BranchPoint]) -> dict:
     """Share of states where some alternative is significantly better, and by how much."""
     if not points:
@@ -292,4 +316,30 @@ def summarize(points: list[BranchPoint]) -> dict:
         "rescue_share": float(np.mean([p.rescuers().size > 0 for p in points])),
         "better_by_controller": dict(sorted(counts.items(), key=lambda kv: -kv[1])),
         "risky_share": float(np.mean(base_stands < 1.0)),  # the base falls in some future
+        "detours": detours(points),
     }
+
+
+def detours(points: list[BranchPoint]) -> dict[str, dict[str, int]]:
+    """Per alternative, over the points where it was rolled out: how often a detour to it
+    stands in significantly more futures than the base (a rescue) and how often in
+    significantly fewer (a harm); and at the points where the base stood in every future, how
+    many of them and of their futures it fell in. That last share is what a switcher pays per
+    false alarm: the chance that a detour where the base was safe loses the episode. With
+    screening the alternatives run only where the base falls somewhere, so only `--all-points`
+    measures it."""
+    out: dict[str, dict[str, int]] = {}
+    for p in points:
+        rescue, harm = set(p.rescuers().tolist()), set(p.harmers().tolist())
+        safe = not p.fell[0].any()
+        for i, name in enumerate(p.names[1:], start=1):
+            d = out.setdefault(name, dict.fromkeys(DETOUR_COUNTS, 0))
+            d["points"] += 1
+            d["rescues"] += int(i in rescue)
+            d["harms"] += int(i in harm)
+            if safe:
+                d["safe_points"] += 1
+                d["falls_where_safe"] += int(p.fell[i].any())
+                d["safe_futures"] += p.fell.shape[1]
+                d["futures_fallen_where_safe"] += int(p.fell[i].sum())
+    return out
