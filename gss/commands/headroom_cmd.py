@@ -17,7 +17,6 @@ from gss.studies.headroom import (
     RULES,
     BranchPoint,
     HeadroomJob,
-    detours,
     run_headroom,
     summarize,
 )
@@ -266,7 +265,7 @@ def write_report(out: Path, episodes: list[dict], settings: dict) -> str:
             f"exact test): {100 * s['rescue_share']:.1f} % of the states",
             *_detour_lines(s["detours"]),
         ]
-        plot(points, out / "headroom.png")
+        plot(points, s["detours"], out / "headroom.png")
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
     lines.append(f"\nwrote {out / 'headroom.csv'}, {out / 'episodes.csv'}, {out / 'summary.json'}")
     return "\n".join(lines)
@@ -301,16 +300,18 @@ def _frac(v: float) -> str:
     return "–" if not np.isfinite(v) else f"{100 * v:.0f} %"
 
 
-def plot(points: list[BranchPoint], path: Path) -> None:
+def plot(points: list[BranchPoint], by_alternative: dict[str, dict[str, int]], path: Path) -> None:
     """Per branch point with alternatives: the best one's gain with its interval (coloured where
-    it counts), and the base's stand rate against the best alternative's."""
+    it counts), and the base's stand rate against the best alternative's; with the summary's
+    per-alternative counts (`detours`) from safe points, a third panel of each one's price
+    there beside its rescues."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     tried = [p for p in points if len(p.names) > 1]
-    paid = {k: d for k, d in detours(points).items() if d["safe_points"]}
+    paid = {k: d for k, d in by_alternative.items() if d["safe_points"]}
     fig, axes = plt.subplots(1, 3 if paid else 2, figsize=(16 if paid else 11, 4.5))
     ax, bx = axes[:2]
     tried.sort(key=lambda p: p.gains()[:, 0].max())
