@@ -6,9 +6,11 @@ import json
 
 import numpy as np
 import pytest
+from matplotlib.image import imread
 
 from gss.cli import main
-from gss.commands.headroom_cmd import points_from_rows
+from gss.commands.headroom_cmd import points_from_rows, write_report
+from gss.control.targets import motion_targets
 from gss.episode.branching import EpisodeCursor
 from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec
@@ -19,6 +21,9 @@ from gss.studies.headroom import (
     BranchPoint,
     HeadroomJob,
     Rollouts,
+    detours,
+    detours_by_phase,
+    gait_phase,
     run_headroom,
     summarize,
 )
@@ -65,6 +70,14 @@ def test_points_round_trip_through_their_rows():
     (q,) = points_from_rows([p.row()], p.min_gain)
     assert q.names == p.names and (q.seed, q.tick) == (p.seed, p.tick)
     assert np.allclose(q.returns, p.returns, atol=1e-4) and np.array_equal(q.fell, p.fell)
+    assert q.support == "" and np.isnan(q.support_s) and q.phase() is None
+    p.support, p.support_s = "single", 0.295
+    (q,) = points_from_rows([p.row()], p.min_gain)
+    assert (q.support, q.support_s, q.phase()) == ("single", 0.295, "single 0.2–0.4 s")
+    # a journal row of an earlier version has no phase
+    old = {k: v for k, v in p.row().items() if not k.startswith("support")}
+    (q,) = points_from_rows([old], p.min_gain)
+    assert q.support == "" and q.phase() is None
 
 
 def test_summary_by_hand():
@@ -136,6 +149,79 @@ def test_detours_count_rescues_harms_and_falls_where_the_base_was_safe_by_hand()
     assert fb1["futures_fallen_where_safe"] == 6
 
 
+def _phased(support: str, age: float, fb1_falls: int, tick: int) -> BranchPoint:
+    """A safe state (the base stands in all 8 futures) in a gait phase; FB1 falls in some."""
+    fell = np.zeros((2, 8), dtype=bool)
+    fell[1, :fb1_falls] = True
+    return BranchPoint(1, tick, ["TC1", "FB1"], np.zeros((2, 8)), fell, None, 1.0, support, age)
+
+
+def test_the_price_of_a_detour_by_gait_phase_by_hand():
+    points = [
+        _phased("single", 0.45, 0, 1),
+        _phased("double", 0.3, 2, 2),
+        _phased("single", 0.05, 4, 3),
+        _phased("single", 0.1, 8, 4),
+        _phased("double", 0.05, 0, 5),
+        _phased("", float("nan"), 8, 6),  # phase not known: left out of the bins
+    ]
+    by = detours_by_phase(points)
+    # double support first, then single, each by time into it
+    assert list(by) == [
+        "double 0.0–0.2 s",
+        "double 0.2–0.4 s",
+        "single 0.0–0.2 s",
+        "single 0.4–0.6 s",
+    ]
+    early = by["single 0.0–0.2 s"]["FB1"]
+    assert (early["safe_points"], early["safe_futures"], early["futures_fallen_where_safe"]) == (
+        2,
+        16,
+        12,
+    )
+    assert by["single 0.4–0.6 s"]["FB1"]["futures_fallen_where_safe"] == 0
+    assert by["double 0.2–0.4 s"] == detours([points[1]])
+    assert sum(d["FB1"]["safe_points"] for d in by.values()) == 5
+    assert summarize(points)["detours_by_phase"] == {}  # only asked for in a gait
+    assert summarize(points, by_phase=True)["detours_by_phase"] == by
+
+
+def test_the_report_gives_the_price_by_gait_phase_in_stepping(tmp_path):
+    points = [_phased("single", 0.05, 4, 1), _phased("double", 0.3, 0, 2)]
+    episodes = [
+        {
+            "seed": 1,
+            "success": True,
+            "base_success": True,
+            "ticks": 10,
+            "switches": 0,
+            "points": [p.row() for p in points],
+        }
+    ]
+    settings = {"controller": "TC1", "motion": "stepping", "min_gain": 1.0}
+    text = write_report(tmp_path, episodes, settings)
+    assert "by gait phase" in text
+    assert "  double 0.2–0.4 s: 1 safe points; FB1 0 %; rescues: none" in text
+    assert "  single 0.0–0.2 s: 1 safe points; FB1 50 %; rescues: none" in text
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert list(summary["detours_by_phase"]) == ["double 0.2–0.4 s", "single 0.0–0.2 s"]
+    assert imread(tmp_path / "headroom.png").shape[1] > 2000  # four panels
+    settings["motion"] = "single"  # no gait: no phase table
+    assert "by gait phase" not in write_report(tmp_path, episodes, settings)
+
+
+def test_a_stance_ages_from_the_tick_after_lift_off_to_the_touchdown():
+    targets = motion_targets("stepping", np.random.default_rng(3), 8.0)
+    steps = targets.motion.footsteps
+    assert steps
+    start = targets.phase_start
+    assert (start[: steps[0].tick_lift + 1] == 0).all()  # the initial stand
+    for st in steps:
+        single = slice(st.tick_lift + 1, st.tick_land)
+        assert (start[single] == st.tick_lift + 1).all()
+        assert start[st.tick_land] == st.tick_land  # double support from the touchdown
+
+
 @pytest.fixture(scope="module")
 def plant():
     p = PybulletPlant(PlantConfig(sensor_noise=True))
@@ -187,6 +273,19 @@ def test_alternatives_are_skipped_only_where_the_base_stands_in_every_future(pla
     assert any(len(p.names) == 2 for p in points)
 
 
+def test_a_branch_point_knows_where_in_its_gait_the_base_is(plant):
+    spec = EpisodeSpec("static", 3, 6.0, controller="TC1", motion="stepping")
+    cursor = EpisodeCursor(spec, plant)
+    seen = {}
+    while cursor.k <= 460:  # 2.3 s: 0.3 s after the first planned lift-off
+        if cursor.k in (100, 460):
+            seen[cursor.k] = gait_phase(cursor)
+        cursor.advance()
+    assert seen[100] == ("double", pytest.approx(0.5))  # the initial stand
+    support, age = seen[460]
+    assert support == "single" and 0.0 < age <= 0.3  # the gate may hold a lift-off back
+
+
 def test_headroom_command_writes_its_tables_and_figure(tmp_path, capsys):
     out = tmp_path / "hr"
     rc = main(
@@ -219,6 +318,13 @@ def test_headroom_command_writes_its_tables_and_figure(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["episodes"] == 1 and summary["branch_points"] >= 1
     assert summary["settings"]["rule"] == "rescue"
+    assert summary["detours_by_phase"] == {}  # double stance has no gait
+    assert all(
+        r["support"] == "double"
+        for r in json.loads((out / "episodes.jsonl").read_text().splitlines()[0])["result"][
+            "points"
+        ]
+    )
     assert (out / "headroom.png").stat().st_size > 0
     assert (out / "headroom.csv").read_text().startswith("seed,tick,base")
 

@@ -207,9 +207,16 @@ def points_from_rows(rows: list[dict], min_gain: float) -> list[BranchPoint]:
                 fell,
                 r.get("chosen") or None,
                 min_gain,
+                r.get("support") or "",
+                _float(r.get("support_s")),
             )
         )
     return out
+
+
+def _float(v: object) -> float:
+    """A number from a JSON or CSV cell; NaN where it is missing or empty."""
+    return float("nan") if v is None or v == "" else float(v)
 
 
 def write_report(out: Path, episodes: list[dict], settings: dict) -> str:
@@ -226,7 +233,10 @@ def write_report(out: Path, episodes: list[dict], settings: dict) -> str:
         writer = csv.DictWriter(fh, fieldnames=fields, extrasaction="ignore")
         writer.writeheader()
         writer.writerows(episodes)
-    summary = {"settings": settings, **summarize(points)}
+    summary = {
+        "settings": settings,
+        **summarize(points, by_phase=settings.get("motion") == "stepping"),
+    }
     n = len(episodes)
     base = np.array([e["base_success"] for e in episodes], dtype=bool)
     summary["episodes"] = n
@@ -264,8 +274,9 @@ def write_report(out: Path, episodes: list[dict], settings: dict) -> str:
             f"some alternative stands in significantly more futures than the base (one-sided "
             f"exact test): {100 * s['rescue_share']:.1f} % of the states",
             *_detour_lines(s["detours"]),
+            *_phase_lines(s["detours_by_phase"]),
         ]
-        plot(points, s["detours"], out / "headroom.png")
+        plot(points, s["detours"], out / "headroom.png", s["detours_by_phase"])
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
     lines.append(f"\nwrote {out / 'headroom.csv'}, {out / 'episodes.csv'}, {out / 'summary.json'}")
     return "\n".join(lines)
@@ -292,6 +303,27 @@ def _detour_lines(detours: dict[str, dict[str, int]]) -> list[str]:
     return lines
 
 
+def _phase_lines(by_phase: dict[str, dict[str, dict[str, int]]]) -> list[str]:
+    """Per gait phase: how many safe states, each alternative's price there, and the rescues."""
+    priced = {k: v for k, v in by_phase.items() if any(d["safe_points"] for d in v.values())}
+    if not priced:
+        return []
+    lines = [
+        "by gait phase (time into the support at the branch point): the share of the futures "
+        "a detour fell in where the base stood in every one; rescues"
+    ]
+    for label, per in priced.items():
+        safe = max(d["safe_points"] for d in per.values())
+        price = ", ".join(
+            f"{name} {100 * d['futures_fallen_where_safe'] / d['safe_futures']:.0f} %"
+            for name, d in per.items()
+            if d["safe_futures"]
+        )
+        rescued = ", ".join(f"{name} {d['rescues']}" for name, d in per.items() if d["rescues"])
+        lines.append(f"  {label}: {safe} safe points; {price}; rescues: {rescued or 'none'}")
+    return lines
+
+
 def _pct(ci: tuple[float, float]) -> str:
     return f"{100 * ci[0]:.0f}–{100 * ci[1]:.0f} %"
 
@@ -300,11 +332,17 @@ def _frac(v: float) -> str:
     return "–" if not np.isfinite(v) else f"{100 * v:.0f} %"
 
 
-def plot(points: list[BranchPoint], by_alternative: dict[str, dict[str, int]], path: Path) -> None:
+def plot(
+    points: list[BranchPoint],
+    by_alternative: dict[str, dict[str, int]],
+    path: Path,
+    by_phase: dict[str, dict[str, dict[str, int]]] | None = None,
+) -> None:
     """Per branch point with alternatives: the best one's gain with its interval (coloured where
     it counts), and the base's stand rate against the best alternative's; with the summary's
     per-alternative counts (`detours`) from safe points, a third panel of each one's price
-    there beside its rescues."""
+    there beside its rescues, and with them per gait phase (`detours_by_phase`) a fourth: the
+    price by phase and alternative, with the rescues written in."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -312,7 +350,11 @@ def plot(points: list[BranchPoint], by_alternative: dict[str, dict[str, int]], p
 
     tried = [p for p in points if len(p.names) > 1]
     paid = {k: d for k, d in by_alternative.items() if d["safe_points"]}
-    fig, axes = plt.subplots(1, 3 if paid else 2, figsize=(16 if paid else 11, 4.5))
+    phases = {
+        k: v for k, v in (by_phase or {}).items() if any(d["safe_points"] for d in v.values())
+    }
+    panels = 2 + bool(paid) + bool(paid and phases)
+    fig, axes = plt.subplots(1, panels, figsize=(5.5 * panels, 4.5))
     ax, bx = axes[:2]
     tried.sort(key=lambda p: p.gains()[:, 0].max())
     for rank, p in enumerate(tried):
@@ -347,6 +389,25 @@ def plot(points: list[BranchPoint], by_alternative: dict[str, dict[str, int]], p
         cx.set_ylabel("%")
         cx.set_title("a detour's price where the base was safe, and its rescues", fontsize=9)
         cx.legend(fontsize=8)
+    if paid and phases:  # the same price per gait phase: where a switch is cheap
+        _phase_panel(axes[3], phases, list(paid))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _phase_panel(ax, phases: dict[str, dict[str, dict[str, int]]], names: list[str]) -> None:
+    """A grid of each alternative's price where the base was safe, per gait phase (rows)."""
+    price = np.full((len(phases), len(names)), np.nan)
+    for i, per in enumerate(phases.values()):
+        for j, name in enumerate(names):
+            d = per.get(name)
+            if d and d["safe_futures"]:
+                price[i, j] = 100 * d["futures_fallen_where_safe"] / d["safe_futures"]
+            if d and d["rescues"]:
+                ax.text(j, i, f"+{d['rescues']}", ha="center", va="center", fontsize=8)
+    im = ax.imshow(price, cmap="Reds", vmin=0, aspect="auto")
+    ax.set_xticks(np.arange(len(names)), names)
+    ax.set_yticks(np.arange(len(phases)), list(phases), fontsize=7)
+    ax.set_title("price (% of futures fallen) by gait phase; +n: rescues there", fontsize=9)
+    ax.figure.colorbar(im, ax=ax, fraction=0.05)

@@ -179,6 +179,13 @@ class GatedMotionClock:
         """The stance this tick's command acts in: the motion tick's, after contact gating."""
         return self.current_target().stance
 
+    def stance_age(self) -> float:
+        """Seconds the plan has been in the contact phase of the motion tick, on this
+        controller's own clock (the stance does not age while the gate holds a lift-off back):
+        where in its gait cycle the robot is."""
+        k = min(max(self.tick, 0), self.motion.n - 1)
+        return float(k - self.motion.phase_start[k]) * self.motion.motion.dt
+
 
 class BalanceController(GatedMotionClock):
     """One of the Table 5 controllers (or the plain tracking selection) at one level."""

@@ -68,6 +68,9 @@ class MotionTargets:
         self.com, self.com_vel, self.com_acc = arr.com, arr.com_vel, arr.com_acc
         self.zmp = arr.zmp[:, :2]
         self.double = np.array([len(STANCE[int(p)]) == 2 for p in self.phase])
+        # per tick: the first tick of the contact phase it lies in (how long a stance has lasted)
+        change = np.r_[True, self.phase[1:] != self.phase[:-1]]
+        self.phase_start = np.maximum.accumulate(np.where(change, np.arange(self.n), 0))
         self.next_double = self._next_double()
         self.touchdown_in = self._touchdown_in(arr.dt)
         self.footprint_centre = self._footprint_centre()

@@ -42,6 +42,7 @@ MIN_GAIN = 1.0  # return units an alternative must gain, at the interval's low e
 # minimum (`BranchPoint.best_better`); "rescue", only one that stands in significantly more of
 # the futures than the base (`BranchPoint.best_rescue`).
 RULES = ("gain", "rescue")
+PHASE_BIN = 0.2  # s: the width of a gait phase bin in the price by phase
 
 
 @dataclass(frozen=True)
@@ -79,6 +80,10 @@ class BranchPoint:
     fell: np.ndarray  # (C, K) bool: fell within the rollout
     chosen: str | None = None  # what the improved policy ran from here (policy runs)
     min_gain: float = MIN_GAIN
+    # where in its gait the base was: "single" or "double" support ("" not known, e.g. a
+    # journal of an earlier version), and for how long, on its own motion clock
+    support: str = ""
+    support_s: float = float("nan")
 
     def gains(self) -> np.ndarray:
         """(C − 1, 3): each alternative's mean paired gain over the base and its 95 % interval."""
@@ -150,7 +155,17 @@ class BranchPoint:
             "returns": ";".join(" ".join(f"{v:.4f}" for v in r) for r in self.returns),
             "fell": ";".join("".join("1" if f else "0" for f in r) for r in self.fell),
             "names": " ".join(self.names),
+            "support": self.support,
+            "support_s": round(self.support_s, 3),
         }
+
+    def phase(self, bin_s: float = PHASE_BIN) -> str | None:
+        """The gait phase bin of the state ("single 0.2–0.4 s": that long into single support),
+        or None where it is not known."""
+        if not self.support or not np.isfinite(self.support_s):
+            return None
+        lo = np.floor(self.support_s / bin_s + 1e-9) * bin_s
+        return f"{self.support} {lo:.1f}–{lo + bin_s:.1f} s"
 
 
 @dataclass
@@ -196,7 +211,8 @@ class Rollouts:
         finally:
             cursor.plant.restore(saved.plant)
             cursor.discard(saved)
-        return BranchPoint(job.spec.seed, k, names, returns, fell, None, job.min_gain)
+        support, age = gait_phase(cursor)
+        return BranchPoint(job.spec.seed, k, names, returns, fell, None, job.min_gain, support, age)
 
     def _rollout(self, base: str) -> tuple[float, bool]:
         c = self.other
@@ -215,6 +231,12 @@ class Rollouts:
         if len(r):
             terminal[-1] = fell
         return discounted_return(weighted_reward(r, terminal, TRACKING_WEIGHT), GAMMA), fell
+
+
+def gait_phase(cursor: EpisodeCursor) -> tuple[str, float]:
+    """The support the cursor's controller commands next and how long it has lasted (s)."""
+    ctrl = cursor.controller
+    return ("double" if len(ctrl.stance) == 2 else "single"), ctrl.stance_age()
 
 
 def branch_ticks(job: HeadroomJob, n: int, horizon: int, dt: float) -> list[int]:
@@ -280,8 +302,9 @@ DETOUR_COUNTS = (
 )
 
 
-def summarize(points: list[BranchPoint]) -> dict:
-    """Share of states where some alternative is significantly better, and by how much."""
+def summarize(points: list[BranchPoint], by_phase: bool = False) -> dict:
+    """Share of states where some alternative is significantly better, and by how much;
+    `by_phase` adds the detours per gait phase (for a motion with a gait cycle)."""
     if not points:
         return {"branch_points": 0}
     picks = [(p, p.best_better()) for p in points]
@@ -317,6 +340,7 @@ def summarize(points: list[BranchPoint]) -> dict:
         "better_by_controller": dict(sorted(counts.items(), key=lambda kv: -kv[1])),
         "risky_share": float(np.mean(base_stands < 1.0)),  # the base falls in some future
         "detours": detours(points),
+        "detours_by_phase": detours_by_phase(points) if by_phase else {},
     }
 
 
@@ -343,3 +367,17 @@ def detours(points: list[BranchPoint]) -> dict[str, dict[str, int]]:
                 d["safe_futures"] += p.fell.shape[1]
                 d["futures_fallen_where_safe"] += int(p.fell[i].sum())
     return out
+
+
+def detours_by_phase(
+    points: list[BranchPoint], bin_s: float = PHASE_BIN
+) -> dict[str, dict[str, dict[str, int]]]:
+    """`detours` per gait phase bin (`BranchPoint.phase`) in gait order: double support, then
+    single, each by time into it; points whose phase is not known are left out. In stepping a
+    detour's price changes with the phase the switch comes in."""
+    known = [p for p in points if p.phase(bin_s) is not None]
+    known.sort(key=lambda p: (p.support != "double", p.support_s))
+    bins: dict[str, list[BranchPoint]] = {}
+    for p in known:
+        bins.setdefault(p.phase(bin_s), []).append(p)
+    return {label: detours(ps) for label, ps in bins.items()}
