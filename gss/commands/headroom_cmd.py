@@ -17,6 +17,7 @@ from gss.studies.headroom import (
     RULES,
     BranchPoint,
     HeadroomJob,
+    price,
     run_headroom,
     summarize,
 )
@@ -292,7 +293,7 @@ def _detour_lines(detours: dict[str, dict[str, int]]) -> list[str]:
         at_safe = (
             f"; where the base stood in every future ({safe} points) it fell in some at "
             f"{100 * d['falls_where_safe'] / safe:.0f} % of them, in "
-            f"{100 * d['futures_fallen_where_safe'] / d['safe_futures']:.1f} % of their futures"
+            f"{price(d):.1f} % of their futures"
             if safe
             else ""
         )
@@ -314,13 +315,9 @@ def _phase_lines(by_phase: dict[str, dict[str, dict[str, int]]]) -> list[str]:
     ]
     for label, per in priced.items():
         safe = max(d["safe_points"] for d in per.values())
-        price = ", ".join(
-            f"{name} {100 * d['futures_fallen_where_safe'] / d['safe_futures']:.0f} %"
-            for name, d in per.items()
-            if d["safe_futures"]
-        )
-        rescued = ", ".join(f"{name} {d['rescues']}" for name, d in per.items() if d["rescues"])
-        lines.append(f"  {label}: {safe} safe points; {price}; rescues: {rescued or 'none'}")
+        prices = ", ".join(f"{n} {price(d):.0f} %" for n, d in per.items() if d["safe_futures"])
+        rescued = ", ".join(f"{n} {d['rescues']}" for n, d in per.items() if d["rescues"])
+        lines.append(f"  {label}: {safe} safe points; {prices}; rescues: {rescued or 'none'}")
     return lines
 
 
@@ -381,7 +378,7 @@ def plot(
     bx.set_ylabel("best alternative stands")
     if paid:  # --all-points: what a detour costs where the base was safe, beside what it rescues
         cx, at = axes[2], np.arange(len(paid))
-        cost = [100 * d["futures_fallen_where_safe"] / d["safe_futures"] for d in paid.values()]
+        cost = [price(d) for d in paid.values()]
         gain = [100 * d["rescues"] / d["points"] for d in paid.values()]
         cx.bar(at - 0.2, cost, 0.4, color="tab:red", label="falls in futures the base stands in")
         cx.bar(at + 0.2, gain, 0.4, color="tab:green", label="states it rescues")
@@ -398,15 +395,15 @@ def plot(
 
 def _phase_panel(ax, phases: dict[str, dict[str, dict[str, int]]], names: list[str]) -> None:
     """A grid of each alternative's price where the base was safe, per gait phase (rows)."""
-    price = np.full((len(phases), len(names)), np.nan)
+    grid = np.full((len(phases), len(names)), np.nan)
     for i, per in enumerate(phases.values()):
         for j, name in enumerate(names):
             d = per.get(name)
-            if d and d["safe_futures"]:
-                price[i, j] = 100 * d["futures_fallen_where_safe"] / d["safe_futures"]
+            if d:
+                grid[i, j] = price(d)
             if d and d["rescues"]:
                 ax.text(j, i, f"+{d['rescues']}", ha="center", va="center", fontsize=8)
-    im = ax.imshow(price, cmap="Reds", vmin=0, aspect="auto")
+    im = ax.imshow(grid, cmap="Reds", vmin=0, aspect="auto")
     ax.set_xticks(np.arange(len(names)), names)
     ax.set_yticks(np.arange(len(phases)), list(phases), fontsize=7)
     ax.set_title("price (% of futures fallen) by gait phase; +n: rescues there", fontsize=9)

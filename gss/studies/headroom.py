@@ -369,6 +369,13 @@ def detours(points: list[BranchPoint]) -> dict[str, dict[str, int]]:
     return out
 
 
+def price(d: dict[str, int]) -> float:
+    """A detour's price from its `detours` counts: the % of the futures it fell in where the
+    base stood in every one (NaN where it never ran at such a state)."""
+    n = d["safe_futures"]
+    return 100 * d["futures_fallen_where_safe"] / n if n else float("nan")
+
+
 def detours_by_phase(
     points: list[BranchPoint], bin_s: float = PHASE_BIN
 ) -> dict[str, dict[str, dict[str, int]]]:
