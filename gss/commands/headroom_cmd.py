@@ -306,7 +306,7 @@ def _detour_lines(detours: dict[str, dict[str, int]]) -> list[str]:
 
 def _phase_lines(by_phase: dict[str, dict[str, dict[str, int]]]) -> list[str]:
     """Per gait phase: how many safe states, each alternative's price there, and the rescues."""
-    priced = {k: v for k, v in by_phase.items() if any(d["safe_points"] for d in v.values())}
+    priced = _priced(by_phase)
     if not priced:
         return []
     lines = [
@@ -319,6 +319,13 @@ def _phase_lines(by_phase: dict[str, dict[str, dict[str, int]]]) -> list[str]:
         rescued = ", ".join(f"{n} {d['rescues']}" for n, d in per.items() if d["rescues"])
         lines.append(f"  {label}: {safe} safe points; {prices}; rescues: {rescued or 'none'}")
     return lines
+
+
+def _priced(
+    by_phase: dict[str, dict[str, dict[str, int]]],
+) -> dict[str, dict[str, dict[str, int]]]:
+    """The phases where some detour ran from a state the base was safe at (a price to show)."""
+    return {k: v for k, v in by_phase.items() if any(d["safe_points"] for d in v.values())}
 
 
 def _pct(ci: tuple[float, float]) -> str:
@@ -347,9 +354,7 @@ def plot(
 
     tried = [p for p in points if len(p.names) > 1]
     paid = {k: d for k, d in by_alternative.items() if d["safe_points"]}
-    phases = {
-        k: v for k, v in (by_phase or {}).items() if any(d["safe_points"] for d in v.values())
-    }
+    phases = _priced(by_phase or {})
     panels = 2 + bool(paid) + bool(paid and phases)
     fig, axes = plt.subplots(1, panels, figsize=(5.5 * panels, 4.5))
     ax, bx = axes[:2]

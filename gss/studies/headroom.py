@@ -382,9 +382,9 @@ def detours_by_phase(
     """`detours` per gait phase bin (`BranchPoint.phase`) in gait order: double support, then
     single, each by time into it; points whose phase is not known are left out. In stepping a
     detour's price changes with the phase the switch comes in."""
-    known = [p for p in points if p.phase(bin_s) is not None]
-    known.sort(key=lambda p: (p.support != "double", p.support_s))
+    known = [(label, p) for p in points if (label := p.phase(bin_s)) is not None]
+    known.sort(key=lambda lp: (lp[1].support != "double", lp[1].support_s))
     bins: dict[str, list[BranchPoint]] = {}
-    for p in known:
-        bins.setdefault(p.phase(bin_s), []).append(p)
+    for label, p in known:
+        bins.setdefault(label, []).append(p)
     return {label: detours(ps) for label, ps in bins.items()}
