@@ -124,6 +124,36 @@ def test_the_rescue_rule_takes_only_an_alternative_that_stands_in_significantly_
         HeadroomJob(EpisodeSpec("sim-tilt", 1, 1.0), ("TC2",), rule="luck")
 
 
+def test_the_report_names_the_rescue_states_and_the_falls_that_have_one(tmp_path):
+    names = ["TC1", "TB1", "FB1"]
+    returns = np.zeros((3, 8))
+    fell = np.zeros((3, 8), dtype=bool)
+    fell[0, :6] = True  # the base falls in 6 of 8
+    fell[2, :2] = True  # FB1 in 2: 4 won, 0 lost (p = 1/16): not a rescuer
+    rescue = BranchPoint(1004, 700, names, returns, fell)  # TB1: 6 won (p = 1/64)
+    none = BranchPoint(1005, 900, names, returns, np.ones((3, 8), dtype=bool))
+    assert summarize([rescue, none])["rescue_states"] == [
+        {"seed": 1004, "tick": 700, "futures": 8, "base_stood": 2, "rescuers": {"TB1": 8}}
+    ]
+    episodes = [
+        {
+            "seed": seed,
+            "success": ok,
+            "base_success": ok,
+            "ticks": 10,
+            "switches": 0,
+            "points": [p.row() for p in pts],
+        }
+        for seed, ok, pts in ((1004, False, [rescue]), (1005, False, [none]), (1006, True, []))
+    ]
+    settings = {"controller": "TC1", "motion": "double", "min_gain": 1.0}
+    text = write_report(tmp_path, episodes, settings)
+    assert "falls of the base with a rescue state: 1 of 2" in text
+    assert "  seed 1004 at 3.5 s: TB1 8 of 8 futures stood, the base 2" in text
+    settings["policy"] = True  # the policy's states are not the base's: no count of its falls
+    assert "falls of the base" not in write_report(tmp_path, episodes, settings)
+
+
 def test_detours_count_rescues_harms_and_falls_where_the_base_was_safe_by_hand():
     names = ["TC1", "TC2", "FB1"]
     returns = np.zeros((3, 8))

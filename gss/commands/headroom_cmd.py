@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gss.catalog import CONTROLLER_NAMES, IMPACTS, MOTIONS, applies
+from gss.catalog import CONTROL_DT, CONTROLLER_NAMES, IMPACTS, MOTIONS, applies
 from gss.episode.spec import EpisodeSpec
 from gss.studies.evaluate import expand, wilson
 from gss.studies.headroom import (
@@ -274,6 +274,7 @@ def write_report(out: Path, episodes: list[dict], settings: dict) -> str:
             f"  by controller: {s['better_by_controller']}",
             f"some alternative stands in significantly more futures than the base (one-sided "
             f"exact test): {100 * s['rescue_share']:.1f} % of the states",
+            *_rescue_lines(s["rescue_states"], episodes, bool(settings.get("policy"))),
             *_detour_lines(s["detours"]),
             *_phase_lines(s["detours_by_phase"]),
         ]
@@ -281,6 +282,23 @@ def write_report(out: Path, episodes: list[dict], settings: dict) -> str:
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
     lines.append(f"\nwrote {out / 'headroom.csv'}, {out / 'episodes.csv'}, {out / 'summary.json'}")
     return "\n".join(lines)
+
+
+def _rescue_lines(states: list[dict], episodes: list[dict], policy: bool) -> list[str]:
+    """Where the rescues are: each state with a rescuer, and (for the base's own episodes) how
+    many of its falls have one among their branch points."""
+    lines = []
+    if not policy:
+        falls = {e["seed"] for e in episodes if not e["base_success"]}
+        rescued = falls & {r["seed"] for r in states}
+        lines.append(f"falls of the base with a rescue state: {len(rescued)} of {len(falls)}")
+    for r in states:
+        alts = ", ".join(f"{name} {n}" for name, n in r["rescuers"].items())
+        lines.append(
+            f"  seed {r['seed']} at {r['tick'] * CONTROL_DT:.1f} s: {alts} of {r['futures']} "
+            f"futures stood, the base {r['base_stood']}"
+        )
+    return lines
 
 
 def _detour_lines(detours: dict[str, dict[str, int]]) -> list[str]:

@@ -341,7 +341,29 @@ def summarize(points: list[BranchPoint], by_phase: bool = False) -> dict:
         "risky_share": float(np.mean(base_stands < 1.0)),  # the base falls in some future
         "detours": detours(points),
         "detours_by_phase": detours_by_phase(points) if by_phase else {},
+        "rescue_states": rescue_states(points),
     }
+
+
+def rescue_states(points: list[BranchPoint]) -> list[dict]:
+    """The states from which some alternative stands in significantly more futures than the
+    base, with the futures each stood in: where a switcher could turn a fall into a success."""
+    out = []
+    for p in points:
+        ok = p.rescuers()
+        if ok.size == 0:
+            continue
+        stood = (~p.fell).sum(axis=1)
+        out.append(
+            {
+                "seed": p.seed,
+                "tick": p.tick,
+                "futures": int(p.fell.shape[1]),
+                "base_stood": int(stood[0]),
+                "rescuers": {p.names[i]: int(stood[i]) for i in ok.tolist()},
+            }
+        )
+    return out
 
 
 def detours(points: list[BranchPoint]) -> dict[str, dict[str, int]]:
