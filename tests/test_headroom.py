@@ -152,6 +152,13 @@ def test_the_report_names_the_rescue_states_and_the_falls_that_have_one(tmp_path
     assert "  seed 1004 at 3.5 s: TB1 8 of 8 futures stood, the base 2" in text
     settings["policy"] = True  # the policy's states are not the base's: no count of its falls
     assert "falls of the base" not in write_report(tmp_path, episodes, settings)
+    rescue.chosen, none.chosen = "TB1", "TC1"  # one switch; TC1 kept is none
+    episodes[0].update(points=[rescue.row()], success=True, switches=1)
+    episodes[1]["points"] = [none.row()]
+    text = write_report(tmp_path, episodes, settings)
+    want = "  seed 1004 at 3.5 s to TB1: 8 of 8 futures stood, the base 2; the policy stood, "
+    assert want + "the base alone fell" in text
+    assert text.count(" to TB1: ") == 1 and " to TC1" not in text
 
 
 def test_detours_count_rescues_harms_and_falls_where_the_base_was_safe_by_hand():

@@ -257,6 +257,7 @@ def write_report(out: Path, episodes: list[dict], settings: dict) -> str:
             f"[{_pct(wilson(int(pol.sum()), n))}]; "
             f"against the base {cmp.text()}; {summary['policy_switches']} switches"
         )
+        lines += _switch_lines(points, episodes)
     s = summary
     if points:
         lines += [
@@ -282,6 +283,25 @@ def write_report(out: Path, episodes: list[dict], settings: dict) -> str:
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
     lines.append(f"\nwrote {out / 'headroom.csv'}, {out / 'episodes.csv'}, {out / 'summary.json'}")
     return "\n".join(lines)
+
+
+def _switch_lines(points: list[BranchPoint], episodes: list[dict]) -> list[str]:
+    """Each switch of the improved policy: what its rollouts promised, and how the seed ended
+    for the policy and for the base alone."""
+    ends = {e["seed"]: (e["success"], e["base_success"]) for e in episodes}
+    word = {True: "stood", False: "fell"}
+    lines = []
+    for p in points:
+        if not p.chosen or p.chosen == p.names[0]:
+            continue
+        stood = (~p.fell).sum(axis=1)
+        ok, base_ok = ends[p.seed]
+        lines.append(
+            f"  seed {p.seed} at {p.tick * CONTROL_DT:.1f} s to {p.chosen}: "
+            f"{stood[p.names.index(p.chosen)]} of {p.fell.shape[1]} futures stood, the base "
+            f"{stood[0]}; the policy {word[ok]}, the base alone {word[base_ok]}"
+        )
+    return ["switches:", *lines] if lines else []
 
 
 def _rescue_lines(states: list[dict], episodes: list[dict], policy: bool) -> list[str]:
