@@ -63,7 +63,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="score a finished run's checkpoints with MODEL instead, reusing its rollouts",
     )
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
-    p.add_argument("--out", type=Path, default=Path("recordings/check-ranking"))
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("recordings/check-ranking"),
+        help="results folder; the same command run again resumes from its journal (episodes.jsonl)",
+    )
     p.set_defaults(func=_run)
 
 

@@ -58,7 +58,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--no-noise", action="store_true", help="switch sensor noise off")
     add_command_delay(p)
-    p.add_argument("--out", type=Path, default=Path("recordings/evaluate"))
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("recordings/evaluate"),
+        help="results folder; the same command run again resumes from its journal (episodes.jsonl)",
+    )
     p.set_defaults(func=_run)
 
 

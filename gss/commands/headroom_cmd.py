@@ -83,7 +83,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "every future (by default they are skipped there: no fall to avoid)",
     )
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
-    p.add_argument("--out", type=Path, default=Path("recordings/headroom"))
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("recordings/headroom"),
+        help="results folder; the same command run again resumes from its journal (episodes.jsonl)",
+    )
     p.set_defaults(func=_run)
 
 
