@@ -434,6 +434,14 @@ def test_paired_and_headroom_markdown_by_hand():
     summary["policy_vs_base"] = {"difference": 0.1, "low": -0.1, "high": 0.3}
     md = tables.headroom_markdown(summary)
     assert "40 branch points on 10 seeds" in md and "10.0 % of the states" in md
+    assert "significantly more" not in md  # older still: no rescue share
+    summary["rescue_share"] = 0.05
+    assert "than the base at 5.0 % of the states\n" in tables.headroom_markdown(summary)
+    rescue = {"seed": 1004, "tick": 700, "futures": 8, "base_stood": 3, "rescuers": {"TB1": 8}}
+    summary["rescue_states"] = [rescue] * 9
+    md = tables.headroom_markdown(summary)
+    assert "of the states: 1004 at 3.5 s (TB1 8 of 8, the base 3); 1004" in md
+    assert md.count("1004 at 3.5 s") == 8 and "the base 3) and 1 more\n" in md
     assert "improved policy 8/10 against the base's 7/10: +10.0 points [-10.0, +30.0]" in md
     summary["settings"]["rule"] = "rescue"
     summary["policy_switches"] = 3

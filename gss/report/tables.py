@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections import defaultdict
 from typing import Any
 
-from gss.catalog import CONTROLLER_NAMES, MOTIONS
+from gss.catalog import CONTROL_DT, CONTROLLER_NAMES, MOTIONS
 from gss.report.rundir import is_gss
 from gss.studies.evaluate import screened_text, wilson
 
@@ -159,6 +159,11 @@ def headroom_markdown(summary: dict) -> str:
         f"mean gain {summary.get('mean_gain', 0):.2f}",
         f"- the base falls in some future at {100 * summary.get('risky_share', 0):.0f} % of them",
     ]
+    if "rescue_share" in summary:
+        lines.append(
+            "- some alternative stands in significantly more of the futures than the base at "
+            f"{100 * summary['rescue_share']:.1f} % of the states{_rescue_text(summary)}"
+        )
     if "policy_success" in summary:
         cmp = summary["policy_vs_base"]
         rule = f" (rule {st['rule']})" if st.get("rule") else ""
@@ -175,6 +180,21 @@ def headroom_markdown(summary: dict) -> str:
             f"{100 * cmp['high']:+.1f}]{paired}"
         )
     return "\n".join(lines) + "\n"
+
+
+def _rescue_text(summary: dict, shown: int = 8) -> str:
+    """Where the rescues are, the first `shown` of them (older summaries do not list them)."""
+    states = summary.get("rescue_states")
+    if not states:
+        return ""
+    each = [
+        f"{r['seed']} at {r['tick'] * CONTROL_DT:.1f} s ("
+        + ", ".join(f"{n} {k}" for n, k in r["rescuers"].items())
+        + f" of {r['futures']}, the base {r['base_stood']})"
+        for r in states[:shown]
+    ]
+    more = f" and {len(states) - shown} more" if len(states) > shown else ""
+    return ": " + "; ".join(each) + more
 
 
 def _policy_runs(headrooms: list[dict]) -> dict[tuple, dict]:
