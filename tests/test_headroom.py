@@ -150,8 +150,11 @@ def test_the_report_names_the_rescue_states_and_the_falls_that_have_one(tmp_path
     text = write_report(tmp_path, episodes, settings)
     assert "falls of the base with a rescue state: 1 of 2" in text
     assert "  seed 1004 at 3.5 s: TB1 8 of 8 futures stood, the base 2" in text
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["falls_with_rescue"] == {"falls": 2, "seeds": [1004]}
     settings["policy"] = True  # the policy's states are not the base's: no count of its falls
     assert "falls of the base" not in write_report(tmp_path, episodes, settings)
+    assert "falls_with_rescue" not in json.loads((tmp_path / "summary.json").read_text())
     rescue.chosen, none.chosen = "TB1", "TC1"  # one switch; TC1 kept is none
     episodes[0].update(points=[rescue.row()], success=True, switches=1)
     episodes[1]["points"] = [none.row()]

@@ -442,6 +442,9 @@ def test_paired_and_headroom_markdown_by_hand():
     md = tables.headroom_markdown(summary)
     assert "of the states: 1004 at 3.5 s (TB1 8 of 8, the base 3); 1004" in md
     assert md.count("1004 at 3.5 s") == 8 and "the base 3) and 1 more\n" in md
+    assert "falls of the base" not in md
+    summary["falls_with_rescue"] = {"falls": 3, "seeds": [1004]}
+    assert "- falls of the base with such a state: 1 of 3" in tables.headroom_markdown(summary)
     assert "improved policy 8/10 against the base's 7/10: +10.0 points [-10.0, +30.0]" in md
     summary["settings"]["rule"] = "rescue"
     summary["policy_switches"] = 3

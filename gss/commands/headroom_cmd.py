@@ -247,6 +247,10 @@ def write_report(out: Path, episodes: list[dict], settings: dict) -> str:
     base = np.array([e["base_success"] for e in episodes], dtype=bool)
     summary["episodes"] = n
     summary["base_success"] = int(base.sum())
+    if not settings.get("policy"):  # the points are the base's own states
+        falls = {e["seed"] for e in episodes if not e["base_success"]}
+        rescued = falls & {r["seed"] for r in summary.get("rescue_states", [])}
+        summary["falls_with_rescue"] = {"falls": len(falls), "seeds": sorted(rescued)}
     lines = [
         f"base {settings.get('controller')}: {base.sum()}/{n} stood "
         f"[{_pct(wilson(int(base.sum()), n))}]",
@@ -280,7 +284,7 @@ def write_report(out: Path, episodes: list[dict], settings: dict) -> str:
             f"  by controller: {s['better_by_controller']}",
             f"some alternative stands in significantly more futures than the base (one-sided "
             f"exact test): {100 * s['rescue_share']:.1f} % of the states",
-            *_rescue_lines(s["rescue_states"], episodes, bool(settings.get("policy"))),
+            *_rescue_lines(s["rescue_states"], s.get("falls_with_rescue")),
             *_detour_lines(s["detours"]),
             *_phase_lines(s["detours_by_phase"]),
         ]
@@ -309,14 +313,14 @@ def _switch_lines(points: list[BranchPoint], episodes: list[dict]) -> list[str]:
     return ["switches:", *lines] if lines else []
 
 
-def _rescue_lines(states: list[dict], episodes: list[dict], policy: bool) -> list[str]:
+def _rescue_lines(states: list[dict], falls: dict | None) -> list[str]:
     """Where the rescues are: each state with a rescuer, and (for the base's own episodes) how
     many of its falls have one among their branch points."""
     lines = []
-    if not policy:
-        falls = {e["seed"] for e in episodes if not e["base_success"]}
-        rescued = falls & {r["seed"] for r in states}
-        lines.append(f"falls of the base with a rescue state: {len(rescued)} of {len(falls)}")
+    if falls is not None:
+        lines.append(
+            f"falls of the base with a rescue state: {len(falls['seeds'])} of {falls['falls']}"
+        )
     for r in states:
         alts = ", ".join(f"{name} {n}" for name, n in r["rescuers"].items())
         lines.append(

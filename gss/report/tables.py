@@ -164,6 +164,9 @@ def headroom_markdown(summary: dict) -> str:
             "- some alternative stands in significantly more of the futures than the base at "
             f"{100 * summary['rescue_share']:.1f} % of the states{_rescue_text(summary)}"
         )
+    if "falls_with_rescue" in summary:
+        f = summary["falls_with_rescue"]
+        lines.append(f"- falls of the base with such a state: {len(f['seeds'])} of {f['falls']}")
     if "policy_success" in summary:
         cmp = summary["policy_vs_base"]
         rule = f" (rule {st['rule']})" if st.get("rule") else ""
