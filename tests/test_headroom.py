@@ -328,6 +328,9 @@ def test_a_branch_point_knows_where_in_its_gait_the_base_is(plant):
 
 def test_headroom_command_writes_its_tables_and_figure(tmp_path, capsys):
     out = tmp_path / "hr"
+    out.mkdir()
+    other = json.dumps({"key": "TC1|other settings|1000", "ok": True, "result": {}})
+    (out / "episodes.jsonl").write_text(other + "\n")  # an earlier study in the same folder
     rc = main(
         [
             "headroom",
@@ -355,13 +358,15 @@ def test_headroom_command_writes_its_tables_and_figure(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "improved policy (rule rescue): " in text and "branch points: " in text
     assert "a detour to each alternative" in text and "  TC2: " in text
+    assert "also holds 1 episode run with other settings: kept" in text
+    assert (out / "episodes.jsonl").read_text().startswith(other)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["episodes"] == 1 and summary["branch_points"] >= 1
     assert summary["settings"]["rule"] == "rescue"
     assert summary["detours_by_phase"] == {}  # double stance has no gait
     assert all(
         r["support"] == "double"
-        for r in json.loads((out / "episodes.jsonl").read_text().splitlines()[0])["result"][
+        for r in json.loads((out / "episodes.jsonl").read_text().splitlines()[1])["result"][
             "points"
         ]
     )

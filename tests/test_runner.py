@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from gss.studies.runner import Task, read_journal, run_tasks
+from gss.studies.runner import Task, other_settings_note, read_journal, run_tasks
 
 sys.path.insert(0, str(Path(__file__).parent / "helpers"))
 import flaky_task  # noqa: E402
@@ -116,6 +116,19 @@ def test_an_interrupted_run_resumes_without_redoing_finished_episodes(tmp_path):
     assert {r["key"] for r in again if r["resumed"]} == finished
     for t in tasks:  # every episode ran exactly once over both runs
         assert (tmp_path / f"{t.key}.runs").read_text() == "x"
+
+
+def test_results_of_other_settings_in_a_journal_are_named_and_kept(tmp_path):
+    journal = tmp_path / "journal.jsonl"
+    rows = [{"key": k, "ok": True, "result": {}} for k in ("a|1", "b|1", "b|2")]
+    journal.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    assert other_settings_note(journal, [Task("b|1", 0), Task("b|2", 0)]).startswith(
+        f"{journal} also holds 1 episode run with other settings: kept"
+    )
+    assert "holds 2 episodes" in other_settings_note(journal, [Task("a|1", 0)])
+    assert other_settings_note(journal, [Task(r["key"], 0) for r in rows]) is None
+    assert other_settings_note(tmp_path / "none.jsonl", [Task("a|1", 0)]) is None
+    assert len(read_journal(journal)) == 3
 
 
 def test_duplicate_keys_are_refused():

@@ -15,7 +15,7 @@ from gss.learning.model import GssModel
 from gss.studies.evaluate import expand
 from gss.studies.ranking_check import RankingJob, check_episode, rescore
 from gss.studies.ranking_report import RankingReport, checkpoints_from_rows
-from gss.studies.runner import Task, run_tasks
+from gss.studies.runner import Task, other_settings_note, run_tasks
 from platform_sim.presets import get_preset
 
 
@@ -141,6 +141,9 @@ def _run(args: argparse.Namespace) -> int:
             tick=np.array([s[1] for s in states]),
             x=np.array([s[2] for s in states]),
         )
+    note = other_settings_note(out / "episodes.jsonl", tasks)
+    if note:
+        print(note)
     for line in failed:
         print(f"failed: {line}")
     return 1 if failed else 0

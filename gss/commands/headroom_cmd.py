@@ -22,7 +22,7 @@ from gss.studies.headroom import (
     summarize,
 )
 from gss.studies.paired import compare_success
-from gss.studies.runner import Task, run_tasks
+from gss.studies.runner import Task, other_settings_note, run_tasks
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -193,6 +193,9 @@ def _run(args: argparse.Namespace) -> int:
     settings.pop("func", None)
     report = write_report(out, episodes, settings)
     print(report)
+    note = other_settings_note(out / "episodes.jsonl", tasks)
+    if note:
+        print(note)
     for line in failed:
         print(f"failed: {line}")
     return 1 if failed else 0

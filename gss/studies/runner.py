@@ -67,6 +67,18 @@ def read_journal(path: Path | None) -> dict[str, dict]:
     return done
 
 
+def other_settings_note(journal: Path, tasks: Sequence[Task]) -> str | None:
+    """A line saying the journal also holds results run with other settings (a study that
+    shared the folder: kept, not in this report), or None."""
+    others = len(read_journal(journal).keys() - {t.key for t in tasks})
+    if not others:
+        return None
+    return (
+        f"{journal} also holds {others} episode{'s' * (others != 1)} run with other settings: "
+        "kept; their command, run again, writes their report back"
+    )
+
+
 def ray_address(address: str | None) -> str | None:
     """The cluster to use: `address`, else RAY_ADDRESS, else None (the local pool)."""
     return address or os.environ.get("RAY_ADDRESS") or None
