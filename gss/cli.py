@@ -75,6 +75,10 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileNotFoundError) as exc:
         print(f"gss {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except (FileExistsError, IsADirectoryError, NotADirectoryError, PermissionError) as exc:
+        # a path the checks before the work did not foresee: still one line, not a traceback
+        print(f"gss {args.command}: error: {exc.strerror}: {exc.filename}", file=sys.stderr)
+        return 2
 
 
 def check_seed(args: argparse.Namespace) -> None:

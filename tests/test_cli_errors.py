@@ -141,6 +141,49 @@ def test_launch_rejects_a_bad_serial_port_before_any_node_starts(tmp_path, port,
     assert not out.exists()
 
 
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["generate", "--episodes", "1"],
+        ["verify", "--episodes", "1"],
+        ["evaluate", "--controller", "TC1", "--episodes", "1"],
+        ["headroom", "--episodes", "1"],
+        ["check-ranking"],
+        ["run", "--duration", "0.1"],
+    ],
+)
+def test_an_output_folder_that_is_a_file_is_refused_before_the_work(tmp_path, capsys, argv):
+    taken = tmp_path / "taken"
+    taken.write_bytes(b"a user's file")
+    assert main([*argv, "--out", str(taken)]) == 2  # generate used to run every episode first
+    out = capsys.readouterr()
+    assert out.err.strip().splitlines() == [
+        f"gss {argv[0]}: error: --out {taken} is a file; it names a folder"
+    ]
+    assert taken.read_bytes() == b"a user's file"
+
+
+@pytest.mark.parametrize(
+    "argv,needle",
+    [
+        (["urdf"], "is a folder; it names a file"),
+        (["platform", "--preset", "sim-tilt", "--duration", "1"], "is a folder; it names a file"),
+        (["train", "nothing-here"], "is a folder; it names a file"),  # before reading any data
+        (["workspace"], "is a folder; it names a file"),
+    ],
+)
+def test_an_output_file_that_is_a_folder_is_refused(tmp_path, capsys, argv, needle):
+    assert main([*argv, "--out", str(tmp_path)]) == 2
+    assert needle in capsys.readouterr().err
+
+
+def test_a_figure_without_a_file_ending_is_refused(tmp_path, capsys):
+    # matplotlib would write workspace.png beside the name it was given
+    assert main(["workspace", "--out", str(tmp_path / "workspace")]) == 2
+    assert "needs one of the file endings .png, .pdf, .svg" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_a_folder_as_config_is_a_clear_error(tmp_path):
     proc = gss("launch", "--config", ".", "--out", str(tmp_path / "run"), cwd=tmp_path)
     one_error_line(proc, "launch", ". is a folder")

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from gss.catalog import CONTROLLER_NAMES, MOTIONS, applies
+from gss.commands.options import output_folder
 from gss.episode.spec import EpisodeSpec
 from gss.learning.model import GssModel
 from gss.studies.evaluate import expand
@@ -116,7 +117,7 @@ def _run(args: argparse.Namespace) -> int:
             )
         )
     out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    output_folder(out)
     # the key names everything a result depends on, so a changed command never resumes stale work
     setting = f"{trunk}|{model}|{args.preset}|{args.motion}|{impact}|{args.duration}|"
     setting += f"{args.every}|{args.start}|{args.window}|{args.before_fall}|{candidates}"
@@ -178,7 +179,7 @@ def _rescore(args: argparse.Namespace, model: str | None) -> int:
     )
     checkpoints = rescore(checkpoints_from_rows(rows), spec, model)
     out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    output_folder(out)
     meta = {"settings": {**settings, "rescored_from": str(run), "model": model}, "gamma": gamma}
     _write(out, RankingReport(checkpoints).rows(), meta)
     return 0

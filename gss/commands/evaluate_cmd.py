@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from gss.catalog import CONTROLLER_NAMES, MOTIONS
-from gss.commands.options import add_command_delay
+from gss.commands.options import add_command_delay, output_folder
 from gss.studies.evaluate import (
     all_cells,
     evaluate,
@@ -77,6 +77,7 @@ def _run(args: argparse.Namespace) -> int:
     presets = expand(args.preset, PRESETS, "preset")
     impacts = impact_cells(args.impact, args.impact_only, args.impact_kind)
     cells = all_cells(controllers, motions, presets, impacts)
+    output_folder(args.out)
     summary = evaluate(
         cells,
         args.episodes,

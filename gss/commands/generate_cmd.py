@@ -8,6 +8,7 @@ from collections import Counter
 from pathlib import Path
 
 from gss.catalog import CONTROLLER_NAMES, MOTIONS
+from gss.commands.options import output_folder
 from gss.studies.evaluate import expand, impact_cells
 from gss.studies.generate import generate, plan
 from platform_sim.presets import get_preset
@@ -57,6 +58,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.duration <= 0:
         raise ValueError("--duration must be positive")
     get_preset(args.preset)
+    output_folder(args.out)
     motions = expand(args.motion, MOTIONS, "motion")
     controllers = expand(args.controller, CONTROLLER_NAMES, "controller")
     impacts = impact_cells(args.impact, args.impact_only, args.impact_kind)

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from gss.catalog import CONTROL_DT, CONTROLLER_NAMES, IMPACTS, MOTIONS, applies
+from gss.commands.options import output_folder
 from gss.episode.spec import EpisodeSpec
 from gss.studies.evaluate import expand, wilson
 from gss.studies.headroom import (
@@ -158,7 +159,7 @@ def _jobs(args: argparse.Namespace) -> list[HeadroomJob]:
 def _run(args: argparse.Namespace) -> int:
     jobs = _jobs(args)
     out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    output_folder(out)
     j = jobs[0]
     setting = "|".join(
         str(v)

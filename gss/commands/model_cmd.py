@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from gss.commands.options import output_file
 from gss.commands.train_cmd import RUN_DEFAULTS, add_run_defaults, run_defaults
 from gss.learning.model import GssModel
 
@@ -44,7 +45,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.out.exists():
         raise ValueError(f"{args.out} exists; choose a new file for the copy")
     model.meta.update(defaults)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
+    output_file(args.out)
     model.save(args.out)
     print(f"{args.out}: {describe(GssModel.load(args.out))}")
     return 0

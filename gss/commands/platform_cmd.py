@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gss.commands.options import output_file
 from platform_sim import PRESETS, ImpactConfig, PlatformTrajectory, generate_motion, get_preset
 from robot_io.frames import AXIS_NAMES
 
@@ -90,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
     if missing:
         return _fail(f"missing {', '.join(missing)} (or use --list)")
     try:
+        output_file(args.out)
         preset = get_preset(args.preset)
         impacts = _impact_config(args)
         if not args.duration > 0:
@@ -100,7 +102,6 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         return _fail(str(exc))
     out: Path = args.out
-    out.parent.mkdir(parents=True, exist_ok=True)
     with out.open("wb") as fh:  # a file handle keeps numpy from appending ".npz"
         np.savez(
             fh,

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from gss.commands.options import add_command_delay
+from gss.commands.options import add_command_delay, output_folder
 from gss.episode.factory import check_controller_ready
 from gss.episode.run import run_episode
 from gss.episode.spec import EpisodeSpec
@@ -51,6 +51,7 @@ def _run(args: argparse.Namespace) -> int:
     check_controller_ready(spec.controller)  # a bad model file or option: before the bar
     out = args.out or Path("recordings") / time.strftime("run-%Y%m%d-%H%M%S")
     refuse_overwrite(episode_file(out, spec.seed), args.overwrite)  # before the episode, not after
+    output_folder(out)
     with tqdm(total=spec.ticks, unit="tick", desc="episode", leave=False) as bar:
         result = run_episode(spec, on_tick=lambda k, n: bar.update(1))
     path = result.save(out, overwrite=args.overwrite)

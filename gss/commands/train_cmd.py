@@ -9,6 +9,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from gss.commands.options import output_file
 from gss.data.sources import episode_seeds, load_transitions
 from gss.learning.stabilizer import SELECTIONS, check_floor, check_home
 from gss.learning.train import TrainConfig, table7, train
@@ -123,6 +124,7 @@ def run_defaults(args: argparse.Namespace, has_options: bool = True) -> dict:
 
 
 def _run(args: argparse.Namespace) -> int:
+    output_file(args.out)  # before the data is read and the model trained
     cfg = TrainConfig(
         horizon=args.horizon,
         tracking_weight=args.tracking_weight,

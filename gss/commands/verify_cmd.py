@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 from gss.catalog import CONTROLLER_NAMES, MOTIONS
+from gss.commands.options import output_folder
 from gss.studies.evaluate import expand, paired_table, table8
 from gss.studies.verify import (
     VerifyConfig,
@@ -77,6 +78,7 @@ def _run(args: argparse.Namespace) -> int:
         record=args.record,
     )
     cfg.validate()
+    output_folder(args.out)
     print(f"gss verify: {episode_count(cfg)} episodes into {args.out}")
     info = run_verify(cfg, args.out, args.workers, args.address)
     print(info["seeds"])

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gss.commands.options import FIGURE_SUFFIXES, output_file
 from gss.control.gains import gains
 from gss.motions.reachability import STANCES, Reach, balanced_posture_reach, tilt_grid
 from robot_io.robot_model import JOINT_NAMES
@@ -26,6 +27,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     if not (0 < args.tilt < 60 and args.steps >= 2):
         raise ValueError("--tilt must be in (0, 60) degrees and --steps at least 2")
+    output_file(args.out, suffixes=FIGURE_SUFFIXES)  # matplotlib picks the format by the name
     amp = np.deg2rad(args.tilt)
     grid = tilt_grid(amp, args.steps)
     reach = {s: balanced_posture_reach(grid, s) for s in STANCES}
