@@ -270,17 +270,20 @@ def test_view_without_a_display_fails_and_offers_the_alternatives(tmp_path):
     assert digest(rec) == before
 
 
-@pytest.mark.parametrize("kind", ["empty", "evaluate"])
+@pytest.mark.parametrize("kind", ["empty", "evaluate", "headroom"])
 def test_report_on_a_folder_that_is_no_verify_run_is_a_clear_error(tmp_path, kind):
     run = tmp_path / "run"
     run.mkdir()
-    if kind == "evaluate":
+    if kind != "empty":
         (run / "summary.json").write_text('{"cells": [], "oracle": []}')
         (run / "episodes.csv").write_text("controller,seed\n")
+    if kind == "headroom":
+        (run / "headroom.csv").write_text("seed,tick\n")
     inputs = list(run.iterdir())
     before = digest(*inputs)
     proc = gss("report", str(run), cwd=tmp_path)
-    one_error_line(proc, "report", str(run), "gss verify", *(["gss evaluate"] * (kind != "empty")))
+    named = {"empty": [], "evaluate": ["gss evaluate"], "headroom": ["gss headroom", "headroom*/"]}
+    one_error_line(proc, "report", str(run), "gss verify", *named[kind])
     assert digest(*inputs) == before and sorted(run.iterdir()) == sorted(inputs)  # no report/
 
 

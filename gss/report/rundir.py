@@ -177,7 +177,13 @@ def _check_is_verify_run(root: Path) -> None:
     if (root / "verify.json").exists() or any((root / name).is_dir() for name in PARTS):
         return
     what = "an empty folder" if not any(root.iterdir()) else "not a `gss verify` run"
-    if (root / "summary.json").exists() and (root / "episodes.csv").exists():
+    if (root / "headroom.csv").exists():
+        what = (
+            "a `gss headroom` output (a verify run's report takes one in from RUN_DIR/headroom*/)"
+        )
+    elif (root / "ranking.csv").exists():
+        what = "a `gss check-ranking` output"
+    elif (root / "summary.json").exists() and (root / "episodes.csv").exists():
         what = "a `gss evaluate` output"
     raise ValueError(
         f"{root} is {what}: no verify.json, simulation/ or experiment/ "
