@@ -118,6 +118,7 @@ def _run(args: argparse.Namespace) -> int:
         )
     out: Path = args.out
     output_folder(out)
+    out.mkdir(parents=True, exist_ok=True)
     # the key names everything a result depends on, so a changed command never resumes stale work
     setting = f"{trunk}|{model}|{args.preset}|{args.motion}|{impact}|{args.duration}|"
     setting += f"{args.every}|{args.start}|{args.window}|{args.before_fall}|{candidates}"
@@ -180,6 +181,7 @@ def _rescore(args: argparse.Namespace, model: str | None) -> int:
     checkpoints = rescore(checkpoints_from_rows(rows), spec, model)
     out: Path = args.out
     output_folder(out)
+    out.mkdir(parents=True, exist_ok=True)
     meta = {"settings": {**settings, "rescored_from": str(run), "model": model}, "gamma": gamma}
     _write(out, RankingReport(checkpoints).rows(), meta)
     return 0

@@ -160,6 +160,7 @@ def _run(args: argparse.Namespace) -> int:
     jobs = _jobs(args)
     out: Path = args.out
     output_folder(out)
+    out.mkdir(parents=True, exist_ok=True)
     j = jobs[0]
     setting = "|".join(
         str(v)

@@ -46,6 +46,7 @@ def _run(args: argparse.Namespace) -> int:
         raise ValueError(f"{args.out} exists; choose a new file for the copy")
     model.meta.update(defaults)
     output_file(args.out)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
     model.save(args.out)
     print(f"{args.out}: {describe(GssModel.load(args.out))}")
     return 0

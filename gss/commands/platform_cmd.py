@@ -102,6 +102,7 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         return _fail(str(exc))
     out: Path = args.out
+    out.parent.mkdir(parents=True, exist_ok=True)
     with out.open("wb") as fh:  # a file handle keeps numpy from appending ".npz"
         np.savez(
             fh,
