@@ -163,6 +163,15 @@ def test_an_output_folder_that_is_a_file_is_refused_before_the_work(tmp_path, ca
     assert taken.read_bytes() == b"a user's file"
 
 
+def test_an_output_folder_under_a_file_is_refused_and_nothing_is_made(tmp_path, capsys):
+    taken = tmp_path / "taken"
+    taken.write_bytes(b"a user's file")
+    assert main(["headroom", "--episodes", "1", "--out", str(taken / "a" / "b")]) == 2
+    assert f"cannot create --out {taken / 'a' / 'b'}: {taken} is a file" in capsys.readouterr().err
+    assert main(["urdf", "--out", str(tmp_path / "new" / "sub" / "x.urdf")]) == 0  # made on write
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["new", "taken"]
+
+
 @pytest.mark.parametrize(
     "argv,needle",
     [
