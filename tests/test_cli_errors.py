@@ -186,6 +186,16 @@ def test_an_output_file_that_is_a_folder_is_refused(tmp_path, capsys, argv, need
     assert needle in capsys.readouterr().err
 
 
+def test_a_path_error_no_check_foresaw_is_still_one_line(monkeypatch, capsys):
+    def unwritable(params):
+        raise IsADirectoryError(21, "Is a directory", "/somewhere")
+
+    monkeypatch.setattr("gss.commands.urdf_cmd.load_params", unwritable)
+    assert main(["urdf", "--out", "x.urdf"]) == 2
+    err = capsys.readouterr().err
+    assert err == "gss urdf: error: Is a directory: /somewhere\n"
+
+
 def test_a_figure_without_a_file_ending_is_refused(tmp_path, capsys):
     # matplotlib would write workspace.png beside the name it was given
     assert main(["workspace", "--out", str(tmp_path / "workspace")]) == 2

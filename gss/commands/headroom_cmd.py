@@ -19,6 +19,7 @@ from gss.studies.headroom import (
     BranchPoint,
     HeadroomJob,
     price,
+    rescuers_text,
     run_headroom,
     summarize,
 )
@@ -327,9 +328,8 @@ def _rescue_lines(states: list[dict], falls: dict | None) -> list[str]:
             f"falls of the base with a rescue state: {len(falls['seeds'])} of {falls['falls']}"
         )
     for r in states:
-        alts = ", ".join(f"{name} {n}" for name, n in r["rescuers"].items())
         lines.append(
-            f"  seed {r['seed']} at {r['tick'] * CONTROL_DT:.1f} s: {alts} of {r['futures']} "
+            f"  seed {r['seed']} at {r['tick'] * CONTROL_DT:.1f} s: {rescuers_text(r)} "
             f"futures stood, the base {r['base_stood']}"
         )
     return lines

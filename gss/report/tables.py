@@ -12,6 +12,7 @@ from typing import Any
 from gss.catalog import CONTROL_DT, CONTROLLER_NAMES, MOTIONS
 from gss.report.rundir import is_gss
 from gss.studies.evaluate import screened_text, wilson
+from gss.studies.headroom import rescuers_text
 
 
 def _motions(names) -> list[str]:
@@ -191,9 +192,8 @@ def _rescue_text(summary: dict, shown: int = 8) -> str:
     if not states:
         return ""
     each = [
-        f"{r['seed']} at {r['tick'] * CONTROL_DT:.1f} s ("
-        + ", ".join(f"{n} {k}" for n, k in r["rescuers"].items())
-        + f" of {r['futures']}, the base {r['base_stood']})"
+        f"{r['seed']} at {r['tick'] * CONTROL_DT:.1f} s ({rescuers_text(r)}, "
+        f"the base {r['base_stood']})"
         for r in states[:shown]
     ]
     more = f" and {len(states) - shown} more" if len(states) > shown else ""

@@ -366,6 +366,12 @@ def rescue_states(points: list[BranchPoint]) -> list[dict]:
     return out
 
 
+def rescuers_text(state: dict) -> str:
+    """ "TB1 8, FB1 8 of 8": the futures each rescuer of a `rescue_states` entry stood in."""
+    alts = ", ".join(f"{name} {n}" for name, n in state["rescuers"].items())
+    return f"{alts} of {state['futures']}"
+
+
 def detours(points: list[BranchPoint]) -> dict[str, dict[str, int]]:
     """Per alternative, over the points where it was rolled out: how often a detour to it
     stands in significantly more futures than the base (a rescue) and how often in
